@@ -1,0 +1,236 @@
+"""The actor process: E environments in lockstep, one batched policy forward per step, unrolls to the learner.
+
+Loop: wait for an assignment (WELCOME or TASK_ASSIGNMENT) and the first weights; then repeatedly
+collect an unroll of T steps (T+1 observations, the first repeating the previous unroll's last),
+send it on the PUSH socket stamped with actor id, incarnation, sequence number, task and the
+policy version that produced it, and -- only between unrolls -- swap in the newest published
+weights and apply any new assignment. If the learner goes away the control client reconnects with
+back-off; the actor keeps its environments and waits instead of dying. A SHUTDOWN from the learner
+or SIGTERM/SIGINT ends it cleanly (GOODBYE with the number of unrolls sent, environments closed).
+"""
+from __future__ import annotations
+
+import logging
+import os
+import queue
+import signal
+import socket
+import threading
+import time
+from typing import Any, Optional
+
+import numpy as np
+import zmq
+
+from actors.envs.minihack import ActionUnion
+from actors.policy import ActorPolicy
+from actors.smoothness import SmoothnessTracker
+from actors.vector import LockstepEnvs
+from protocol.control import ControlClient
+from protocol.endpoints import derive_endpoints
+from protocol.messages import Kind, Message
+from protocol.sockets import drain_latest, make_socket, make_sub, send_with_timeout
+
+log = logging.getLogger(__name__)
+
+
+class _Task:
+    """Everything built from one assignment: environments, policy, buffers."""
+
+    def __init__(self, asg: dict[str, Any], actor_id: int, incarnation: int, envs_override: Optional[int]) -> None:
+        self.asg = asg
+        self.key = (asg["run"], asg["task"])
+        self.E = int(envs_override or asg["envs"])
+        self.T = int(asg["unroll_length"])
+        seed = (int(asg.get("seed", 0)) * 1_000_003 + actor_id * 10_007 + incarnation * 101) % (2**31 - 1)
+        self.policy = ActorPolicy(asg["model"], asg["spaces"], seed)
+        self.union = ActionUnion.from_dict(asg["union"]) if asg.get("union") else None
+        self.mask = self.union.mask(asg["env_id"]) if self.union is not None else None
+        self.policy.set_mask(self.mask)
+        self.envs = LockstepEnvs.from_task(asg["env_id"], asg["observation"], self.E, asg.get("env_kwargs") or {},
+                                           seed=seed, max_episode_steps=asg.get("max_episode_steps"))
+        space = self.envs.observation_space
+        self.obs = np.empty((self.T + 1, self.E, *space.shape), dtype=space.dtype)
+        self.envs.reset(seeds=[seed + i for i in range(self.E)], out=self.obs[0])
+        self.smooth_w = float(asg.get("smoothness_weight", 0.0))
+        self.smoother: Optional[SmoothnessTracker] = None
+
+    def close(self) -> None:
+        self.envs.close()
+
+
+class Actor:
+    """One actor process (see the module docstring)."""
+
+    def __init__(self, address: str, name: Optional[str] = None, envs: Optional[int] = None,
+                 threads: int = 1, heartbeat_s: float = 1.0, send_timeout_s: float = 1.0) -> None:
+        self.endpoints = derive_endpoints(address)
+        self.name = name or f"{socket.gethostname()}-{os.getpid()}"
+        self.envs_override = envs
+        self.threads = threads
+        self.send_timeout_ms = int(send_timeout_s * 1000)
+        self.ctx = zmq.Context()
+        self.control = ControlClient(self.ctx, self.endpoints.control, "actor", self.name,
+                                     status_fn=self._status, heartbeat_s=heartbeat_s)
+        self.push = make_socket(self.ctx, zmq.PUSH, self.endpoints.trajectories, bind=False, hwm=4, linger_ms=2000)
+        self.sub = make_sub(self.ctx, self.endpoints.parameters)
+        self.stop_event = threading.Event()
+        self.actor_id, self.incarnation = -1, -1
+        self.assignment: Optional[dict[str, Any]] = None
+        self.task: Optional[_Task] = None
+        self.pending_params: Optional[Message] = None
+        self.seq = 0
+        self.sent = 0
+        self.steps = 0
+        self.bad_params = 0
+        self.t0 = time.monotonic()
+
+    def _status(self) -> dict[str, Any]:
+        return {"sent": self.sent, "steps": self.steps, "task": self.task.asg["task"] if self.task else "",
+                "version": self.task.policy.version if self.task else -1,
+                "sps": self.steps / max(1e-9, time.monotonic() - self.t0)}
+
+    # -- control events ----------------------------------------------------------------------------
+    def _events(self) -> None:
+        while True:
+            try:
+                msg = self.control.events.get_nowait()
+            except queue.Empty:
+                return
+            if msg.kind == Kind.WELCOME:
+                inc = int(msg.meta.get("incarnation", 0))
+                if (msg.meta.get("actor_id"), inc) != (self.actor_id, self.incarnation):
+                    self.actor_id, self.incarnation = int(msg.meta.get("actor_id", 0)), inc
+                    self.seq = self.sent = 0
+                    log.info("joined as actor %d, incarnation %d", self.actor_id, self.incarnation)
+                self.assignment = msg.meta.get("assignment")
+            elif msg.kind == Kind.TASK_ASSIGNMENT:
+                self.assignment = msg.meta.get("assignment")
+            elif msg.kind == Kind.SHUTDOWN:
+                log.info("learner says the run is over: shutting down")
+                self.stop_event.set()
+            elif msg.kind == Kind.ERROR:
+                log.warning("learner: %s", msg.meta.get("error"))
+
+    def _params(self) -> None:
+        msg, bad = drain_latest(self.sub)
+        self.bad_params += bad
+        if msg is None:
+            return
+        if msg.kind == Kind.SHUTDOWN:
+            self.stop_event.set()
+        elif msg.kind == Kind.PARAMETERS:
+            self.pending_params = msg
+
+    def _apply_params(self) -> None:
+        msg, task = self.pending_params, self.task
+        if msg is None or task is None or msg.meta.get("run") != task.asg["run"]:
+            return
+        if msg.policy_version != task.policy.version:
+            try:
+                task.policy.load(msg.arrays, msg.policy_version)
+            except ValueError as exc:
+                self.bad_params += 1
+                log.warning("ignored published parameters: %s", exc)
+        self.pending_params = None
+
+    def _sync_task(self) -> None:
+        """Apply the current assignment at an unroll boundary (rebuild envs/policy if it changed)."""
+        asg = self.assignment
+        key = (asg["run"], asg["task"]) if asg else None
+        if self.task is not None and (key != self.task.key or self.task.asg.get("mode") != asg.get("mode")):
+            self.task.close()
+            self.task = None
+        if asg is not None and self.task is None:
+            log.info("running %s (%s, run %s)", asg["task"], asg["env_id"], asg["run"])
+            self.task = _Task(asg, self.actor_id, self.incarnation, self.envs_override)
+        elif asg is not None and self.task is not None:
+            self.task.asg = asg  # same task: pick up e.g. a new smoothness weight
+            self.task.smooth_w = float(asg.get("smoothness_weight", 0.0))
+
+    # -- main loop ---------------------------------------------------------------------------------
+    def run(self) -> int:
+        """Run until SHUTDOWN or a signal; returns the process exit code."""
+        import torch
+
+        torch.set_num_threads(self.threads)
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            signal.signal(sig, lambda *_: self.stop_event.set())
+        self.control.start()
+        try:
+            while not self.stop_event.is_set():
+                self._events()
+                self._params()
+                if self.stop_event.is_set():
+                    break
+                self._sync_task()
+                self._apply_params()
+                if self.task is None or self.task.policy.version < 0 or not self.control.connected.is_set():
+                    self.stop_event.wait(0.05)
+                    continue
+                self._unroll(self.task)
+        finally:
+            self.control.stop(goodbye={"sent": self.sent, "steps": self.steps})
+            if self.task is not None:
+                self.task.close()
+            self.push.close(linger=2000)
+            self.sub.close(0)
+            self.ctx.term()
+        log.info("actor %s stopped after %d unrolls (%d steps)", self.name, self.sent, self.steps)
+        return 0
+
+    def _unroll(self, task: _Task) -> None:
+        T, E = task.T, task.E
+        head = task.policy.model.head
+        actions = np.empty((T, E), np.int64) if head == "categorical" else np.empty(
+            (T, E, task.policy.model.num_actions), np.float32)
+        logp = np.empty((T, E), np.float32)
+        rewards = np.empty((T, E), np.float32)
+        term = np.empty((T, E), bool)
+        trunc = np.empty((T, E), bool)
+        trunc_obs, trunc_idx, episodes = [], [], []
+        version = task.policy.version
+        for t in range(T):
+            a, lp, out = task.policy.act(task.obs[t])
+            local = task.union.to_local(task.asg["env_id"], a) if task.union is not None else a
+            res = task.envs.step(local, out=task.obs[t + 1])
+            r = res.reward
+            if task.smooth_w:
+                if task.smoother is None:
+                    task.smoother = SmoothnessTracker(E, out.shape[1])
+                r = r + task.smooth_w * task.smoother.reward(out)
+                ended = res.terminated | res.truncated
+                if ended.any():
+                    task.smoother.reset(np.flatnonzero(ended))
+            actions[t], logp[t], rewards[t], term[t], trunc[t] = a, lp, r, res.terminated, res.truncated
+            for e, o in res.final_obs.items():
+                trunc_obs.append(o)
+                trunc_idx.append((t, e))
+            for ep in res.episodes:
+                episodes.append({"task": task.asg["task"], "return": ep.episode_return, "length": ep.length,
+                                 "success": ep.success, "mode": task.asg.get("mode", "train")})
+        obs_shape = task.obs.shape[2:]
+        arrays = {
+            "obs": task.obs, "actions": actions, "behaviour_logp": logp, "rewards": rewards,
+            "terminated": term, "truncated": trunc,
+            "trunc_obs": np.stack(trunc_obs) if trunc_obs else np.zeros((0, *obs_shape), task.obs.dtype),
+            "trunc_index": np.asarray(trunc_idx, np.int32).reshape(-1, 2),
+        }
+        if task.mask is not None:
+            arrays["mask"] = task.mask
+        msg = Message(Kind.TRAJECTORY, sender=self.name, incarnation=self.incarnation, seq=self.seq,
+                      policy_version=version, meta={"run": task.asg["run"], "task": task.asg["task"],
+                                                    "episodes": episodes, "actor_id": self.actor_id}, arrays=arrays)
+        while not self.stop_event.is_set():
+            if send_with_timeout(self.push, msg, self.send_timeout_ms):
+                self.seq += 1
+                self.sent += 1
+                self.steps += T * E
+                break
+            self._events()  # learner slow or away: keep answering control while we wait
+            if self.assignment is None or (self.assignment["run"], self.assignment["task"]) != task.key:
+                break  # the unroll is for a task that is over: drop it
+        # zmq may still be reading the buffers: start the next unroll from a fresh buffer
+        nxt = np.empty_like(task.obs)
+        nxt[0] = task.obs[T]
+        task.obs = nxt

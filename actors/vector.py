@@ -1,0 +1,207 @@
+"""E environments of one task stepped in lockstep, with auto-reset and episode bookkeeping.
+
+Conventions (IMPALA / V-trace, see DESIGN.md):
+- After an episode ends at a step, the ``obs`` returned for that env is the first observation
+  of its next episode; ``terminated``/``truncated`` say the *previous* episode ended.
+- ``terminated`` (goal, death: zero the discount) and ``truncated`` (time limit: bootstrap) are
+  kept apart. For a truncated env, ``final_obs[i]`` is the real last observation of the episode
+  so the learner can bootstrap from it; terminated episodes need none and get none.
+
+Buffers: ``reset``/``step`` write the batch into ``out`` when given (e.g. the slot of an unroll
+buffer, saving a copy) and otherwise into a fresh array. A returned array is never written
+again by this class, so callers may keep it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from actors.envs import ActorEnv, make_env
+
+__all__ = ["EpisodeRecord", "LockstepEnvs", "StepResult"]
+
+
+@dataclass(frozen=True)
+class EpisodeRecord:
+    """One finished episode: which env, its undiscounted return, its length, and its outcome."""
+
+    env_index: int
+    episode_return: float
+    length: int
+    success: bool
+    truncated: bool
+
+
+@dataclass(frozen=True)
+class StepResult:
+    """The outcome of one lockstep step over E envs."""
+
+    obs: np.ndarray
+    """``[E, *obs_shape]``: next observation (first of a new episode where one ended)."""
+    reward: np.ndarray
+    """``[E]`` float32."""
+    terminated: np.ndarray
+    """``[E]`` bool: episode ended in a terminal state (goal reached, death)."""
+    truncated: np.ndarray
+    """``[E]`` bool: episode cut by the time limit (bootstrap from ``final_obs``)."""
+    final_obs: dict[int, np.ndarray]
+    """env index -> last observation of an episode truncated at this step."""
+    episodes: list[EpisodeRecord]
+    """Episodes that finished at this step."""
+
+
+class LockstepEnvs:
+    """Step a list of envs (all running one task) together; owns and closes them."""
+
+    def __init__(self, envs: Sequence[ActorEnv]) -> None:
+        """Take ownership of ``envs`` (non-empty, all with the same observation space)."""
+        self._envs = list(envs)
+        self._closed = False
+        if not self._envs:
+            raise ValueError("LockstepEnvs needs at least one env")
+        space = self._envs[0].observation_space
+        for i, env in enumerate(self._envs[1:], start=1):
+            other = env.observation_space
+            if other.shape != space.shape or other.dtype != space.dtype:
+                self.close()
+                raise ValueError(
+                    f"LockstepEnvs: env {i} observes {other.shape}/{other.dtype}, "
+                    f"env 0 observes {space.shape}/{space.dtype}"
+                )
+        self.observation_space = space
+        self._returns = np.zeros(len(self._envs), dtype=np.float64)
+        self._lengths = np.zeros(len(self._envs), dtype=np.int64)
+        self._started = False
+
+    @classmethod
+    def from_task(
+        cls,
+        env_id: str,
+        observation: str,
+        num_envs: int,
+        env_kwargs: Mapping[str, Any] | None = None,
+        seed: int | None = None,
+        max_episode_steps: int | None = None,
+    ) -> LockstepEnvs:
+        """Build ``num_envs`` copies of one task via ``make_env``; env i is seeded ``seed + i``.
+
+        If building one env fails, those already built are closed before the error propagates.
+        """
+        if num_envs < 1:
+            raise ValueError(f"num_envs must be >= 1, got {num_envs}")
+        envs: list[ActorEnv] = []
+        try:
+            for i in range(num_envs):
+                env_seed = None if seed is None else seed + i
+                envs.append(make_env(env_id, observation, env_kwargs, env_seed, max_episode_steps))
+        except BaseException:
+            for env in envs:
+                env.close()
+            raise
+        return cls(envs)
+
+    @property
+    def num_envs(self) -> int:
+        """E, the number of envs."""
+        return len(self._envs)
+
+    @property
+    def envs(self) -> tuple[ActorEnv, ...]:
+        """The owned envs (read-only view)."""
+        return tuple(self._envs)
+
+    def _buffer(self, out: np.ndarray | None) -> np.ndarray:
+        """Validate a caller buffer or allocate a fresh ``[E, *shape]`` one."""
+        shape = (self.num_envs, *self.observation_space.shape)
+        if out is None:
+            return np.empty(shape, dtype=self.observation_space.dtype)
+        if out.shape != shape or out.dtype != self.observation_space.dtype:
+            raise ValueError(
+                f"out must be {shape} {self.observation_space.dtype}, got {out.shape} {out.dtype}"
+            )
+        return out
+
+    def _check_open(self) -> None:
+        """Raise if closed."""
+        if self._closed:
+            raise RuntimeError("LockstepEnvs is closed")
+
+    def reset(
+        self, seeds: Sequence[int | None] | None = None, out: np.ndarray | None = None
+    ) -> np.ndarray:
+        """Reset every env (``seeds[i]`` for env i, None = unseeded) and return obs ``[E, ...]``."""
+        self._check_open()
+        if seeds is not None and len(seeds) != self.num_envs:
+            raise ValueError(f"got {len(seeds)} seeds for {self.num_envs} envs")
+        obs = self._buffer(out)
+        for i, env in enumerate(self._envs):
+            obs[i] = env.reset(seed=None if seeds is None else seeds[i])
+        self._returns[:] = 0.0
+        self._lengths[:] = 0
+        self._started = True
+        return obs
+
+    def step(
+        self, local_actions: np.ndarray | Sequence[Any], out: np.ndarray | None = None
+    ) -> StepResult:
+        """Step env i with ``local_actions[i]`` (the task's own action); auto-reset ended envs."""
+        self._check_open()
+        if not self._started:
+            raise RuntimeError("LockstepEnvs.step() before reset()")
+        if len(local_actions) != self.num_envs:
+            raise ValueError(f"got {len(local_actions)} actions for {self.num_envs} envs")
+        obs = self._buffer(out)
+        reward = np.empty(self.num_envs, dtype=np.float32)
+        terminated = np.zeros(self.num_envs, dtype=bool)
+        truncated = np.zeros(self.num_envs, dtype=bool)
+        final_obs: dict[int, np.ndarray] = {}
+        episodes: list[EpisodeRecord] = []
+        for i, env in enumerate(self._envs):
+            o, r, term, trunc, info = env.step(local_actions[i])
+            reward[i] = r
+            self._returns[i] += r
+            self._lengths[i] += 1
+            if term or trunc:
+                terminated[i], truncated[i] = bool(term), bool(trunc) and not term
+                episodes.append(
+                    EpisodeRecord(
+                        env_index=i,
+                        episode_return=float(self._returns[i]),
+                        length=int(self._lengths[i]),
+                        success=bool(info.get("success", False)),
+                        truncated=bool(truncated[i]),
+                    )
+                )
+                if truncated[i]:
+                    final_obs[i] = np.array(o, copy=True)  # the env may reuse o
+                self._returns[i] = 0.0
+                self._lengths[i] = 0
+                o = env.reset()
+            obs[i] = o
+        return StepResult(obs, reward, terminated, truncated, final_obs, episodes)
+
+    def close(self) -> None:
+        """Close every env, even if some raise (the first error is re-raised); idempotent."""
+        if self._closed:
+            return
+        self._closed = True
+        error: BaseException | None = None
+        for env in self._envs:
+            try:
+                env.close()
+            except Exception as exc:  # noqa: BLE001 - keep closing the others
+                error = error or exc
+        if error is not None:
+            raise error
+
+    def __enter__(self) -> LockstepEnvs:
+        """Context-manager entry: returns self."""
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        """Context-manager exit: closes every env."""
+        self.close()

@@ -1,0 +1,252 @@
+"""The ``dpnet`` command line.
+
+    dpnet run CONFIG.yaml            learner + actors + curriculum on this machine (loopback)
+    dpnet learner --bind ADDR        the learner service (idle until a curriculum is submitted)
+    dpnet actor --connect ADDR       one actor process
+    dpnet submit CONFIG --learner ADDR / dpnet status --learner ADDR / dpnet cancel RUN_ID --learner ADDR
+    dpnet model-info CONFIG          parameter count, FLOPs and structure of a model block
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import signal
+import sys
+import time
+from typing import Optional, Sequence
+
+DEFAULT_CONFIG = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "curricula",
+                              "minihack-room-quick.yaml")
+log = logging.getLogger("dpnet")
+
+
+def _fail(text: str, code: int = 2) -> int:
+    print(f"dpnet: error: {text}", file=sys.stderr)
+    return code
+
+
+def _load_checked(path: str):
+    from curricula.loader import check_tasks, load_config
+
+    cfg = load_config(path)
+    check_tasks(cfg, path)
+    return cfg
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    """`dpnet run`: validate, make the run directory, supervise learner and actors."""
+    from curricula.loader import dump_config
+    from curricula.validate import ConfigError
+    from deploy.logs import setup_logging
+    from deploy.supervisor import Supervisor
+    from learner.service import make_run_dir
+    from protocol.endpoints import free_tcp_base
+
+    try:
+        cfg = _load_checked(args.config)
+    except ConfigError as exc:
+        return _fail(str(exc))
+    run_dir = args.run_dir or make_run_dir(args.runs_root, cfg.name, f"{os.getpid():06d}")
+    os.makedirs(run_dir, exist_ok=True)
+    resolved = os.path.join(run_dir, "config.yaml")
+    with open(resolved, "w", encoding="utf-8") as f:
+        f.write(dump_config(cfg))
+    setup_logging("supervisor", os.path.join(run_dir, "logs", "supervisor.log"))
+    address = args.address or free_tcp_base()
+    n = cfg.actors.count if args.actors is None else args.actors
+    log.info("run directory %s; learner at %s; %d actors x %d envs", run_dir, address, n,
+             args.envs or cfg.actors.envs_per_actor)
+    sup = Supervisor(address, resolved, run_dir, n, cfg.actors.restart_limit, device=args.device,
+                     learner_threads=cfg.learner.threads, actor_threads=cfg.actors.threads, envs=args.envs)
+    code = sup.run()
+    log.info("done: %s", run_dir)
+    return code
+
+
+def cmd_learner(args: argparse.Namespace) -> int:
+    """`dpnet learner`: serve until stopped (or until the given config finished, with --exit-when-done)."""
+    import torch
+
+    from curricula.validate import ConfigError
+    from deploy.logs import setup_logging
+    from learner.service import LearnerService
+    from protocol.errors import TransportError
+
+    setup_logging("learner", args.log_file)
+    torch.set_num_threads(args.threads)
+    try:
+        service = LearnerService(args.bind, run_root=args.runs_root, device=args.device,
+                                 exit_when_done=args.exit_when_done)
+    except (TransportError, ValueError) as exc:
+        return _fail(str(exc))
+    if args.config:
+        try:
+            cfg = _load_checked(args.config)
+        except ConfigError as exc:
+            return _fail(str(exc))
+        service.submit(cfg, run_dir=args.run_dir)
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: service.stop())
+    return service.serve()
+
+
+def cmd_actor(args: argparse.Namespace) -> int:
+    """`dpnet actor`: step environments for the learner at --connect."""
+    from actors.actor import Actor
+    from deploy.logs import setup_logging
+
+    setup_logging(args.name or "actor", args.log_file)
+    try:
+        actor = Actor(args.connect, name=args.name, envs=args.envs, threads=args.threads)
+    except ValueError as exc:
+        return _fail(str(exc))
+    return actor.run()
+
+
+def _client_request(args: argparse.Namespace, kind, meta: dict) -> Optional[dict]:
+    from protocol.control import request
+    from protocol.endpoints import derive_endpoints
+    from protocol.errors import ProtocolError, TransportError
+    from protocol.messages import Kind, Message
+
+    try:
+        reply = request(derive_endpoints(args.learner).control, Message(kind, meta=meta), timeout_s=args.timeout)
+    except (TransportError, ProtocolError, ValueError) as exc:
+        _fail(str(exc))
+        return None
+    if reply.kind == Kind.ERROR:
+        _fail(str(reply.meta.get("error")))
+        return None
+    return reply.meta
+
+
+def cmd_submit(args: argparse.Namespace) -> int:
+    """`dpnet submit`: validate here, send, print the run id."""
+    from curricula.validate import ConfigError
+    from protocol.messages import Kind
+
+    try:
+        _load_checked(args.config)
+        with open(args.config, encoding="utf-8") as f:
+            text = f.read()
+    except (ConfigError, OSError) as exc:
+        return _fail(str(exc))
+    meta = _client_request(args, Kind.SUBMIT, {"config": text, "source": os.path.basename(args.config)})
+    if meta is None:
+        return 1
+    print(meta["run_id"])
+    return 0
+
+
+def cmd_status(args: argparse.Namespace) -> int:
+    """`dpnet status`: the learner's queue, current run and actors."""
+    from protocol.messages import Kind
+
+    meta = _client_request(args, Kind.STATUS, {})
+    if meta is None:
+        return 1
+    if args.json:
+        print(json.dumps(meta, indent=1))
+        return 0
+    cur = meta.get("current")
+    if cur:
+        print(f"running  {cur['run_id']}  {cur['name']}: {cur['env_steps']:,}/{cur['total_steps']:,} steps "
+              f"({100 * cur['curriculum/progress']:.1f}%), task {cur['curriculum/task']}, {cur['sps']:.0f} SPS")
+    else:
+        print("running  (nothing)")
+    for q in meta.get("queued", []):
+        print(f"queued   {q['run_id']}  {q['name']}")
+    for f in meta.get("finished", []):
+        print(f"{f['state']:<8} {f['run_id']}  {f['name']}")
+    actors = meta.get("actors", [])
+    print(f"actors   {sum(a['alive'] for a in actors)} alive of {len(actors)} known")
+    return 0
+
+
+def cmd_cancel(args: argparse.Namespace) -> int:
+    """`dpnet cancel RUN_ID`."""
+    from protocol.messages import Kind
+
+    meta = _client_request(args, Kind.CANCEL, {"run_id": args.run_id})
+    if meta is None:
+        return 1
+    print(f"cancelled {meta['cancelled']} ({meta['state']})")
+    return 0
+
+
+def cmd_model_info(args: argparse.Namespace) -> int:
+    """`dpnet model-info`: parameters, FLOPs and structure of a model block or a run config's model."""
+    from deploy.model_info import model_info_text
+
+    try:
+        print(model_info_text(args.config, args.task))
+    except (ValueError, OSError) as exc:
+        return _fail(str(exc))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of every subcommand."""
+    p = argparse.ArgumentParser(prog="dpnet", description="Distributed actor-learner RL with DPNet and progressive training")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    r = sub.add_parser("run", help="train a config on this machine (learner + actors on loopback)")
+    r.add_argument("config", nargs="?", default=DEFAULT_CONFIG, help="run/curriculum YAML (default: %(default)s)")
+    r.add_argument("--actors", type=int, default=None, help="actor processes (default: actors.count)")
+    r.add_argument("--envs", type=int, default=None, help="environments per actor (default: actors.envs_per_actor)")
+    r.add_argument("--runs-root", default="runs", help="where run directories are made")
+    r.add_argument("--run-dir", default=None, help="use this run directory")
+    r.add_argument("--address", default=None, help="learner address (default: a free loopback port)")
+    r.add_argument("--device", default="auto", help="learner torch device (auto, cpu, cuda, ...)")
+    r.set_defaults(fn=cmd_run)
+
+    l = sub.add_parser("learner", help="run the learner service")
+    l.add_argument("--bind", required=True, help="tcp://HOST:PORT (uses PORT..PORT+3) or ipc://PATH")
+    l.add_argument("--config", default=None, help="a config to run right away")
+    l.add_argument("--run-dir", default=None, help="run directory for --config")
+    l.add_argument("--runs-root", default="runs", help="where run directories are made")
+    l.add_argument("--device", default="auto")
+    l.add_argument("--threads", type=int, default=1, help="torch threads")
+    l.add_argument("--exit-when-done", action="store_true", help="exit once the queue is empty")
+    l.add_argument("--log-file", default=None)
+    l.set_defaults(fn=cmd_learner)
+
+    a = sub.add_parser("actor", help="run one actor process")
+    a.add_argument("--connect", required=True, help="the learner's address, tcp://HOST:PORT or ipc://PATH")
+    a.add_argument("--name", default=None, help="stable actor name (default: host-pid)")
+    a.add_argument("--envs", type=int, default=None, help="override the run's environments per actor")
+    a.add_argument("--threads", type=int, default=1, help="torch threads (keep 1)")
+    a.add_argument("--log-file", default=None)
+    a.set_defaults(fn=cmd_actor)
+
+    for name, fn, helptext in (("submit", cmd_submit, "queue a curriculum on a running learner"),
+                               ("status", cmd_status, "show a learner's queue, run and actors"),
+                               ("cancel", cmd_cancel, "cancel a queued or running curriculum")):
+        s = sub.add_parser(name, help=helptext)
+        if name == "submit":
+            s.add_argument("config")
+        if name == "cancel":
+            s.add_argument("run_id")
+        if name == "status":
+            s.add_argument("--json", action="store_true")
+        s.add_argument("--learner", required=True, help="the learner's address")
+        s.add_argument("--timeout", type=float, default=10.0)
+        s.set_defaults(fn=fn)
+
+    m = sub.add_parser("model-info", help="parameters, FLOPs and structure of a model")
+    m.add_argument("config", help="a model block YAML (top-level 'model:') or a run config")
+    m.add_argument("--task", default=None, help="for a run config: describe for this task set (default: all)")
+    m.set_defaults(fn=cmd_model_info)
+    return p
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """Entry point of the ``dpnet`` console script."""
+    args = build_parser().parse_args(argv)
+    return int(args.fn(args) or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,156 @@
+"""`dpnet run`: the local supervisor.
+
+Starts the learner and N actor processes on loopback, restarts an actor that dies (the learner
+gives the new process a new incarnation), and shuts everything down cleanly on Ctrl-C / SIGTERM or
+when the learner finishes the budget. Children get ``PR_SET_PDEATHSIG`` so that even a killed
+supervisor leaves no orphans behind.
+"""
+from __future__ import annotations
+
+import ctypes
+import json
+import logging
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from typing import Optional
+
+log = logging.getLogger(__name__)
+
+
+def _die_with_parent() -> None:  # runs in the child between fork and exec
+    try:
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except OSError:
+        pass
+
+
+def child_env(threads: int) -> dict[str, str]:
+    """Environment for child processes: one BLAS/OpenMP thread each unless told otherwise."""
+    env = dict(os.environ)
+    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+        env[var] = str(threads)
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+@dataclass
+class Child:
+    """A supervised process."""
+
+    name: str
+    argv: list[str]
+    log_path: Optional[str]
+    threads: int = 1
+    proc: Optional[subprocess.Popen] = None
+    restarts: int = 0
+    exits: list = field(default_factory=list)
+
+    def start(self) -> None:
+        out = open(self.log_path, "ab") if self.log_path else None
+        try:
+            self.proc = subprocess.Popen(self.argv, stdout=out or None, stderr=subprocess.STDOUT if out else None,
+                                         stdin=subprocess.DEVNULL, env=child_env(self.threads),
+                                         preexec_fn=_die_with_parent)
+        finally:
+            if out:
+                out.close()
+
+    def poll(self) -> Optional[int]:
+        return None if self.proc is None else self.proc.poll()
+
+
+class Supervisor:
+    """Starts, watches and stops the learner and actors of one local run."""
+
+    def __init__(self, address: str, config_path: str, run_dir: str, num_actors: int, restart_limit: int,
+                 device: str = "auto", learner_threads: int = 1, actor_threads: int = 1,
+                 envs: Optional[int] = None) -> None:
+        self.address, self.run_dir = address, run_dir
+        self.restart_limit = restart_limit
+        py = [sys.executable, "-m", "deploy.cli"]
+        logs = os.path.join(run_dir, "logs")
+        os.makedirs(logs, exist_ok=True)
+        largv = py + ["learner", "--bind", address, "--config", config_path, "--run-dir", run_dir,
+                      "--exit-when-done", "--device", device, "--threads", str(learner_threads),
+                      "--log-file", os.path.join(logs, "learner.log")]
+        self.learner = Child("learner", largv, None, learner_threads)
+        self.actors = []
+        for i in range(num_actors):
+            argv = py + ["actor", "--connect", address, "--name", f"actor-{i}", "--threads", str(actor_threads)]
+            if envs:
+                argv += ["--envs", str(envs)]
+            self.actors.append(Child(f"actor-{i}", argv, os.path.join(logs, f"actor-{i}.log"), actor_threads))
+        self._stopping = False
+
+    def _signal(self, signum: int, _frame: object) -> None:
+        if not self._stopping:
+            log.info("received %s: stopping the run (checkpoint, then exit)", signal.Signals(signum).name)
+        self._stopping = True
+
+    def _record(self) -> None:
+        data = {"actors": {c.name: {"restarts": c.restarts, "exits": c.exits} for c in self.actors}}
+        tmp = os.path.join(self.run_dir, "supervisor.json.tmp")
+        with open(tmp, "w", encoding="utf-8") as f:
+            json.dump(data, f, indent=1)
+        os.replace(tmp, os.path.join(self.run_dir, "supervisor.json"))
+
+    def run(self) -> int:
+        """Supervise until the learner exits; returns the learner's exit code."""
+        old = {s: signal.signal(s, self._signal) for s in (signal.SIGINT, signal.SIGTERM)}
+        try:
+            self.learner.start()
+            for c in self.actors:
+                c.start()
+            forwarded = False
+            while True:
+                code = self.learner.poll()
+                if code is not None:
+                    break
+                if self._stopping and not forwarded:
+                    self.learner.proc.send_signal(signal.SIGINT)
+                    forwarded = True
+                for c in self.actors:
+                    rc = c.poll()
+                    if rc is None or self._stopping:
+                        continue
+                    if rc == 0:
+                        continue  # a clean exit (the learner said SHUTDOWN)
+                    c.exits.append(rc)
+                    if c.restarts >= self.restart_limit:
+                        continue
+                    c.restarts += 1
+                    log.warning("%s died (exit %s); restarting it (restart %d)", c.name, rc, c.restarts)
+                    c.start()
+                    self._record()
+                time.sleep(0.2)
+            self._stop_actors()
+            self._record()
+            return int(code)
+        finally:
+            self._stop_all()
+            for s, h in old.items():
+                signal.signal(s, h)
+
+    def _stop_actors(self, timeout_s: float = 10.0) -> None:
+        deadline = time.monotonic() + timeout_s
+        for c in self.actors:
+            while c.poll() is None and time.monotonic() < deadline:
+                time.sleep(0.1)
+        self._stop_all()
+
+    def _stop_all(self) -> None:
+        procs = [c.proc for c in [self.learner, *self.actors] if c.proc is not None and c.proc.poll() is None]
+        for p in procs:
+            p.terminate()
+        deadline = time.monotonic() + 10
+        for p in procs:
+            try:
+                p.wait(max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()

@@ -1,0 +1,187 @@
+"""The IMPALA actor-critic loss on V-trace targets (Espeholt et al. 2018, Sec. 4.2).
+
+``total = pg + baseline_cost * baseline + entropy_cost * entropy`` where, over the ``[T, B]`` unroll batch,
+
+* ``pg = -sum(target_log_probs * pg_advantages)`` (``policy_loss="vtrace"``), or the PPO clipped surrogate
+  on the same V-trace advantages (``policy_loss="ppo-clip"``);
+* ``baseline = 0.5 * sum((vs - values)^2)``;
+* ``entropy = -sum(entropy)`` (minimising it maximises the policy's entropy).
+
+With ``reduction="sum"`` (IMPALA and torchbeast) every ``sum`` runs over T and B, so the loss and its
+gradient grow with the batch; with ``"mean"`` they are averages. This choice sets the scale against which any
+added regulariser is weighed: an EWC lambda tuned for summed losses (as in torchbeast-based code) is
+about ``T * B`` times too strong for mean losses (``20 * 25 = 500`` with the paper's Table S1 settings).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import torch
+
+from learner.vtrace import vtrace_from_importance_weights
+
+_REDUCTIONS = ("sum", "mean")
+_POLICY_LOSSES = ("vtrace", "ppo-clip")
+
+
+def _is_real(value: object) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+@dataclass(frozen=True)
+class LossConfig:
+    """Settings of :func:`impala_loss`; validated on construction, immutable afterwards."""
+
+    discount: float = 0.99
+    """gamma in [0, 1]. Not read by :func:`impala_loss` (which takes ``discounts``); the learner builds
+    ``discounts = discount * (1 - terminated)`` from it and folds truncation bootstraps into the rewards."""
+    baseline_cost: float = 0.5
+    """>= 0. Weight of the (unweighted) baseline loss in ``total``."""
+    entropy_cost: float = 0.01
+    """>= 0. Weight of the entropy loss in ``total`` (paper Table S1: 0.01)."""
+    clip_rho_threshold: float | None = 1.0
+    """> 0 or None. V-trace rho-bar for the value targets; None disables clipping."""
+    clip_pg_rho_threshold: float | None = 1.0
+    """> 0 or None. Clipping of rho in the policy-gradient advantages; None disables clipping."""
+    lambda_: float = 1.0
+    """In [0, 1]. V-trace trace-cutting factor ``c_s = lambda_ * min(1, rho_s)``; 1 is IMPALA."""
+    reduction: str = "sum"
+    """"sum" over T and B (IMPALA/torchbeast; sets the scale of an EWC lambda) or "mean"."""
+    policy_loss: str = "vtrace"
+    """"vtrace" (IMPALA's policy gradient) or "ppo-clip" (clipped surrogate on the V-trace advantages)."""
+    ppo_clip: float = 0.2
+    """In (0, 1). PPO's epsilon: the ratio is clipped to [1 - ppo_clip, 1 + ppo_clip]. Only for "ppo-clip"."""
+
+    def __post_init__(self) -> None:
+        if not _is_real(self.discount) or not 0.0 <= self.discount <= 1.0:
+            raise ValueError(f"discount: expected a number in [0, 1], got {self.discount!r}")
+        for name in ("baseline_cost", "entropy_cost"):
+            value = getattr(self, name)
+            if not _is_real(value) or value < 0:
+                raise ValueError(f"{name}: expected a number >= 0, got {value!r}")
+        for name in ("clip_rho_threshold", "clip_pg_rho_threshold"):
+            value = getattr(self, name)
+            if value is not None and (not _is_real(value) or value <= 0):
+                raise ValueError(f"{name}: expected a number > 0 or None, got {value!r}")
+        if not _is_real(self.lambda_) or not 0.0 <= self.lambda_ <= 1.0:
+            raise ValueError(f"lambda_: expected a number in [0, 1], got {self.lambda_!r}")
+        if self.reduction not in _REDUCTIONS:
+            raise ValueError(f"reduction: expected one of {list(_REDUCTIONS)}, got {self.reduction!r}")
+        if self.policy_loss not in _POLICY_LOSSES:
+            raise ValueError(f"policy_loss: expected one of {list(_POLICY_LOSSES)}, got {self.policy_loss!r}")
+        if not _is_real(self.ppo_clip) or not 0.0 < self.ppo_clip < 1.0:
+            raise ValueError(f"ppo_clip: expected a number in (0, 1), got {self.ppo_clip!r}")
+
+
+class LossTerms(NamedTuple):
+    """The loss and its parts (0-dim tensors).
+
+    ``total`` is what to ``backward()``; ``pg``, ``baseline`` and ``entropy`` are the *unweighted* terms
+    (``total = pg + baseline_cost * baseline + entropy_cost * entropy``) and keep their graph; ``entropy`` is
+    the entropy *loss*, i.e. minus the reduced policy entropy. The rest are
+    detached diagnostics: ``rho_mean`` (mean importance weight), ``rho_clip_fraction`` (fraction of rhos
+    above ``clip_rho_threshold``, 0 when it is None), ``vs_mean`` and ``advantage_mean`` (of the V-trace pg
+    advantages).
+    """
+
+    total: torch.Tensor
+    pg: torch.Tensor
+    baseline: torch.Tensor
+    entropy: torch.Tensor
+    rho_mean: torch.Tensor
+    rho_clip_fraction: torch.Tensor
+    vs_mean: torch.Tensor
+    advantage_mean: torch.Tensor
+
+
+def _reduce(x: torch.Tensor, reduction: str) -> torch.Tensor:
+    return x.sum() if reduction == "sum" else x.mean()
+
+
+def impala_loss(
+    target_log_probs: torch.Tensor,
+    behaviour_log_probs: torch.Tensor,
+    entropy: torch.Tensor,
+    values: torch.Tensor,
+    bootstrap_value: torch.Tensor,
+    rewards: torch.Tensor,
+    discounts: torch.Tensor,
+    cfg: LossConfig,
+) -> LossTerms:
+    """IMPALA's loss on one ``[T, B]`` batch of unrolls, with V-trace targets from the learner's values.
+
+    Args:
+        target_log_probs: ``[T, B]`` log pi(a_t|x_t) under the learner's policy (with gradient).
+        behaviour_log_probs: ``[T, B]`` log mu(a_t|x_t) recorded by the actor (treated as constants).
+        entropy: ``[T, B]`` entropy of the learner's policy at x_t (with gradient; masked for categorical heads).
+        values: ``[T, B]`` V(x_t) from the learner (with gradient).
+        bootstrap_value: ``[B]`` V(x_T) from the learner (used as a constant).
+        rewards: ``[T, B]`` rewards, truncation bootstraps folded in (see :mod:`learner.vtrace`).
+        discounts: ``[T, B]`` ``gamma * (1 - terminated)``, zero at truncated steps.
+        cfg: loss settings.
+
+    ``policy_loss="ppo-clip"`` uses ``-min(ratio * A, clip(ratio, 1 - eps, 1 + eps) * A)`` with
+    ``ratio = exp(target_log_probs - behaviour_log_probs)`` and ``A`` the V-trace pg advantages, which already
+    carry ``min(clip_pg_rho_threshold, rho)``; this is Sample Factory's APPO recipe (off-policy samples are
+    weighted by both factors).
+    """
+    shape = target_log_probs.shape
+    for name, tensor in (
+        ("behaviour_log_probs", behaviour_log_probs),
+        ("entropy", entropy),
+        ("values", values),
+        ("rewards", rewards),
+        ("discounts", discounts),
+    ):
+        if tensor.shape != shape:
+            raise ValueError(
+                f"{name}: expected shape {tuple(shape)} (that of target_log_probs), got {tuple(tensor.shape)}"
+            )
+
+    behaviour_log_probs = behaviour_log_probs.detach()
+    log_rhos = target_log_probs.detach() - behaviour_log_probs
+    vtrace = vtrace_from_importance_weights(
+        log_rhos,
+        discounts,
+        rewards,
+        values.detach(),
+        bootstrap_value.detach(),
+        clip_rho_threshold=cfg.clip_rho_threshold,
+        clip_pg_rho_threshold=cfg.clip_pg_rho_threshold,
+        lambda_=cfg.lambda_,
+    )
+    advantages = vtrace.pg_advantages
+
+    if cfg.policy_loss == "vtrace":
+        pg_per_step = -target_log_probs * advantages
+    else:
+        ratio = torch.exp(target_log_probs - behaviour_log_probs)
+        clipped_ratio = torch.clamp(ratio, 1.0 - cfg.ppo_clip, 1.0 + cfg.ppo_clip)
+        pg_per_step = -torch.minimum(ratio * advantages, clipped_ratio * advantages)
+
+    pg = _reduce(pg_per_step, cfg.reduction)
+    baseline = 0.5 * _reduce((vtrace.vs - values).pow(2), cfg.reduction)
+    entropy_loss = -_reduce(entropy, cfg.reduction)
+    total = pg + cfg.baseline_cost * baseline + cfg.entropy_cost * entropy_loss
+
+    with torch.no_grad():
+        rhos = torch.exp(log_rhos)
+        if cfg.clip_rho_threshold is None:
+            clip_fraction = torch.zeros((), dtype=rhos.dtype, device=rhos.device)
+        else:
+            clip_fraction = (rhos > cfg.clip_rho_threshold).to(rhos.dtype).mean()
+        return LossTerms(
+            total=total,
+            pg=pg,
+            baseline=baseline,
+            entropy=entropy_loss,
+            rho_mean=rhos.mean(),
+            rho_clip_fraction=clip_fraction,
+            vs_mean=vtrace.vs.mean(),
+            advantage_mean=advantages.mean(),
+        )
+
+
+__all__ = ["LossConfig", "LossTerms", "impala_loss"]

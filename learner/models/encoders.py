@@ -1,0 +1,85 @@
+"""What sits in front of a DPNet stack: observation adapters and slice encoders.
+
+* :class:`ImageInput` turns a Box observation into a float feature map: integer glyph ids ``[H, W]``
+  (MiniHack, values 0..5976) are embedded to ``[E, H, W]``; uint8 pixels ``[C, H, W]`` are divided by
+  255; float maps pass through.
+* :class:`SliceEncoders` encodes slices of a flat observation vector with small MLPs (Appendix B: the
+  scandot encoder with hidden 64, 20 and the past-joint encoder 64 -> 32) and concatenates the codes
+  with the untouched remainder of the vector (commands, IMU, ...), which then feeds the policy block.
+  DPNet branches only on the policy block, not inside the encoders.
+"""
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import torch
+from torch import nn
+
+from learner.models.dpnet_config import EncoderConfig
+from learner.models.dpnet_layers import mlp
+from learner.models.errors import ModelConfigError
+
+NUM_GLYPHS = 5977  # nle.nethack.MAX_GLYPH + 1
+
+
+class ImageInput(nn.Module):
+    """Observation -> float ``[N, C, H, W]`` (glyph embedding, pixel scaling, or pass-through)."""
+
+    def __init__(self, obs_space: gym.spaces.Box, embedding_dim: int, num_embeddings: int) -> None:
+        super().__init__()
+        dtype, shape = np.dtype(obs_space.dtype), tuple(int(s) for s in obs_space.shape)
+        if np.issubdtype(dtype, np.integer) and dtype != np.uint8:
+            if len(shape) != 2:
+                raise ModelConfigError(f"model: glyph observations must be [H, W], got shape {shape}")
+            self.kind = "glyphs"
+            self.embed = nn.Embedding(num_embeddings, embedding_dim)
+            self.out_shape: tuple[int, ...] = (embedding_dim, *shape)
+        else:
+            if len(shape) != 3:
+                raise ModelConfigError(f"model: dpnet-cnn needs [C, H, W] images or [H, W] glyph ids, got {shape}")
+            self.kind = "pixels" if dtype == np.uint8 else "float"
+            self.out_shape = shape
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        """The float feature map F_0."""
+        if self.kind == "glyphs":
+            return self.embed(obs.long()).movedim(-1, -3)
+        if self.kind == "pixels":
+            return obs.float() / 255.0
+        return obs.float()
+
+
+class SliceEncoders(nn.Module):
+    """Encodes ``obs[:, start:start+size]`` per encoder and concatenates codes with the other dims.
+
+    Each encoder is an MLP through ``hidden`` (and ``out`` if given) with the activation after every
+    layer. The output order is: encoders in config order, then the pass-through dims in index order.
+    """
+
+    def __init__(self, in_dim: int, encoders: tuple[EncoderConfig, ...], activation: str) -> None:
+        super().__init__()
+        self.slices: list[tuple[str, int, int]] = []
+        used = np.zeros(in_dim, dtype=bool)
+        nets: dict[str, nn.Module] = {}
+        for k, enc in enumerate(encoders):
+            if enc.start + enc.size > in_dim:
+                raise ModelConfigError(f"model.encoders[{k}]: slice [{enc.start}, {enc.start + enc.size}) does not "
+                                       f"fit the observation vector of size {in_dim}")
+            if enc.name in nets or "." in enc.name:
+                raise ModelConfigError(f"model.encoders[{k}].name: {enc.name!r} is repeated or contains '.'")
+            widths = [enc.size, *enc.hidden] + ([enc.out] if enc.out is not None else [])
+            nets[enc.name] = mlp(widths, activation, final_activation=True)
+            self.slices.append((enc.name, enc.start, enc.size))
+            used[enc.start:enc.start + enc.size] = True
+        self.nets = nn.ModuleDict(nets)
+        self.register_buffer("rest", torch.as_tensor(np.flatnonzero(~used), dtype=torch.long), persistent=False)
+        self.out_dim = sum(e.out_dim for e in encoders) + int((~used).sum())
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """The policy block's input F_0."""
+        if not self.slices:
+            return x
+        parts = [self.nets[name](x[:, start:start + size]) for name, start, size in self.slices]
+        if self.rest.numel():
+            parts.append(x.index_select(1, self.rest))
+        return torch.cat(parts, dim=1)

@@ -1,0 +1,153 @@
+"""Plain baselines: a CNN (pixels or embedded glyph ids) and an MLP, with a categorical or Gaussian head.
+
+The ``cnn`` defaults are the shared comparison model of the peer benchmarks: 9x9 glyph ids ->
+Embedding(5977, 16) -> two valid 3x3 convolutions of 32 channels (ELU) -> FC 128 (ELU) -> policy and
+value heads (213,209 parameters with 8 actions).
+
+Config keys (``model:`` block):
+    cnn: embedding_dim, num_embeddings, channels, kernel, stride, padding, pool, hidden, activation,
+        shared_trunk, init_log_std
+    mlp: hidden, activation, shared_trunk, init_log_std
+"""
+from __future__ import annotations
+
+from typing import Any, Mapping
+
+import gymnasium as gym
+import numpy as np
+import torch
+from torch import nn
+
+from learner.models.base import ActorCritic, ModelOutput
+from learner.models.errors import ModelConfigError
+
+NUM_GLYPHS = 5977  # nle.nethack.MAX_GLYPH + 1
+_ACTIVATIONS = {"elu": nn.ELU, "relu": nn.ReLU, "tanh": nn.Tanh, "silu": nn.SiLU}
+
+
+def take(params: Mapping[str, Any], defaults: Mapping[str, Any], arch: str) -> dict[str, Any]:
+    """Merge ``params`` over ``defaults``, rejecting unknown keys with a ModelConfigError."""
+    unknown = sorted(set(params) - set(defaults))
+    if unknown:
+        raise ModelConfigError(f"model.{unknown[0]}: unknown key for arch {arch!r}; expected one of {sorted(defaults)}")
+    return {**defaults, **params}
+
+
+def activation(name: str, key: str = "model.activation") -> type[nn.Module]:
+    """The activation class called ``name``."""
+    if name not in _ACTIVATIONS:
+        raise ModelConfigError(f"{key}: expected one of {sorted(_ACTIVATIONS)}, got {name!r}")
+    return _ACTIVATIONS[name]
+
+
+def head_size(action_space: gym.Space) -> tuple[str, int]:
+    """``("categorical", A)`` for Discrete(A), ``("gaussian", A)`` for a 1-d Box."""
+    if isinstance(action_space, gym.spaces.Discrete):
+        return "categorical", int(action_space.n)
+    if isinstance(action_space, gym.spaces.Box) and len(action_space.shape) == 1:
+        return "gaussian", int(action_space.shape[0])
+    raise ModelConfigError(f"model: unsupported action space {action_space}")
+
+
+class InputAdapter(nn.Module):
+    """Turns raw observations into float features: embeds integer glyph ids, scales uint8 pixels."""
+
+    def __init__(self, obs_space: gym.spaces.Box, embedding_dim: int, num_embeddings: int = NUM_GLYPHS) -> None:
+        super().__init__()
+        self.kind = "float"
+        dtype = np.dtype(obs_space.dtype)
+        if np.issubdtype(dtype, np.integer) and dtype != np.uint8:
+            self.kind = "glyphs"
+            self.embed = nn.Embedding(num_embeddings, embedding_dim)
+            self.out_shape = (embedding_dim, *obs_space.shape)
+        elif dtype == np.uint8:
+            self.kind = "pixels"
+            self.out_shape = tuple(obs_space.shape)
+        else:
+            self.out_shape = tuple(obs_space.shape)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        if self.kind == "glyphs":
+            return self.embed(obs.long()).movedim(-1, -3)
+        if self.kind == "pixels":
+            return obs.float() / 255.0
+        return obs.float()
+
+
+class _Trunk(nn.Module):
+    def __init__(self, adapter: InputAdapter, body: nn.Module) -> None:
+        super().__init__()
+        self.adapter, self.body = adapter, body
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.body(self.adapter(obs))
+
+
+class PlainActorCritic(ActorCritic):
+    """Actor-critic on one shared trunk, or two trunks of identical architecture (``shared_trunk: false``)."""
+
+    def __init__(self, make_trunk: Any, feature_dim: int, head: str, num_actions: int,
+                 shared_trunk: bool, init_log_std: float) -> None:
+        super().__init__()
+        self.head, self.num_actions = head, num_actions
+        self.actor_trunk = make_trunk()
+        self.critic_trunk = None if shared_trunk else make_trunk()
+        self.policy_head = nn.Linear(feature_dim, num_actions)
+        self.value_head = nn.Linear(feature_dim, 1)
+        self.log_std = nn.Parameter(torch.full((num_actions,), float(init_log_std))) if head == "gaussian" else None
+
+    def forward(self, obs: torch.Tensor, record: bool = False) -> ModelOutput:
+        feat = self.actor_trunk(obs)
+        vfeat = feat if self.critic_trunk is None else self.critic_trunk(obs)
+        return ModelOutput(policy=self.policy_head(feat), value=self.value_head(vfeat).squeeze(-1),
+                           log_std=self.log_std)
+
+
+def build_cnn(params: Mapping[str, Any], obs_space: gym.spaces.Box, action_space: gym.Space) -> ActorCritic:
+    """The plain CNN (defaults: the peers' 213k-parameter glyph model)."""
+    p = take(params, {"embedding_dim": 16, "num_embeddings": NUM_GLYPHS, "channels": [32, 32], "kernel": 3,
+                      "stride": 1, "padding": 0, "pool": None, "hidden": [128], "activation": "elu",
+                      "shared_trunk": True, "init_log_std": 0.0}, "cnn")
+    act = activation(p["activation"])
+    head, n = head_size(action_space)
+
+    def make_trunk() -> nn.Module:
+        adapter = InputAdapter(obs_space, int(p["embedding_dim"]), int(p["num_embeddings"]))
+        layers: list[nn.Module] = []
+        c = adapter.out_shape[0]
+        for i, out in enumerate(p["channels"]):
+            layers += [nn.Conv2d(c, int(out), int(p["kernel"]), int(p["stride"]), int(p["padding"])), act()]
+            if i == 0 and p["pool"]:
+                layers.append(nn.MaxPool2d(int(p["pool"][0]), int(p["pool"][1])))
+            c = int(out)
+        layers.append(nn.Flatten())
+        with torch.no_grad():
+            flat = nn.Sequential(*layers)(torch.zeros(1, *adapter.out_shape)).shape[-1]
+        for h in p["hidden"]:
+            layers += [nn.Linear(flat, int(h)), act()]
+            flat = int(h)
+        trunk = _Trunk(adapter, nn.Sequential(*layers))
+        trunk.out_dim = flat  # type: ignore[attr-defined]
+        return trunk
+
+    feature_dim = make_trunk().out_dim
+    return PlainActorCritic(make_trunk, feature_dim, head, n, bool(p["shared_trunk"]), float(p["init_log_std"]))
+
+
+def build_mlp(params: Mapping[str, Any], obs_space: gym.spaces.Box, action_space: gym.Space) -> ActorCritic:
+    """A plain MLP on a flat observation vector."""
+    p = take(params, {"hidden": [256, 256], "activation": "elu", "shared_trunk": False, "init_log_std": 0.0}, "mlp")
+    act = activation(p["activation"])
+    head, n = head_size(action_space)
+    in_dim = int(np.prod(obs_space.shape))
+
+    def make_trunk() -> nn.Module:
+        layers: list[nn.Module] = [nn.Flatten()]
+        d = in_dim
+        for h in p["hidden"]:
+            layers += [nn.Linear(d, int(h)), act()]
+            d = int(h)
+        return _Trunk(InputAdapter(obs_space, 0), nn.Sequential(*layers))
+
+    feature_dim = int(p["hidden"][-1]) if p["hidden"] else in_dim
+    return PlainActorCritic(make_trunk, feature_dim, head, n, bool(p["shared_trunk"]), float(p["init_log_std"]))

@@ -1,0 +1,337 @@
+"""The learner service: sockets, threads, the run queue and the training loop.
+
+``LearnerService(address).serve()`` binds the four learner endpoints, accepts actors, takes
+curricula (given at start or submitted over the control socket), and for each run: trains on the
+batches the trajectory thread assembles, broadcasts parameters every K updates, follows the
+curriculum, logs progress and metrics, checkpoints, and at the end tells the actors to stop (or to
+wait for the next run) and writes the run's accounting.
+"""
+from __future__ import annotations
+
+import json
+import logging
+import os
+import queue
+import threading
+import time
+import uuid
+from typing import Any, Optional
+
+import numpy as np
+import zmq
+
+from curricula.loader import check_tasks, dump_config, parse_config
+from curricula.schema import RunConfig
+from curricula.validate import ConfigError
+from learner.accounting import Accounting
+from learner.control_server import ControlServer
+from learner.metrics import MultiSink, optional_sinks
+from learner.receiver import Gate, TrajectoryReceiver
+from learner.run import Run, resolve_device
+from protocol.endpoints import derive_endpoints
+from protocol.messages import Kind, Message
+from protocol.sockets import make_socket, send
+
+log = logging.getLogger(__name__)
+progress_log = logging.getLogger("dpnet.progress")
+
+
+def _fmt_duration(s: float) -> str:
+    s = int(max(0, s))
+    return f"{s // 3600}h{s % 3600 // 60:02d}m" if s >= 3600 else f"{s // 60}m{s % 60:02d}s"
+
+
+def make_run_dir(root: str, name: str, run_id: str) -> str:
+    """``root/<name>-<YYYYmmdd-HHMMSS>-<id>``, created."""
+    path = os.path.join(root, f"{name}-{time.strftime('%Y%m%d-%H%M%S')}-{run_id[:6]}")
+    os.makedirs(path, exist_ok=True)
+    return path
+
+
+class LearnerService:
+    """The learner process's top level."""
+
+    def __init__(self, address: str, run_root: str = "runs", device: str = "auto",
+                 exit_when_done: bool = False, heartbeat_s: float = 1.0) -> None:
+        self.endpoints = derive_endpoints(address)
+        self.run_root = run_root
+        self.device_name = device
+        self.exit_when_done = exit_when_done
+        self.ctx = zmq.Context()
+        self.acc = Accounting()
+        self.gate = Gate()
+        self.batches: "queue.Queue" = queue.Queue(maxsize=2)
+        self.episodes: "queue.Queue" = queue.Queue()
+        self.pending: list[tuple[str, RunConfig, Optional[str]]] = []
+        self.finished: list[dict[str, Any]] = []
+        self.lock = threading.Lock()
+        self.run: Optional[Run] = None
+        self.sinks: Optional[MultiSink] = None
+        self._stop = threading.Event()
+        self.control = ControlServer(self.ctx, self.endpoints.control, self._handle_request, self._assignment,
+                                     lambda: self.gate.version, liveness_s=5 * heartbeat_s)
+        self.receiver = TrajectoryReceiver(self.ctx, self.endpoints.trajectories, self.gate, self.acc,
+                                           self.batches, self.episodes)
+        self.params_pub = make_socket(self.ctx, zmq.PUB, self.endpoints.parameters, bind=True, hwm=2)
+        self.metrics_pub = make_socket(self.ctx, zmq.PUB, self.endpoints.metrics, bind=True, hwm=100)
+
+    # -- requests (called from the control thread) ------------------------------------------------
+    def submit(self, cfg: RunConfig, run_dir: Optional[str] = None) -> str:
+        """Queue ``cfg``; returns its run id."""
+        run_id = uuid.uuid4().hex[:12]
+        with self.lock:
+            self.pending.append((run_id, cfg, run_dir))
+        log.info("queued run %s (%s)", run_id, cfg.name)
+        return run_id
+
+    def stop(self) -> None:
+        """Ask :meth:`serve` to finish the current run early and return."""
+        self._stop.set()
+
+    def _assignment(self, actor_name: str) -> Optional[dict[str, Any]]:
+        run = self.run
+        return run.assignment(actor_name) if run is not None and not run.done else None
+
+    def _handle_request(self, msg: Message) -> Message:
+        reply = lambda **meta: Message(Kind.REPLY, sender="learner", meta=meta)  # noqa: E731
+        if msg.kind == Kind.STATUS:
+            return reply(**self.status())
+        if msg.kind == Kind.SUBMIT:
+            text, source = msg.meta.get("config"), str(msg.meta.get("source", "<submitted>"))
+            if not isinstance(text, str):
+                return Message(Kind.ERROR, sender="learner", meta={"error": "SUBMIT needs the YAML text in 'config'"})
+            try:
+                cfg = parse_config(text, source)
+                check_tasks(cfg, source)
+            except ConfigError as exc:
+                return Message(Kind.ERROR, sender="learner", meta={"error": str(exc)})
+            return reply(run_id=self.submit(cfg), position=len(self.pending))
+        if msg.kind == Kind.CANCEL:
+            run_id = str(msg.meta.get("run_id", ""))
+            with self.lock:
+                for i, (rid, _cfg, _d) in enumerate(self.pending):
+                    if rid == run_id:
+                        self.pending.pop(i)
+                        return reply(cancelled=run_id, state="queued")
+            run = self.run
+            if run is not None and run.run_id == run_id:
+                run.cancelled = True
+                return reply(cancelled=run_id, state="running")
+            return Message(Kind.ERROR, sender="learner", meta={"error": f"no queued or running run {run_id!r}"})
+        return Message(Kind.ERROR, sender="learner", meta={"error": f"unexpected {msg.kind.name}"})
+
+    def status(self) -> dict[str, Any]:
+        """The learner's state as plain data (for `dpnet status`)."""
+        run = self.run
+        cur = None
+        if run is not None:
+            elapsed = max(1e-9, time.time() - run.started)
+            cur = {"run_id": run.run_id, "name": run.cfg.name, "env_steps": run.env_steps,
+                   "total_steps": run.controller.total_steps, "updates": run.updates, "version": run.version,
+                   "sps": run.env_steps / elapsed, **run.controller.describe(run.env_steps),
+                   "run_dir": run.run_dir}
+        with self.lock:
+            queued = [{"run_id": rid, "name": cfg.name} for rid, cfg, _ in self.pending]
+        return {"current": cur, "queued": queued, "finished": list(self.finished),
+                "actors": self.control.snapshot(), "protocol": self.acc.totals()}
+
+    # -- main loop ---------------------------------------------------------------------------------
+    def serve(self) -> int:
+        """Run until stopped (or, with ``exit_when_done``, until the queue is empty). Returns an exit code."""
+        self.control.start()
+        self.receiver.start()
+        log.info("learner listening on %s (trajectories %s, parameters %s, metrics %s)", self.endpoints.control,
+                 self.endpoints.trajectories, self.endpoints.parameters, self.endpoints.metrics)
+        code = 0
+        try:
+            while not self._stop.is_set():
+                nxt = None
+                with self.lock:
+                    if self.pending:
+                        nxt = self.pending.pop(0)
+                if nxt is None:
+                    if self.exit_when_done and self.finished:
+                        break
+                    self._stop.wait(0.1)
+                    continue
+                self._train_run(*nxt)
+        finally:
+            self._shutdown_actors()
+            self.receiver.stop()
+            self.control.stop()
+            self.receiver.join(2)
+            self.control.join(2)
+            self.params_pub.close(0)
+            self.metrics_pub.close(0)
+            self.ctx.term()
+        return code
+
+    def _start(self, run_id: str, cfg: RunConfig, run_dir: Optional[str]) -> Run:
+        run_dir = run_dir or make_run_dir(self.run_root, cfg.name, run_id)
+        with open(os.path.join(run_dir, "config.yaml"), "w", encoding="utf-8") as f:
+            f.write(dump_config(cfg))
+        run = Run(run_id, cfg, run_dir, resolve_device(self.device_name))
+        self.sinks = optional_sinks(run_dir, self.metrics_pub)
+        with self.gate.lock:
+            self.gate.spec, self.gate.batch_size = run.spec, cfg.learner.batch_size
+            self.gate.max_lag, self.gate.version = cfg.learner.max_policy_lag, 0
+            self.gate.active_tasks, self.gate.run_id = run.active_tasks(), run_id
+        self.run = run
+        n_params = sum(p.numel() for p in run.model.parameters())
+        log.info("run %s (%s) started in %s: %d tasks, %s steps, model %s (%d parameters) on %s", run_id,
+                 cfg.name, run_dir, len(cfg.tasks), f"{run.controller.total_steps:,}", cfg.model.get("arch"),
+                 n_params, run.device)
+        self._publish(run)
+        self.control.broadcast(lambda name: Message(Kind.TASK_ASSIGNMENT, sender="learner",
+                                                    meta={"assignment": run.assignment(name)}))
+        return run
+
+    def _publish(self, run: Run) -> None:
+        send(self.params_pub, run.parameters_message())
+
+    def _train_run(self, run_id: str, cfg: RunConfig, run_dir: Optional[str]) -> None:
+        try:
+            run = self._start(run_id, cfg, run_dir)
+        except Exception as exc:  # a bad model block or task set fails this run, not the learner
+            log.error("run %s (%s) could not start: %s", run_id, cfg.name, exc)
+            self.finished.append({"run_id": run_id, "name": cfg.name, "state": "failed", "error": str(exc)})
+            return
+        last_log = last_pub = last_ckpt = time.monotonic()
+        window_steps, window_t = 0, time.monotonic()
+        task = run.current_task
+        lcfg = cfg.learner
+        while not run.done and not self._stop.is_set():
+            try:
+                batch = self.batches.get(timeout=0.1)
+            except queue.Empty:
+                batch = None
+            self._drain_episodes(run)
+            now = time.monotonic()
+            if batch is not None and batch.tasks and batch.tasks[0] in run.active_tasks():
+                before = run.env_steps
+                run.train(batch)
+                window_steps += batch.steps
+                with self.gate.lock:
+                    self.gate.version = run.version
+                if run.version % lcfg.publish_every == 0:
+                    self._publish(run)
+                    last_pub = now
+                if run.controller.boundaries(before, run.env_steps) and not run.done:
+                    self._task_changed(run)
+            elif now - last_pub > 1.0:
+                self._publish(run)  # late joiners and idle periods: keep the newest weights on the wire
+                last_pub = now
+            if run.current_task != task and not run.done:
+                task = run.current_task
+            if now - last_log >= lcfg.log_every_s:
+                sps = window_steps / max(1e-9, now - window_t)
+                self._report(run, sps)
+                last_log, window_steps, window_t = now, 0, now
+            if now - last_ckpt >= lcfg.checkpoint_every_s:
+                run.save_checkpoint()
+                last_ckpt = now
+        self._finish(run)
+
+    def _task_changed(self, run: Run) -> None:
+        with self.gate.lock:
+            self.gate.active_tasks = run.active_tasks()
+        log.info("curriculum: now training %s (step %s)", run.current_task, f"{run.env_steps:,}")
+        self.control.broadcast(lambda name: Message(Kind.TASK_ASSIGNMENT, sender="learner",
+                                                    meta={"assignment": run.assignment(name)}))
+
+    def _drain_episodes(self, run: Run) -> None:
+        while True:
+            try:
+                run.episodes.add(self.episodes.get_nowait())
+            except queue.Empty:
+                return
+
+    def _report(self, run: Run, sps: float) -> None:
+        total = run.controller.total_steps
+        elapsed = time.time() - run.started
+        rate = run.env_steps / max(1e-9, elapsed)
+        eta = (total - run.env_steps) / rate if rate > 0 else float("inf")
+        ep = run.episodes.metrics()
+        actors = self.control.snapshot()
+        alive = sum(a["alive"] for a in actors)
+        lag = list(run.lag)
+        prot = self.acc.totals()
+        values: dict[str, Any] = {
+            "perf/sps": sps, "perf/avg_sps": rate, "perf/updates": run.updates, "perf/policy_version": run.version,
+            "perf/policy_lag_mean": float(np.mean(lag)) if lag else 0.0,
+            "perf/policy_lag_max": float(np.max(lag)) if lag else 0.0,
+            "perf/learner_samples_per_s": sps, "grad/norm": run.grad_norm,
+            "actors/alive": alive, "actors/restarts": sum(a["incarnation"] for a in actors),
+            "protocol/received": prot["received"], "protocol/dropped_lag": prot["dropped_lag"],
+            "protocol/dropped_task": prot["dropped_task"],
+            "protocol/rejected": prot["rejected"] + prot["malformed"] + self.control.rejected,
+            **{f"loss/{k}": v for k, v in run.last_terms.items()}, **ep, **run.controller.describe(run.env_steps),
+        }
+        self.sinks.write(run.env_steps, values)
+        self.sinks.flush()
+        task = run.current_task
+        ret = ep.get(f"train/{task}/return")
+        n = ep.get(f"train/{task}/episodes", 0)
+        ret_txt = f"{ret:+.3f} (last {min(int(n), run.episodes.window)} of {int(n)} eps)" if ret is not None else "n/a"
+        progress_log.info(
+            "steps %s/%s (%4.1f%%) | %5.0f SPS | upd %d | lag %.1f | %s return %s | actors %d | ETA %s",
+            f"{run.env_steps:,}", f"{total:,}", 100 * run.env_steps / total, sps, run.updates,
+            values["perf/policy_lag_mean"], task, ret_txt, alive, _fmt_duration(eta))
+
+    def _finish(self, run: Run) -> None:
+        state = "cancelled" if run.cancelled else ("stopped" if self._stop.is_set() else "finished")
+        self._report(run, 0.0)
+        with self.gate.lock:
+            self.gate.run_id, self.gate.spec, self.gate.active_tasks = None, None, frozenset()
+        last_run = self.exit_when_done and not self.pending
+        if last_run or self._stop.is_set():
+            self._shutdown_actors()
+        else:
+            self.control.broadcast(lambda name: Message(Kind.TASK_ASSIGNMENT, sender="learner",
+                                                        meta={"assignment": None}))
+        time.sleep(0.3)  # let the receiver count the last in-flight unrolls
+        self.receiver.finish()
+        path = run.save_checkpoint()
+        summary = {"run_id": run.run_id, "name": run.cfg.name, "state": state, "env_steps": run.env_steps,
+                   "updates": run.updates, "wall_s": time.time() - run.started, "run_dir": run.run_dir,
+                   "checkpoint": path, "episodes": run.episodes.metrics()}
+        if run.run_dir:
+            with open(os.path.join(run.run_dir, "accounting.json"), "w", encoding="utf-8") as f:
+                json.dump(self.acc.snapshot(), f, indent=1)
+            with open(os.path.join(run.run_dir, "summary.json"), "w", encoding="utf-8") as f:
+                json.dump(summary, f, indent=1)
+        if self.sinks is not None:
+            self.sinks.close()
+        self.finished.append({k: summary[k] for k in ("run_id", "name", "state", "env_steps", "run_dir")})
+        log.info("run %s %s after %s steps, %d updates", run.run_id, state, f"{run.env_steps:,}", run.updates)
+        self.run = None
+
+    def _shutdown_actors(self, wait_s: float = 5.0) -> None:
+        """Tell every actor to exit (PUB and control), then wait for their GOODBYEs."""
+        if getattr(self, "_shut", False):
+            return
+        self._shut = True
+        expected = set(self.control.alive_names())
+        try:
+            send(self.params_pub, Message(Kind.SHUTDOWN, sender="learner"))
+        except zmq.ZMQError:
+            pass
+        self.control.broadcast(lambda name: Message(Kind.SHUTDOWN, sender="learner"))
+        deadline = time.monotonic() + wait_s
+        while expected and time.monotonic() < deadline:
+            try:
+                name, inc, meta = self.control.goodbyes.get(timeout=0.1)
+            except queue.Empty:
+                continue
+            expected.discard(name)
+            if "sent" in meta:
+                self.acc.goodbye(name, inc, int(meta["sent"]))
+        while True:  # goodbyes that raced in
+            try:
+                name, inc, meta = self.control.goodbyes.get_nowait()
+            except queue.Empty:
+                break
+            if "sent" in meta:
+                self.acc.goodbye(name, inc, int(meta["sent"]))
+        if expected:
+            log.warning("actors that did not say goodbye: %s", sorted(expected))

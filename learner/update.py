@@ -1,0 +1,117 @@
+"""One learner update: forward the batch, build V-trace inputs, compute the IMPALA loss, step.
+
+Conventions (IMPALA): time-major ``[T, B]``; ``discounts = gamma * (1 - terminated)``; rewards are
+clipped to ``[-c, c]`` first; a step truncated by a time limit bootstraps from the episode's last
+observation: ``gamma * V(trunc_obs)`` (current network, no gradient) is added to the clipped reward
+and the discount there is zeroed -- exactly the V-trace target with a bootstrap at that step.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, Optional
+
+import torch
+from torch import nn
+
+from learner.batching import Batch
+from learner.distributions import (
+    categorical_entropy,
+    categorical_log_prob,
+    gaussian_entropy,
+    gaussian_log_prob,
+)
+from learner.losses import LossConfig, LossTerms, impala_loss
+from learner.models.base import ActorCritic, ModelOutput
+
+#: An extra loss term (EWC, ...): model -> (name, scalar tensor).
+ExtraLoss = Callable[[nn.Module], tuple[str, torch.Tensor]]
+
+
+@dataclass
+class UpdateResult:
+    """What one update reports (plain floats, for metrics)."""
+
+    terms: dict[str, float]
+    grad_norm: float
+    output: Optional[ModelOutput] = None
+
+
+def forward_batch(model: ActorCritic, batch: Batch, record: bool = False) -> ModelOutput:
+    """Run the model over all ``(T+1) * B`` observations in one pass."""
+    T1, B = batch.obs.shape[:2]
+    out = model(batch.obs.reshape(T1 * B, *batch.obs.shape[2:]), record=record)
+    return out
+
+
+def compute_loss(model: ActorCritic, batch: Batch, cfg: LossConfig, reward_clip: Optional[float],
+                 out: Optional[ModelOutput] = None) -> tuple[LossTerms, ModelOutput]:
+    """The IMPALA loss of ``batch`` under ``model`` (see the module docstring for conventions)."""
+    T1, B = batch.obs.shape[:2]
+    T = T1 - 1
+    out = out if out is not None else forward_batch(model, batch)
+    values_all = out.value.reshape(T1, B)
+    policy = out.policy.reshape(T1, B, -1)[:-1]
+    if model.head == "categorical":
+        mask = batch.mask.unsqueeze(0) if batch.mask is not None else None
+        target_logp = categorical_log_prob(policy, mask, batch.actions)
+        entropy = categorical_entropy(policy, mask)
+    else:
+        log_std = out.log_std
+        if log_std is not None and log_std.dim() > 1:
+            log_std = log_std.reshape(T1, B, -1)[:-1]
+        target_logp = gaussian_log_prob(policy, log_std, batch.actions)
+        entropy = gaussian_entropy(log_std, policy.shape)
+    rewards = batch.rewards.float()
+    if reward_clip is not None:
+        rewards = rewards.clamp(-reward_clip, reward_clip)
+    discounts = cfg.discount * (~batch.terminated).float()
+    if batch.trunc_index.shape[0]:
+        t, b = batch.trunc_index[:, 0], batch.trunc_index[:, 1]
+        with torch.no_grad():
+            v_final = model(batch.trunc_obs).value.float()
+        rewards = rewards.clone()
+        discounts = discounts.clone()
+        rewards[t, b] += cfg.discount * v_final
+        discounts[t, b] = 0.0
+    terms = impala_loss(target_logp, batch.behaviour_logp, entropy, values_all[:-1], values_all[-1], rewards,
+                        discounts, cfg)
+    return terms, out
+
+
+def apply_update(model: ActorCritic, optimizer: torch.optim.Optimizer, batch: Batch, cfg: LossConfig,
+                 reward_clip: Optional[float], grad_clip: Optional[float],
+                 extra_losses: tuple[ExtraLoss, ...] = (), record: bool = False) -> UpdateResult:
+    """Compute the loss (plus extra terms), back-propagate, clip the gradient norm and step."""
+    out = forward_batch(model, batch, record=record)
+    terms, out = compute_loss(model, batch, cfg, reward_clip, out)
+    total = terms.total
+    report = {"pg": terms.pg.item(), "baseline": terms.baseline.item(), "entropy": terms.entropy.item(),
+              "rho_mean": terms.rho_mean.item(), "rho_clip_fraction": terms.rho_clip_fraction.item(),
+              "vs_mean": terms.vs_mean.item(), "advantage_mean": terms.advantage_mean.item()}
+    for fn in extra_losses:
+        name, value = fn(model)
+        total = total + value
+        report[name] = float(value.detach())
+    optimizer.zero_grad(set_to_none=True)
+    total.backward()
+    params = [p for p in model.parameters() if p.grad is not None]
+    if grad_clip is not None:
+        norm = torch.nn.utils.clip_grad_norm_(params, grad_clip)
+    else:
+        norm = torch.linalg.vector_norm(torch.stack([p.grad.detach().norm() for p in params])) if params else torch.zeros(())
+    optimizer.step()
+    report["total"] = float(total.detach())
+    return UpdateResult(terms=report, grad_norm=float(norm), output=out if record else None)
+
+
+def make_optimizer(model: nn.Module, name: str, lr: float, eps: float, alpha: float, momentum: float,
+                   betas: tuple[float, ...], weight_decay: float) -> torch.optim.Optimizer:
+    """The optimiser the config names."""
+    params = [p for p in model.parameters() if p.requires_grad]
+    if name == "rmsprop":
+        return torch.optim.RMSprop(params, lr=lr, alpha=alpha, eps=eps, momentum=momentum, weight_decay=weight_decay)
+    if name == "adam":
+        return torch.optim.Adam(params, lr=lr, eps=eps, betas=tuple(betas[:2]), weight_decay=weight_decay)
+    if name == "sgd":
+        return torch.optim.SGD(params, lr=lr, momentum=momentum, weight_decay=weight_decay)
+    raise ValueError(f"optimizer.name: unknown optimiser {name!r}")

@@ -1,0 +1,62 @@
+"""One address names a learner: the four sockets derive from it.
+
+``tcp://HOST:PORT`` -> control ``PORT``, trajectories ``PORT+1``, parameters ``PORT+2``,
+metrics ``PORT+3``. ``ipc:///path/name`` -> ``ipc:///path/name.control`` and so on. The learner binds
+the derived endpoints, actors and CLIs connect to them, so a user only ever types one address.
+"""
+from __future__ import annotations
+
+import re
+import socket
+from dataclasses import dataclass
+
+_TCP = re.compile(r"^tcp://(?P<host>\[[^\]]+\]|[^:/]+):(?P<port>\d+)$")
+_OFFSETS = {"control": 0, "trajectories": 1, "parameters": 2, "metrics": 3}
+
+
+@dataclass(frozen=True)
+class Endpoints:
+    """The four endpoints of one learner."""
+
+    control: str
+    trajectories: str
+    parameters: str
+    metrics: str
+
+
+def derive_endpoints(address: str) -> Endpoints:
+    """Derive the learner's four endpoints from ``address`` (``tcp://HOST:PORT`` or ``ipc://PATH``).
+
+    Raises:
+        ValueError: if the address is neither form, or a tcp port leaves no room for the offsets.
+    """
+    m = _TCP.match(address)
+    if m:
+        host, port = m.group("host"), int(m.group("port"))
+        if not 1 <= port <= 65535 - 3:
+            raise ValueError(f"address {address!r}: port must be in 1..65532 (the learner uses PORT..PORT+3)")
+        return Endpoints(**{name: f"tcp://{host}:{port + off}" for name, off in _OFFSETS.items()})
+    if address.startswith("ipc://") and len(address) > len("ipc://"):
+        return Endpoints(**{name: f"{address}.{name}" for name in _OFFSETS})
+    raise ValueError(f"address {address!r}: expected tcp://HOST:PORT or ipc://PATH")
+
+
+def free_tcp_base(host: str = "127.0.0.1", attempts: int = 50) -> str:
+    """Find a loopback ``tcp://host:PORT`` whose PORT..PORT+3 are all free right now (for local runs)."""
+    for _ in range(attempts):
+        with socket.socket() as s:
+            s.bind((host, 0))
+            port = s.getsockname()[1]
+        if port > 65535 - 3:
+            continue
+        ok = True
+        for off in range(1, 4):
+            with socket.socket() as probe:
+                try:
+                    probe.bind((host, port + off))
+                except OSError:
+                    ok = False
+                    break
+        if ok:
+            return f"tcp://{host}:{port}"
+    raise RuntimeError("could not find four consecutive free loopback ports")

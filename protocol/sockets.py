@@ -1,0 +1,120 @@
+"""Socket helpers: every send and receive of a dpnet message goes through here.
+
+- PUSH/PULL for trajectories with a bounded high-water mark, so a slow learner slows actors down
+  instead of growing memory.
+- PUB/SUB for parameters and metrics; subscribers keep only the newest message (``drain_latest``).
+- ROUTER/DEALER for control: identities, a version handshake and heartbeats with a liveness count
+  live in :mod:`protocol.control`.
+"""
+from __future__ import annotations
+
+from typing import Optional
+
+import zmq
+
+from protocol.codec import decode, encode
+from protocol.errors import ProtocolError, TransportError
+from protocol.messages import DEFAULT_MAX_MESSAGE_BYTES, Message
+
+DEFAULT_TRAJECTORY_HWM = 8
+DEFAULT_PARAMETER_HWM = 2
+
+
+def send(sock: zmq.Socket, msg: Message, flags: int = 0) -> None:
+    """Encode and send ``msg`` without copying array buffers."""
+    sock.send_multipart(encode(msg), flags=flags, copy=False)
+
+
+def send_routed(sock: zmq.Socket, identity: bytes, msg: Message) -> None:
+    """Send ``msg`` from a ROUTER socket to the peer with ``identity``."""
+    sock.send_multipart([identity, *encode(msg)], copy=False)
+
+
+def recv(sock: zmq.Socket, flags: int = 0, max_bytes: int = DEFAULT_MAX_MESSAGE_BYTES) -> Message:
+    """Receive and decode one message (raises :class:`ProtocolError` on malformed input)."""
+    return decode(sock.recv_multipart(flags=flags, copy=False), max_bytes=max_bytes)
+
+
+def recv_routed(sock: zmq.Socket, max_bytes: int = DEFAULT_MAX_MESSAGE_BYTES) -> tuple[bytes, Message]:
+    """Receive on a ROUTER socket: returns ``(identity, message)``; the identity survives a ProtocolError
+    as the ``identity`` attribute of the raised exception so the caller can answer with an ERROR."""
+    frames = sock.recv_multipart(copy=False)
+    identity = bytes(frames[0].buffer)
+    try:
+        return identity, decode(frames[1:], max_bytes=max_bytes)
+    except ProtocolError as exc:
+        exc.identity = identity  # type: ignore[attr-defined]
+        raise
+
+
+def make_socket(ctx: zmq.Context, kind: int, endpoint: str, bind: bool, hwm: Optional[int] = None,
+                linger_ms: int = 0) -> zmq.Socket:
+    """Create a socket of ``kind``, set its high-water marks and linger, and bind or connect it.
+
+    Raises:
+        TransportError: if the endpoint cannot be bound (in use, bad address) or connected.
+    """
+    sock = ctx.socket(kind)
+    sock.setsockopt(zmq.LINGER, linger_ms)
+    if hwm is not None:
+        sock.setsockopt(zmq.SNDHWM, hwm)
+        sock.setsockopt(zmq.RCVHWM, hwm)
+    if kind in (zmq.DEALER, zmq.PUSH, zmq.SUB):
+        sock.setsockopt(zmq.RECONNECT_IVL, 100)
+        sock.setsockopt(zmq.RECONNECT_IVL_MAX, 5000)
+    try:
+        if bind:
+            sock.bind(endpoint)
+        else:
+            sock.connect(endpoint)
+    except zmq.ZMQError as exc:
+        sock.close(0)
+        verb = "bind" if bind else "connect"
+        raise TransportError(f"cannot {verb} {endpoint}: {exc} (is another learner using this address?)") from exc
+    return sock
+
+
+def make_sub(ctx: zmq.Context, endpoint: str, hwm: int = DEFAULT_PARAMETER_HWM) -> zmq.Socket:
+    """A SUB socket subscribed to everything, keeping at most ``hwm`` queued messages."""
+    sock = ctx.socket(zmq.SUB)
+    sock.setsockopt(zmq.LINGER, 0)
+    sock.setsockopt(zmq.RCVHWM, hwm)
+    sock.setsockopt(zmq.SUBSCRIBE, b"")
+    sock.setsockopt(zmq.RECONNECT_IVL, 100)
+    sock.setsockopt(zmq.RECONNECT_IVL_MAX, 5000)
+    sock.connect(endpoint)
+    return sock
+
+
+def drain_latest(sock: zmq.Socket, max_bytes: int = DEFAULT_MAX_MESSAGE_BYTES) -> tuple[Optional[Message], int]:
+    """Read everything queued on ``sock`` without blocking and keep only the newest valid message.
+
+    Returns:
+        ``(newest message or None, number of malformed messages skipped)``.
+    """
+    newest: Optional[Message] = None
+    bad = 0
+    while True:
+        try:
+            frames = sock.recv_multipart(flags=zmq.NOBLOCK, copy=False)
+        except zmq.Again:
+            return newest, bad
+        try:
+            newest = decode(frames, max_bytes=max_bytes)
+        except ProtocolError:
+            bad += 1
+
+
+def send_with_timeout(sock: zmq.Socket, msg: Message, timeout_ms: int) -> bool:
+    """Send ``msg`` if the socket can take it within ``timeout_ms``; return whether it was sent.
+
+    Used by actors on the PUSH socket: a full high-water mark (slow or absent learner) blocks here
+    for at most the timeout so the caller can check its liveness and shutdown flags.
+    """
+    if sock.poll(timeout_ms, zmq.POLLOUT) & zmq.POLLOUT:
+        try:
+            send(sock, msg, flags=zmq.NOBLOCK)
+            return True
+        except zmq.Again:
+            return False
+    return False
