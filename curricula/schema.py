@@ -26,7 +26,7 @@ def _f(default: Any = None, doc: str = "", factory: Any = None, **meta: Any) -> 
 class TaskConfig:
     """One task of the task set."""
 
-    id: str = _f(doc="environment id, e.g. MiniHack-Room-Random-5x5-v0 or dpnet/Go1-Flat-v0")
+    id: str = field(metadata={"doc": "environment id, e.g. MiniHack-Room-Random-5x5-v0 or dpnet/Go1-Flat-v0"})
     name: Optional[str] = _f(None, "short name used in metrics (default: the id without its prefix and -v0)")
     type: str = _f("default", "task type (room, corridor, hide-and-seek, walking, parkour) for ordering")
     direct_reward: Optional[float] = _f(None, "reward of this task trained alone (for reward-based ordering)")

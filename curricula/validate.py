@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import math
 import types
 import typing
 from typing import Any, Mapping, Optional, TypeVar, Union
@@ -90,13 +91,15 @@ def convert(tp: Any, value: Any, source: str, path: str) -> Any:
             return value
         raise ConfigError(source, path, f"expected true or false, got {value!r}")
     if tp is int:
+        if isinstance(value, int) and not isinstance(value, bool):
+            return value  # exact, also beyond float precision
         num = _number(value)
-        if num is None or num != int(num):
+        if num is None or not math.isfinite(num) or num != int(num):
             raise ConfigError(source, path, f"expected an integer, got {value!r}")
         return int(num)
     if tp is float:
         num = _number(value)
-        if num is None:
+        if num is None or math.isnan(num):  # NaN would slip past every min/max bound
             raise ConfigError(source, path, f"expected a number, got {value!r}")
         return num
     if tp is str:
@@ -169,6 +172,10 @@ def from_mapping(cls: type[T], data: Any, source: str = "", path: str = "") -> T
     except ConfigError:
         raise
     except ValueError as exc:
+        # checks say "field: problem"; put the field into the key path where it belongs
+        key, sep, problem = str(exc).partition(": ")
+        if sep and key in fields:
+            raise ConfigError(source, _join(path, key), problem) from None
         raise ConfigError(source, path, str(exc)) from None
     return obj
 

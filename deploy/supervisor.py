@@ -49,6 +49,7 @@ class Child:
     proc: Optional[subprocess.Popen] = None
     restarts: int = 0
     exits: list = field(default_factory=list)
+    pids: list = field(default_factory=list)
 
     def start(self) -> None:
         out = open(self.log_path, "ab") if self.log_path else None
@@ -56,6 +57,7 @@ class Child:
             self.proc = subprocess.Popen(self.argv, stdout=out or None, stderr=subprocess.STDOUT if out else None,
                                          stdin=subprocess.DEVNULL, env=child_env(self.threads),
                                          preexec_fn=_die_with_parent)
+            self.pids.append(self.proc.pid)
         finally:
             if out:
                 out.close()
@@ -93,7 +95,8 @@ class Supervisor:
         self._stopping = True
 
     def _record(self) -> None:
-        data = {"actors": {c.name: {"restarts": c.restarts, "exits": c.exits} for c in self.actors}}
+        data = {"learner": {"pids": self.learner.pids},
+                "actors": {c.name: {"restarts": c.restarts, "exits": c.exits, "pids": c.pids} for c in self.actors}}
         tmp = os.path.join(self.run_dir, "supervisor.json.tmp")
         with open(tmp, "w", encoding="utf-8") as f:
             json.dump(data, f, indent=1)
@@ -106,6 +109,7 @@ class Supervisor:
             self.learner.start()
             for c in self.actors:
                 c.start()
+            self._record()
             forwarded = False
             while True:
                 code = self.learner.poll()

@@ -26,6 +26,7 @@ class SenderStats:
     first_seq: Optional[int] = None
     last_seq: Optional[int] = None
     sent: Optional[int] = None  # the actor's own count, from its GOODBYE
+    max_version: int = -1  # newest policy version that produced one of its unrolls
 
     @property
     def missing(self) -> int:
@@ -48,11 +49,12 @@ class Accounting:
         """The accounting key of one actor incarnation."""
         return f"{sender}#{incarnation}"
 
-    def received(self, sender: str, incarnation: int, seq: int) -> None:
+    def received(self, sender: str, incarnation: int, seq: int, version: int = -1) -> None:
         """Count a decoded TRAJECTORY message."""
         with self._lock:
             s = self._stats[self.key(sender, incarnation)]
             s.received += 1
+            s.max_version = max(s.max_version, version)
             s.first_seq = seq if s.first_seq is None else min(s.first_seq, seq)
             s.last_seq = seq if s.last_seq is None else max(s.last_seq, seq)
 

@@ -94,7 +94,7 @@ class TrajectoryReceiver(threading.Thread):
             self.acc.malformed_message()
             self._warn(f"rejected a {msg.kind.name} message on the trajectory socket")
             return
-        self.acc.received(msg.sender, msg.incarnation, msg.seq)
+        self.acc.received(msg.sender, msg.incarnation, msg.seq, msg.policy_version)
         for ep in msg.meta.get("episodes", ()) if isinstance(msg.meta.get("episodes"), list) else ():
             if isinstance(ep, dict):
                 self.episodes.put(ep)

@@ -289,7 +289,7 @@ class LearnerService:
         else:
             self.control.broadcast(lambda name: Message(Kind.TASK_ASSIGNMENT, sender="learner",
                                                         meta={"assignment": None}))
-        time.sleep(0.3)  # let the receiver count the last in-flight unrolls
+        self._await_in_flight()
         self.receiver.finish()
         path = run.save_checkpoint()
         summary = {"run_id": run.run_id, "name": run.cfg.name, "state": state, "env_steps": run.env_steps,
@@ -305,6 +305,16 @@ class LearnerService:
         self.finished.append({k: summary[k] for k in ("run_id", "name", "state", "env_steps", "run_dir")})
         log.info("run %s %s after %s steps, %d updates", run.run_id, state, f"{run.env_steps:,}", run.updates)
         self.run = None
+
+    def _await_in_flight(self, wait_s: float = 3.0) -> None:
+        """Give unrolls still on the wire a moment to arrive, so the accounting sees them."""
+        deadline = time.monotonic() + wait_s
+        time.sleep(0.2)
+        while time.monotonic() < deadline:
+            senders = self.acc.snapshot()["senders"].values()
+            if all(s["sent"] is None or s["received"] >= s["sent"] for s in senders):
+                return
+            time.sleep(0.05)
 
     def _shutdown_actors(self, wait_s: float = 5.0) -> None:
         """Tell every actor to exit (PUB and control), then wait for their GOODBYEs."""

@@ -12,6 +12,7 @@ hands zmq memoryviews of the arrays (no copy for contiguous arrays); decoding wr
 """
 from __future__ import annotations
 
+import math
 from typing import Any, Mapping, Sequence, Union
 
 import msgpack
@@ -29,6 +30,7 @@ from protocol.messages import (
 
 FrameLike = Union[bytes, bytearray, memoryview, Any]  # Any: zmq.Frame (has .buffer)
 _MAX_NDIM = 8
+_MAX_EXTENT = int(np.iinfo(np.intp).max)  # numpy's own limit on an array's nominal byte size
 
 
 def encode(msg: Message) -> list[Any]:
@@ -38,7 +40,11 @@ def encode(msg: Message) -> list[Any]:
     """
     schema = []
     buffers: list[Any] = []
+    seen: set[str] = set()
     for key, arr in msg.arrays.items():
+        if str(key) in seen:  # e.g. 1 and "1": the decoder would refuse the message
+            raise ProtocolError(f"encode: array key {str(key)!r} appears twice")
+        seen.add(str(key))
         a = np.asarray(arr)
         if a.dtype.str not in ALLOWED_DTYPES:
             raise ProtocolError(f"encode: array {key!r} has dtype {a.dtype} which is not on the allow-list")
@@ -66,9 +72,12 @@ def encode(msg: Message) -> list[Any]:
 def _buffer(frame: FrameLike) -> memoryview:
     buf = getattr(frame, "buffer", frame)
     try:
-        return memoryview(buf)
+        view = memoryview(buf)
     except TypeError as exc:
         raise ProtocolError(f"frame of type {type(frame).__name__} is not a buffer") from exc
+    if not view.c_contiguous:
+        raise ProtocolError("frame is not a contiguous buffer")
+    return view
 
 
 def _field(header: Mapping, key: str, typ: type, what: str) -> Any:
@@ -152,13 +161,19 @@ def _decode_array(kind: Kind, idx: int, entry: Any, view: memoryview) -> tuple[s
     ):
         raise ProtocolError(f"{kind.name}: array {key!r} has an invalid shape {shape!r}")
     dtype = np.dtype(dtype_str)
-    expected = dtype.itemsize * int(np.prod(shape, dtype=np.int64)) if shape else dtype.itemsize
+    # exact Python integers: np.prod would wrap around on hostile shapes; zero extents do not
+    # exempt the others from numpy's size limit
+    if dtype.itemsize * math.prod(max(d, 1) for d in shape) > _MAX_EXTENT:
+        raise ProtocolError(f"{kind.name}: array {key!r} has an impossibly large shape {shape!r}")
+    expected = dtype.itemsize * math.prod(shape)
     if view.nbytes != expected:
         raise ProtocolError(
             f"{kind.name}: array {key!r} of dtype {dtype_str} and shape {tuple(shape)} needs {expected} bytes, "
             f"frame {idx} has {view.nbytes}"
         )
     if expected == 0:
-        return key, np.empty(shape, dtype=dtype)
-    arr = np.frombuffer(view.cast("B") if view.format != "B" else view, dtype=dtype).reshape(shape)
+        arr = np.empty(shape, dtype=dtype)
+    else:
+        arr = np.frombuffer(view.cast("B") if view.format != "B" else view, dtype=dtype).reshape(shape)
+    arr.flags.writeable = False  # a view on the received frame: receivers must not write into it
     return key, arr

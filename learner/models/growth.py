@@ -22,8 +22,9 @@ shortcut gate (g_r, or 1 without branch gating) and L the number of branched lay
 the first-order change; the factor 2 covers the layers' biases and activations, which keep a gate-scaled
 input from scaling the output exactly, and the size of default-initialised processing outputs (at most
 about their input's). It is a first-order estimate with a margin, not a worst case: very large weights
-amplify the change further. Defaults (g_b = 0.99, g_r = s = 0.01), L = 5, N = 3: about 0.11 for the
-lightweight variant (mostly 1 - g_b^L), 0.10 for the full one. Move ``init.backbone_gate`` towards 1 and
+amplify the change further. Defaults (g_b = 0.99, g_r = s = 0.01), L = 5, N = 3: 0.20 for the
+lightweight variant (half of it the ungated self-dilation), 0.10 for the full one; measured deviations
+reach about half of it. Move ``init.backbone_gate`` towards 1 and
 ``init.proc_scale`` towards 0 for a tighter match (at the price of slower-starting gates and branches).
 
 The caller rebuilds the optimizer: the grown model's parameters are new tensors.

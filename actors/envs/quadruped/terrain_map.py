@@ -50,7 +50,7 @@ def make_tile(
     """Generate one tile of ``terrain`` at difficulty ``level`` in [1, 10].
 
     ``gaps=True`` adds the Fig. S1 j ring gaps (walking terrains only); ``options`` go to the builder
-    (``direction="up" | "down" | "random"`` for slope and stairs, ``roughness`` for slope).
+    (``direction="up" | "down" | "random"`` for slope and stairs, ``shape="planar" | "legged_gym"`` for slope).
     """
     if gaps and is_parkour(terrain):
         raise ValueError(f"gaps=True is for the walking terrains {WALKING_TERRAINS}, not {terrain!r}")

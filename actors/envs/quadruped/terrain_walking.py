@@ -6,9 +6,11 @@ Parameters per difficulty fraction ``f`` (see ``tile.level_fraction``), from leg
 (Rudin et al., 2021), reimplemented here:
 
 - slope: gradient ``0.4 f`` (rise over run; 21.8 degrees at f = 1) of a pyramid whose top (hill, the robot
-  walks down: "descending") or bottom (pit, the robot walks up: "climbing") is the 3 m centre platform;
-  the sign is drawn per tile (``direction="random"``) or fixed. Height ``s L/2 * tx * ty`` clipped at the
-  platform, as legged_gym's ``pyramid_sloped_terrain``. Simulated as a MuJoCo heightfield.
+  walks down: "descending") or bottom (pit, the robot walks up: "climbing") is the centre plateau; the
+  sign is drawn per tile (``direction="random"``) or fixed. The plateau height is legged_gym's
+  (``pyramid_sloped_terrain`` clipped at its 3 m platform corner). Default faces are planar (convex wedges);
+  ``shape="legged_gym"`` gives its curved ``s L/2 tx ty`` surface on a MuJoCo heightfield (slower, see
+  ``slope_tile``).
 - stairs: pyramid stairs, step width 0.30 m (legged_gym asks 0.31 m and truncates to its grid, which gives
   0.30 m), step height ``0.05 + 0.18 f`` (0.05-0.23 m), up or down per tile, 3 m platform. Built from boxes.
 - flat: height 0 everywhere (boxes).
@@ -67,24 +69,39 @@ def flat_tile(level: float, rng: np.random.Generator, size: float = WALK_TILE_SI
 
 def slope_tile(
     level: float, rng: np.random.Generator, size: float = WALK_TILE_SIZE, direction: str = "random",
-    roughness: float = 0.0,
+    shape: str = "planar",
 ) -> Tile:
-    """Pyramid hill or pit with legged_gym's slope; optional uniform roughness (metres, 0 = smooth)."""
-    tile = blank_tile("slope", level, size, size, heightfield=True)
+    """Pyramid hill or pit with legged_gym's slope and plateau height.
+
+    ``shape="planar"`` (default): faces are planes, ``h = sign * s * (L/2 - max(cheb, r_flat))`` with ``cheb``
+    the Chebyshev distance from the centre; along the two centre lines this is exactly legged_gym's profile
+    (``s L/2 tx`` clipped at its plateau ``s L/2 ((L/2 - 1.5) / (L/2))^2``), and the contour lines are
+    squares. Simulated as convex wedges (one contact per foot). ``shape="legged_gym"``: legged_gym's curved
+    ``s L/2 tx ty`` surface on a MuJoCo heightfield (exact shape, but the heightfield generates 5-15
+    contacts per foot and steps 2-3x slower).
+    """
+    if shape not in ("planar", "legged_gym"):
+        raise ValueError(f"shape must be 'planar' or 'legged_gym', got {shape!r}")
     sign = _sign(direction, rng)
     slope = slope_gradient(level)
     half = size / 2
+    tile = blank_tile("slope", level, size, size, heightfield=shape == "legged_gym")
     xs, ys = tile.cell_centers()
-    tx = 1.0 - np.abs(xs - half) / half
-    ty = 1.0 - np.abs(ys - half) / half
     top = slope * half
     ratio = (half - PLATFORM_SIZE / 2) / half
-    plateau = sign * top * ratio * ratio
-    height = np.clip(sign * top * np.outer(tx, ty), min(plateau, 0.0), max(plateau, 0.0))
-    if roughness > 0:
-        height = height + rng.uniform(-roughness, roughness, size=height.shape)
-    tile.height[:] = height
-    tile.params = {"f": level_fraction(level), "slope": slope, "sign": sign, "plateau": plateau}
+    plateau = top * ratio * ratio
+    if shape == "legged_gym":
+        tx = 1.0 - np.abs(xs - half) / half
+        ty = 1.0 - np.abs(ys - half) / half
+        tile.height[:] = np.clip(sign * top * np.outer(tx, ty), min(sign * plateau, 0.0), max(sign * plateau, 0.0))
+    else:
+        flat_radius = cells(half - plateau / slope) * RESOLUTION if slope > 0 else half
+        cheb = np.maximum.outer(np.abs(xs - half), np.abs(ys - half))
+        tile.height[:] = sign * slope * (half - np.maximum(cheb, flat_radius))
+        tile.box_height[:] = np.where(cheb < flat_radius, tile.height, np.nan)
+        tile.slope_profile = (half, half, sign * slope, flat_radius, half)
+        plateau = slope * (half - flat_radius)
+    tile.params = {"f": level_fraction(level), "slope": slope, "sign": sign, "plateau": sign * plateau}
     return tile
 
 

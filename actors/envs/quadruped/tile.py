@@ -85,8 +85,8 @@ class Tile:
     """One generated terrain tile (tile coordinates; see the module docstring).
 
     ``height`` is the surface at every cell centre (what scandots read). ``box_height`` is what the
-    axis-aligned boxes are built from (``None`` for heightfield tiles); it differs from ``height`` only
-    under tilted stones. ``pit_rim`` holds, for cells at the bottom of a gap or pit, the height of the
+    axis-aligned boxes are built from (``None`` for heightfield tiles); it differs from ``height`` under
+    tilted stones, and is NaN on the sloped faces of planar pyramids. ``pit_rim`` holds, for cells at the bottom of a gap or pit, the height of the
     surface the gap was cut into (NaN elsewhere); it is used to detect a fall into a gap.
     """
 
@@ -102,6 +102,9 @@ class Tile:
     goals: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))  # parkour waypoints (x, y)
     course_end: float | None = None  # parkour: x of the finish line; walking: None (radial progress)
     tilted: list[TiltedBox] = field(default_factory=list)
+    #: planar pyramid slopes: (centre x, centre y, signed slope, flat radius, half size); the cells of the
+    #: sloped band are NaN in ``box_height`` and become convex wedge meshes (see ``scene.py``)
+    slope_profile: tuple[float, float, float, float, float] | None = None
     params: dict[str, float] = field(default_factory=dict)
 
     @property

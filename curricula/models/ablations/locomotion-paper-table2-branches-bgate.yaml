@@ -1,0 +1,34 @@
+# Table 2 row 3: shortcuts and self-dilation with backbone gates, no branch gates.
+# The locomotion-paper-mlp.yaml block with only these keys changed: span: 3, shortcuts: true, self_dilation: true, backbone_gating: true, branch_gating: false.
+# The same keys turn any dpnet-mlp or dpnet-cnn block into this variant.
+model:
+  arch: dpnet-mlp
+  encoders:
+  - name: scandots
+    start: 0
+    size: 792
+    hidden: [64, 20]
+  - name: past_joints
+    start: 792
+    size: 128
+    hidden: [64]
+    out: 32
+  hidden: [402, 280, 295, 136, 94]
+  activation: elu
+  gating: light
+  span: 3
+  shortcuts: true
+  self_dilation: true
+  backbone_gating: true
+  branch_gating: false
+  proc_layers: 3
+  gate_layers: 2
+  gate_hidden: [80, 80, 80, 40, 40]
+  init: {proc_scale: 0.01, gate_scale: 0.01, backbone_gate: 0.99, branch_gate: 0.01}
+  shared_trunk: false
+  init_log_std: 0.0
+example_spaces:
+  observation:
+    shape: [973]
+    dtype: float32
+  action: {continuous: 12}

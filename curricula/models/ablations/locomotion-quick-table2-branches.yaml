@@ -1,0 +1,23 @@
+# Table 2 row 2: shortcuts and self-dilation, no backbone gates, no branch gates.
+# The locomotion-quick-mlp.yaml block with only these keys changed: span: 3, shortcuts: true, self_dilation: true, backbone_gating: false, branch_gating: false.
+# The same keys turn any dpnet-mlp or dpnet-cnn block into this variant.
+model:
+  arch: dpnet-mlp
+  hidden: [128, 96, 64]
+  activation: elu
+  gating: light
+  span: 3
+  proc_layers: 3
+  gate_layers: 2
+  gate_hidden: 32
+  shared_trunk: false
+  init_log_std: 0.0
+  shortcuts: true
+  self_dilation: true
+  backbone_gating: false
+  branch_gating: false
+example_spaces:
+  observation:
+    shape: [48]
+    dtype: float32
+  action: {continuous: 12}

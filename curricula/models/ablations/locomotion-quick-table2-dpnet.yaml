@@ -1,0 +1,23 @@
+# Table 2 rows 5-7: the full DPNet (rows 6-7 differ only in training: EWC, smoothness).
+# The locomotion-quick-mlp.yaml block with only these keys changed: span: 3, shortcuts: true, self_dilation: true, backbone_gating: true, branch_gating: true.
+# The same keys turn any dpnet-mlp or dpnet-cnn block into this variant.
+model:
+  arch: dpnet-mlp
+  hidden: [128, 96, 64]
+  activation: elu
+  gating: light
+  span: 3
+  proc_layers: 3
+  gate_layers: 2
+  gate_hidden: 32
+  shared_trunk: false
+  init_log_std: 0.0
+  shortcuts: true
+  self_dilation: true
+  backbone_gating: true
+  branch_gating: true
+example_spaces:
+  observation:
+    shape: [48]
+    dtype: float32
+  action: {continuous: 12}
