@@ -159,7 +159,7 @@ def request(endpoint: str, msg: Message, timeout_s: float = 10.0, ctx: Optional[
             msg.sender = f"cli-{uuid.uuid4().hex[:8]}"
         send(sock, msg)
         if not sock.poll(int(timeout_s * 1000), zmq.POLLIN):
-            raise TransportError(f"no answer from a learner at {endpoint} within {timeout_s:.0f}s "
+            raise TransportError(f"no answer from a learner at {endpoint} within {timeout_s:g}s "
                                  "(is `dpnet learner` running there, and is the address right?)")
         return recv(sock)
     finally:

@@ -46,10 +46,6 @@ class InitConfig:
     backbone_gate: float = 0.99
     branch_gate: float = 0.01
 
-    def logit(self, value: float) -> float:
-        """The pre-sigmoid bias that makes a gate output ``value``."""
-        return math.log(value / (1.0 - value))
-
 
 @dataclass(frozen=True)
 class BranchConfig:

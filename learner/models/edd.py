@@ -89,7 +89,7 @@ def edd_from_layers(layers: Sequence[LayerRecord]) -> torch.Tensor:
         skip = zero
         for j, shortcut in enumerate(layer.shortcuts, start=1):
             skip = skip + shortcut.cost() + depths[i - j]
-        depths.append((base + skip) / (len(layer.shortcuts) + 1.0001))
+        depths.append((base + skip) / (len(layer.shortcuts) + 1))
     return depths[-1]
 
 

@@ -65,6 +65,8 @@ class QuadrupedBatch:
         if num_envs < 1:
             raise ValueError(f"num_envs must be >= 1, got {num_envs}")
         self.cfg = cfg = config or QuadrupedConfig()
+        if terrain_map is not None and terrain_map.terrain != task:
+            raise ValueError(f"terrain_map holds {terrain_map.terrain!r} tiles, not {task!r}")
         self.task = task
         self.parkour = is_parkour(task)
         self.terrain = terrain_map or build_terrain_map(
@@ -104,6 +106,7 @@ class QuadrupedBatch:
         self._imu = np.zeros((e, 6))
         self._goal_heading = np.zeros(e)
         self._obs = np.zeros((e, OBS_SIZE), dtype=np.float32)
+        self.fixed_command: np.ndarray | None = None
         self.reset()
 
     # --- set-up ------------------------------------------------------------------------------------------
@@ -140,6 +143,16 @@ class QuadrupedBatch:
     def set_smoothness_weight(self, weight: float) -> None:
         """Set the per-step weight of the progressive-training smoothness reward (0 disables it)."""
         self.rewards.smoothness_weight = float(weight)
+
+    def set_fixed_command(self, command: tuple[float, float, float] | None) -> None:
+        """Walking tiles: use this (vx, vy, yaw_rate) instead of random commands from the next reset on."""
+        self.fixed_command = None if command is None else np.asarray(command, dtype=np.float64)
+
+    def _walking_commands(self, n: int) -> np.ndarray:
+        """Fresh walking commands for ``n`` robots (random, or the fixed command)."""
+        if self.fixed_command is not None:
+            return np.tile(self.fixed_command, (n, 1))
+        return sample_walking(self.rng, n, self.cfg.commands)
 
     def set_tiles(self, env_tile: np.ndarray) -> None:
         """Assign robots to tiles (flat index ``r * cols + c``); takes effect at each robot's next reset."""
@@ -213,7 +226,7 @@ class QuadrupedBatch:
             cmd, heading = parkour_commands(xy, yaw, self._tile_goals[tiles, 0], self._speed[ids], cfg.commands)
             self.commands[ids], self._goal_heading[ids] = cmd, heading
         else:
-            self.commands[ids] = sample_walking(self.rng, n, cfg.commands)
+            self.commands[ids] = self._walking_commands(n)
         gravity = np.zeros((n, 3))
         gravity[:, 2] = -1.0
         self._imu[ids] = np.concatenate([np.zeros((n, 3)), gravity], axis=-1)
@@ -257,7 +270,7 @@ class QuadrupedBatch:
         if not self.parkour:
             due = self.episode_step % max(int(round(cfg.commands.resample_s / self.dt)), 1) == 0
             if due.any():
-                self.commands[due] = sample_walking(self.rng, int(due.sum()), cfg.commands)
+                self.commands[due] = self._walking_commands(int(due.sum()))
         self._imu = np.concatenate([s.ang_vel * ANG_VEL_SCALE, s.gravity], axis=-1)
         self.history.push(self._scans(s.pos, s.yaw), (s.dof_pos - self._q_default).astype(np.float32), a)
         obs = self.history.build(self.commands, self._imu, out=self._obs)

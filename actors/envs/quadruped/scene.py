@@ -29,8 +29,8 @@ from .tile import RESOLUTION
 
 _HFIELD_BASE = 0.5  # heightfield thickness below its lowest node [m]
 _BOX_FLOOR_MARGIN = 0.5
-CHUNK = 2.0
-MAX_BOX = None  # boxes reach this far below the lowest terrain point [m]
+CHUNK = 2.0  # terrain geoms are grouped into static bodies per CHUNK x CHUNK m (body-level broadphase)
+MAX_BOX = None  # no cap on box size: cutting boxes into <= 2 m pieces measured slower (more geoms)  # boxes reach this far below the lowest terrain point [m]
 
 
 def grid_boxes(box_height: np.ndarray, max_cells: int | None = None) -> list[tuple[int, int, int, int, float]]:

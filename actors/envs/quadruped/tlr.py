@@ -1,0 +1,109 @@
+"""Terrain level reached (TLR), the paper's locomotion metric (Section 4, after Extreme Parkour).
+
+TLR on one terrain: build a 3 x 10 grid of tiles (each column one difficulty, 1.0 .. 10.0; each row other
+random details), place about 250 robots on it, roll them out, and report the highest level at which at least
+90% of the robots crossed more than 75% of the tile (``progress`` as defined in ``config``; for each robot
+the furthest progress reached during its episode counts).
+
+Conventions chosen here:
+- no level passed -> 0.0 (below the lowest level; the paper's levels start at 1.0, so 0 means "not even
+  the easiest"); every level passed -> the highest level (10.0);
+- "highest level" is literal: a pass at level 7 counts even if level 6 failed (``consecutive=True`` instead
+  requires every lower level to pass as well);
+- a level with no robots cannot pass;
+- walking terrains are evaluated with a fixed forward command (1 m/s, no turning; robots spawn with random
+  headings), since random commands would make the distance walked depend on the drawn command.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from .batch import QuadrupedBatch
+from .config import QuadrupedConfig
+from .terrain_map import TerrainMap, build_terrain_map, is_parkour
+
+Policy = Callable[[np.ndarray], np.ndarray]
+LEVELS: tuple[float, ...] = tuple(float(k) for k in range(1, 11))
+
+
+def terrain_level_reached(
+    difficulties: Sequence[float] | np.ndarray, progress_fraction: Sequence[float] | np.ndarray,
+    levels: Sequence[float] = LEVELS, success_fraction: float = 0.9, distance_fraction: float = 0.75,
+    consecutive: bool = False,
+) -> float:
+    """Highest level where >= ``success_fraction`` of its agents crossed > ``distance_fraction`` of the tile.
+
+    ``difficulties`` [n] is each agent's level (matched to ``levels`` within 1e-6), ``progress_fraction`` [n]
+    the fraction of the tile it crossed. Returns 0.0 when no level passes (see the module docstring).
+    """
+    diff = np.asarray(difficulties, dtype=np.float64).ravel()
+    prog = np.asarray(progress_fraction, dtype=np.float64).ravel()
+    if diff.shape != prog.shape:
+        raise ValueError(f"difficulties {diff.shape} and progress_fraction {prog.shape} differ in shape")
+    best = 0.0
+    for level in sorted(float(v) for v in levels):
+        mine = np.abs(diff - level) < 1e-6
+        passed = bool(mine.any()) and np.mean(prog[mine] > distance_fraction) >= success_fraction
+        if passed:
+            best = level
+        elif consecutive:
+            break
+    return best
+
+
+def evaluation_grid(
+    terrain: str, rows: int = 3, cols: int = 10, seed: int = 0, gaps: bool = False,
+    tile_options: dict | None = None,
+) -> TerrainMap:
+    """The TLR grid: ``rows`` x ``cols`` tiles, column ``c`` at level ``1 + 9 c / (cols - 1)``."""
+    levels = np.linspace(1.0, 10.0, cols) if cols > 1 else np.array([1.0])
+    return build_terrain_map(terrain, np.tile(levels, (rows, 1)), seed=seed, gaps=gaps, tile_options=tile_options)
+
+
+@dataclass(frozen=True)
+class TLRResult:
+    """Outcome of an evaluation rollout."""
+
+    tlr: float
+    difficulties: np.ndarray  # [n] level of each agent's tile
+    progress: np.ndarray  # [n] furthest progress fraction of each agent
+    success_rate: dict[float, float]  # level -> fraction of agents past the distance fraction
+
+
+def evaluate_tlr(
+    policy: Policy, terrain: str, num_agents: int = 250, rows: int = 3, cols: int = 10, seed: int = 0,
+    gaps: bool = False, config: QuadrupedConfig | None = None, max_steps: int | None = None,
+    walking_command: tuple[float, float, float] = (1.0, 0.0, 0.0), success_fraction: float = 0.9,
+    distance_fraction: float = 0.75,
+) -> TLRResult:
+    """Roll ``policy`` (obs [n, OBS] -> actions [n, 12]) out on the evaluation grid and compute the TLR.
+
+    Agents are spread evenly over the tiles (agent ``i`` on tile ``i mod rows*cols``) and run one episode
+    each (at most ``max_steps`` policy steps, default the episode length); an agent's episode ends on a
+    fall, on crossing the tile, or at the time limit.
+    """
+    tmap = evaluation_grid(terrain, rows, cols, seed, gaps)
+    batch = QuadrupedBatch(terrain, num_agents, seed=seed, terrain_map=tmap, config=config, autoreset=False)
+    if not is_parkour(terrain):
+        batch.set_fixed_command(walking_command)
+    batch.set_tiles(np.arange(num_agents) % batch.num_tiles)
+    obs = batch.reset()
+    steps = batch.max_episode_steps if max_steps is None else max_steps
+    active = np.ones(num_agents, dtype=bool)
+    progress = np.zeros(num_agents)
+    for _ in range(steps):
+        obs, _, terminated, truncated, info = batch.step(np.asarray(policy(obs)))
+        progress[active] = info["max_progress"][active]
+        active &= ~(terminated | truncated)
+        if not active.any():
+            break
+    difficulties = batch.tile_levels[batch.env_tile]
+    levels = sorted(set(np.round(difficulties, 6).tolist()))
+    rates = {lv: float(np.mean(progress[np.abs(difficulties - lv) < 1e-6] > distance_fraction)) for lv in levels}
+    tlr = terrain_level_reached(difficulties, progress, levels, success_fraction, distance_fraction)
+    batch.close()
+    return TLRResult(tlr=tlr, difficulties=difficulties, progress=progress, success_rate=rates)

@@ -1,0 +1,215 @@
+"""The Go1 robot, the batched task environment, observations, rewards, episode rules and the env APIs."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+import pytest
+
+from actors.envs.quadruped import OBS_LAYOUT, OBS_SIZE, QuadrupedBatch, QuadrupedConfig, make_quadruped, obs_layout
+from actors.envs.quadruped.heightgrid import NUM_SCANDOTS, SCAN_POINTS
+from actors.envs.quadruped.observations import COMMAND_SCALE, SCANDOT_INTERVAL
+from actors.envs.quadruped.robot import RobotConfig, default_joint_vector
+from actors.envs.quadruped.terrain_map import TERRAINS
+
+_TERRAIN_GROUPS = np.array([1, 0, 0, 0, 0, 0], dtype=np.uint8)
+
+
+def _block(obs: np.ndarray, name: str) -> np.ndarray:
+    start, size = OBS_LAYOUT[name]
+    return obs[..., start:start + size]
+
+
+def test_observation_layout_matches_spec() -> None:
+    expected = [("scandots", 6 * 132), ("commands", 3), ("imu", 6), ("joint_pos", 8 * 12), ("actions", 2 * 12)]
+    assert [(k, n) for k, (_, n) in OBS_LAYOUT.items()] == expected
+    start = 0
+    for name, (s, n) in OBS_LAYOUT.items():
+        assert s == start, name
+        assert obs_layout()[name] == slice(s, s + n)
+        start += n
+    assert start == OBS_SIZE == 921
+    assert NUM_SCANDOTS == 132 and SCAN_POINTS[0].tolist() == [-0.45, -0.75]
+
+
+def test_pd_actuators_and_torque_limits() -> None:
+    batch = QuadrupedBatch("flat", 1, 1.0, tiles=(1, 1))
+    model = batch.scene.model
+    np.testing.assert_allclose(batch.scene.index.torque_limit, 23.7)
+    data = mujoco.MjData(model)
+    rng = np.random.default_rng(0)
+    data.qpos[:] = batch.physics.qpos[0]
+    joints = batch.scene.index
+    data.qvel[joints.qvel_joints] = rng.normal(0, 2.0, 12)
+    data.ctrl[:] = default_joint_vector(RobotConfig()) + rng.normal(0, 0.6, 12)
+    mujoco.mj_forward(model, data)
+    q, qd = data.qpos[joints.qpos_joints], data.qvel[joints.qvel_joints]
+    expected = np.clip(20.0 * (data.ctrl - q) - 0.5 * qd, -23.7, 23.7)
+    np.testing.assert_allclose(data.actuator_force, expected, atol=1e-9)
+    assert model.opt.timestep == 0.005 and model.opt.cone == mujoco.mjtCone.mjCONE_PYRAMIDAL
+    # only robot-terrain contacts: robot geoms never collide with each other
+    robot = joints.robot_geoms
+    assert np.all(model.geom_contype[robot] == 0) and np.all(model.geom_conaffinity[robot] == 1)
+
+
+@pytest.mark.parametrize("terrain", TERRAINS)
+def test_spawn_above_surface_and_random_steps(terrain: str) -> None:
+    batch = QuadrupedBatch(terrain, 4, 5.0, seed=1)
+    grid, model = batch.terrain.grid, batch.scene.model
+    for i in range(batch.num_envs):
+        data = batch.physics.data_of(i)
+        for g in batch.scene.index.robot_geoms:
+            lowest = data.geom_xpos[g, 2] - model.geom_rbound[g]
+            assert lowest > grid.sample(data.geom_xpos[g, :2]) - 1e-6, (terrain, i, g)
+        base = data.qpos[:3]
+        dist = mujoco.mj_ray(model, data, base, np.array([0.0, 0.0, -1.0]), _TERRAIN_GROUPS, 1, -1,
+                             np.zeros(1, np.int32))
+        assert 0.3 < dist < 0.5
+    rng = np.random.default_rng(0)
+    for _ in range(100):
+        obs, reward, terminated, truncated, info = batch.step(rng.normal(0.0, 0.5, (4, 12)))
+        assert obs.shape == (4, OBS_SIZE) and obs.dtype == np.float32 and np.isfinite(obs).all()
+        assert reward.shape == (4,) and np.isfinite(reward).all()
+        assert terminated.dtype == bool and truncated.dtype == bool
+    assert set(info) >= {"success", "fell", "progress", "max_progress", "reward_terms", "final_obs"}
+
+
+def test_backends_agree() -> None:
+    runs = []
+    for backend in ("loop", "rollout"):
+        batch = QuadrupedBatch("stairs", 3, 8.0, seed=2, config=QuadrupedConfig(physics_backend=backend))
+        rng = np.random.default_rng(1)
+        for _ in range(30):
+            obs, reward, *_ = batch.step(rng.normal(0.0, 0.5, (3, 12)))
+        runs.append((obs, reward))
+    np.testing.assert_allclose(runs[0][0], runs[1][0], atol=1e-4)
+    np.testing.assert_allclose(runs[0][1], runs[1][1], atol=1e-5)
+
+
+def test_observation_contents_and_histories() -> None:
+    batch = QuadrupedBatch("hurdle", 2, 10.0, seed=3)
+    obs0 = batch.reset()
+    np.testing.assert_allclose(_block(obs0, "imu")[:, 3:], [[0, 0, -1]] * 2)
+    np.testing.assert_array_equal(_block(obs0, "actions"), 0.0)
+    rng = np.random.default_rng(0)
+    history, actions = [obs0], []
+    for _ in range(2 * SCANDOT_INTERVAL + 1):
+        a = rng.normal(0, 0.3, (2, 12))
+        obs, *_ = batch.step(a)
+        history.append(obs)
+        actions.append(a)
+    last = history[-1]
+    np.testing.assert_allclose(_block(last, "commands"), batch.commands * COMMAND_SCALE, rtol=1e-6)
+    acts = _block(last, "actions").reshape(2, 2, 12)
+    np.testing.assert_allclose(acts[:, 0], actions[-1], rtol=1e-6)
+    np.testing.assert_allclose(acts[:, 1], actions[-2], rtol=1e-6)
+    joints = _block(last, "joint_pos").reshape(2, 8, 12)
+    for k in range(1, 8):
+        np.testing.assert_array_equal(joints[:, k], _block(history[-1 - k], "joint_pos").reshape(2, 8, 12)[:, 0])
+    q = batch.physics.qpos[:, batch.scene.index.qpos_joints] - default_joint_vector(RobotConfig())
+    np.testing.assert_allclose(joints[:, 0], q, atol=1e-6)
+    scans = _block(last, "scandots").reshape(2, 6, 132)
+    for k in (1, 2):
+        past = _block(history[-1 - k * SCANDOT_INTERVAL], "scandots").reshape(2, 6, 132)[:, 0]
+        np.testing.assert_array_equal(scans[:, k], past)
+
+
+def test_scandots_agree_with_ray_casts() -> None:
+    batch = QuadrupedBatch("climb", 3, 9.0, seed=4)
+    model = batch.scene.model
+    batch.physics.set_state(np.arange(3), _advance(batch), np.zeros((3, model.nv)))
+    obs, *_ = batch.step(np.zeros((3, 12)))
+    scans = _block(obs, "scandots").reshape(3, 6, 132)[:, 0]
+    for i in range(3):
+        data = batch.physics.data_of(i)
+        x, y, z = data.qpos[:3]
+        w, qx, qy, qz = data.qpos[3:7]
+        yaw = np.arctan2(2 * (w * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz))
+        c, s = np.cos(yaw), np.sin(yaw)
+        ground = []
+        for px, py in SCAN_POINTS:
+            p = np.array([x + c * px - s * py, y + s * px + c * py, 5.0])
+            ground.append(5.0 - mujoco.mj_ray(model, data, p, np.array([0, 0, -1.0]), _TERRAIN_GROUPS, 1, -1,
+                                              np.zeros(1, np.int32)))
+        expected = np.clip(z - 0.3 - np.array(ground), -1, 1)
+        assert np.mean(np.abs(scans[i] - expected) < 1e-3) > 0.97  # points on a box edge may differ
+        assert np.ptp(expected) > 0.2  # the robots do see the boxes
+
+
+def _advance(batch: QuadrupedBatch) -> np.ndarray:
+    """Robot states moved 1.2 m forward onto the course, so the scandots cover obstacles."""
+    qpos = batch.physics.qpos.copy()
+    qpos[:, 0] += 1.2
+    qpos[:, 2] = batch.terrain.grid.sample(qpos[:, :2]) + 0.36
+    return qpos
+
+
+def test_smoothness_reward_hook() -> None:
+    cfg = QuadrupedConfig(only_positive_rewards=False)
+    batch = QuadrupedBatch("flat", 2, 1.0, seed=0, config=cfg)
+    rng = np.random.default_rng(0)
+    a = [rng.normal(0, 0.3, (2, 12)) for _ in range(4)]
+    batch.step(a[0])
+    batch.step(a[1])
+    batch.set_smoothness_weight(0.5)
+    _, reward, _, _, info = batch.step(a[2])
+    expected = -0.5 * np.sum((a[2] - 2 * a[1] + a[0]) ** 2, axis=-1)
+    np.testing.assert_allclose(info["reward_terms"]["smoothness"], expected)
+    total = np.sum(list(info["reward_terms"].values()), axis=0)
+    np.testing.assert_allclose(reward, total, rtol=1e-5, atol=1e-6)
+    batch.set_smoothness_weight(0.0)
+    _, _, _, _, info = batch.step(a[3])
+    assert "smoothness" not in info["reward_terms"]
+
+
+def test_episode_rules_fall_success_timeout() -> None:
+    cfg = QuadrupedConfig(episode_length_s=0.2)  # 10 policy steps
+    batch = QuadrupedBatch("gap", 3, 5.0, seed=0, config=cfg)
+    qpos = batch.physics.qpos.copy()
+    qpos[1, 3:7] = [np.cos(0.7), np.sin(0.7), 0.0, 0.0]  # rolled by 1.4 rad < 1.5: not a fall by itself
+    qpos[2, 0] = batch._tile_end_x[batch.env_tile[2]] + 0.1  # beyond the finish line
+    qpos[2, 2] = batch.terrain.grid.sample(qpos[2:3, :2])[0] + 0.36
+    batch.physics.set_state(np.arange(3), qpos, np.zeros((3, batch.scene.model.nv)))
+    _, _, terminated, truncated, info = batch.step(np.zeros((3, 12)))
+    assert info["success"].tolist() == [False, False, True] and terminated[2] and not truncated.any()
+    assert info["progress"][2] > 1.0 and info["max_progress"][2] > 1.0
+    assert np.all(info["final_obs"][2] != batch.reset(np.array([], dtype=np.int64))[2])  # env 2 was reset
+    qpos = batch.physics.qpos.copy()
+    qpos[0, 3:7] = [np.cos(0.8), np.sin(0.8), 0.0, 0.0]  # rolled by 1.6 rad: fallen
+    batch.physics.set_state(np.array([0]), qpos[:1], np.zeros((1, batch.scene.model.nv)))
+    _, _, terminated, _, info = batch.step(np.zeros((3, 12)))
+    assert info["fell"][0] and terminated[0] and not info["success"][0]
+    for _ in range(20):
+        _, _, terminated, truncated, info = batch.step(np.zeros((3, 12)))
+        if truncated.any():
+            break
+    assert truncated.any() and not np.any(terminated & truncated)
+
+
+def test_env_apis_and_registration() -> None:
+    from actors.envs import make_env
+
+    env = make_env("dpnet/Go1-TiltedRamp-v0", None, env_kwargs={"difficulty": 3.0}, seed=5, max_episode_steps=7)
+    obs = env.reset()
+    assert obs.shape == (OBS_SIZE,) and obs.dtype == np.float32
+    assert env.batch.max_episode_steps == 7 and env.batch.tile_levels.tolist() == [3.0]
+    for step in range(7):
+        obs, reward, terminated, truncated, info = env.step(np.zeros(12))
+        assert isinstance(reward, float) and isinstance(info["success"], bool)
+    assert truncated and not terminated
+    env.close()
+    env.close()
+    gym_env = gym.make("dpnet/Go1-Stairs-v0", difficulty=8.0, gaps=True)
+    obs, info = gym_env.reset(seed=1)
+    assert gym_env.observation_space.contains(obs)
+    gym_env.close()
+    with pytest.raises(ValueError):
+        make_quadruped("dpnet/Go1-Moon-v0")
+    with pytest.raises(ValueError):
+        make_quadruped("dpnet/Go1-Flat-v0", observation="pixel84")
+    with pytest.raises(ValueError):
+        make_quadruped("dpnet/Go1-Flat-v0", env_kwargs={"no_such_key": 1})
+    assert dataclasses.replace(QuadrupedConfig(), episode_length_s=1.0).max_episode_steps == 50

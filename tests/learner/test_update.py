@@ -1,0 +1,95 @@
+"""The learner update: V-trace inputs built from a batch (clipping, termination, truncation bootstrap)."""
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+from learner.batching import Batch
+from learner.distributions import categorical_entropy, categorical_log_prob
+from learner.losses import LossConfig, impala_loss
+from learner.models import build_model
+from learner.update import apply_update, compute_loss, make_optimizer
+
+
+def _model():
+    torch.manual_seed(0)
+    return build_model({"arch": "mlp", "hidden": [8]}, gym.spaces.Box(-1, 1, (3,), np.float32), gym.spaces.Discrete(4))
+
+
+def _batch(T=3, B=2, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    obs = torch.randn(T + 1, B, 3, generator=g)
+    term = torch.zeros(T, B, dtype=torch.bool)
+    trunc = torch.zeros(T, B, dtype=torch.bool)
+    term[2, 1] = True
+    trunc[1, 0] = True
+    mask = torch.tensor([[True, True, False, True], [True, False, True, True]])
+    actions = torch.tensor([[0, 2], [3, 0], [1, 3]])
+    return Batch(obs=obs, actions=actions, behaviour_logp=torch.log(torch.full((T, B), 1 / 3)),
+                 rewards=torch.tensor([[0.5, -3.0], [2.0, 0.1], [0.0, 1.0]]), terminated=term, truncated=trunc,
+                 trunc_obs=torch.randn(1, 3, generator=g), trunc_index=torch.tensor([[1, 0]]), mask=mask,
+                 tasks=["a", "b"], versions=torch.zeros(B, dtype=torch.int64))
+
+
+def test_loss_folds_clipping_termination_and_truncation_bootstrap() -> None:
+    model, b, cfg = _model(), _batch(), LossConfig(discount=0.9)
+    terms, _ = compute_loss(model, b, cfg, reward_clip=1.0)
+    # expected inputs, by hand
+    out = model(b.obs.reshape(-1, 3))
+    values = out.value.reshape(4, 2)
+    logits = out.policy.reshape(4, 2, 4)[:-1]
+    rewards = b.rewards.clamp(-1, 1).clone()
+    discounts = torch.full((3, 2), 0.9)
+    discounts[2, 1] = 0.0  # terminated
+    with torch.no_grad():
+        v_final = model(b.trunc_obs).value[0]
+    rewards[1, 0] = 1.0 + 0.9 * v_final  # clip(2.0) = 1.0, then the bootstrap
+    discounts[1, 0] = 0.0
+    mask = b.mask.unsqueeze(0)
+    want = impala_loss(categorical_log_prob(logits, mask, b.actions), b.behaviour_logp,
+                       categorical_entropy(logits, mask), values[:-1], values[-1], rewards, discounts, cfg)
+    for name in ("total", "pg", "baseline", "entropy"):
+        assert torch.allclose(getattr(terms, name), getattr(want, name), atol=1e-6), name
+    # and the bootstrap matters: without it the baseline loss differs
+    b2 = _batch()
+    b2.truncated[:] = False
+    b2.trunc_index = torch.zeros((0, 2), dtype=torch.int64)
+    b2.trunc_obs = torch.zeros((0, 3))
+    other, _ = compute_loss(model, b2, cfg, reward_clip=1.0)
+    assert not torch.allclose(other.baseline, terms.baseline)
+
+
+def test_masked_actions_get_no_probability_mass_after_updates() -> None:
+    model, b = _model(), _batch()
+    opt = make_optimizer(model, "adam", 1e-2, 1e-8, 0.99, 0.0, (0.9, 0.999), 0.0)
+    before = [p.detach().clone() for p in model.parameters()]
+    for _ in range(5):
+        res = apply_update(model, opt, b, LossConfig(), 1.0, 40.0)
+    assert res.grad_norm > 0
+    assert any(not torch.equal(p, q) for p, q in zip(before, model.parameters()))
+    from learner.distributions import categorical_probs
+
+    probs = categorical_probs(model(b.obs[0]).policy, b.mask)
+    assert torch.all(probs[~b.mask] == 0)
+    assert torch.allclose(probs.sum(-1), torch.ones(2))
+
+
+def test_gaussian_head_update_runs_and_moves_log_std() -> None:
+    torch.manual_seed(0)
+    model = build_model({"arch": "mlp", "hidden": [8]}, gym.spaces.Box(-1, 1, (3,), np.float32),
+                        gym.spaces.Box(-1, 1, (2,), np.float32))
+    b = _batch()
+    b.actions = torch.randn(3, 2, 2)
+    b.mask = None
+    opt = make_optimizer(model, "sgd", 1e-2, 0.0, 0.0, 0.0, (0.9, 0.999), 0.0)
+    before = model.log_std.detach().clone()
+    res = apply_update(model, opt, b, LossConfig(), None, None)
+    assert np.isfinite(res.terms["total"])
+    assert not torch.equal(before, model.log_std)
+
+
+def test_unknown_optimizer_is_rejected() -> None:
+    with pytest.raises(ValueError, match="optimizer.name"):
+        make_optimizer(_model(), "adagrad", 1e-3, 1e-8, 0.9, 0.0, (0.9, 0.999), 0.0)
