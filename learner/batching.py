@@ -89,11 +89,13 @@ def check_unroll(msg: Message, spec: UnrollSpec) -> int:
         raise UnrollError(f"trunc_index: expected int32 [K, 2], got {ti.dtype} {list(ti.shape)}")
     if tuple(to.shape) != (ti.shape[0], *spec.obs_shape) or to.dtype != spec.obs_dtype:
         raise UnrollError(f"trunc_obs: expected {spec.obs_dtype} [{ti.shape[0]}, {', '.join(map(str, spec.obs_shape))}]")
+    if int(a["truncated"].sum()) != ti.shape[0]:
+        raise UnrollError("trunc_index: must list exactly the truncated steps")
     if ti.shape[0]:
         t, e = ti[:, 0], ti[:, 1]
         if t.min() < 0 or t.max() >= T or e.min() < 0 or e.max() >= E:
             raise UnrollError("trunc_index: position outside the unroll")
-        if not a["truncated"][t, e].all() or int(a["truncated"].sum()) != ti.shape[0]:
+        if not a["truncated"][t, e].all() or len({(int(x), int(y)) for x, y in ti}) != ti.shape[0]:
             raise UnrollError("trunc_index: must list exactly the truncated steps")
     return E
 

@@ -173,10 +173,13 @@ def test_episode_rules_fall_success_timeout() -> None:
     qpos[2, 0] = batch._tile_end_x[batch.env_tile[2]] + 0.1  # beyond the finish line
     qpos[2, 2] = batch.terrain.grid.sample(qpos[2:3, :2])[0] + 0.36
     batch.physics.set_state(np.arange(3), qpos, np.zeros((3, batch.scene.model.nv)))
-    _, _, terminated, truncated, info = batch.step(np.zeros((3, 12)))
+    obs, _, terminated, truncated, info = batch.step(np.zeros((3, 12)))
     assert info["success"].tolist() == [False, False, True] and terminated[2] and not truncated.any()
+    assert not info["fell"].any()
     assert info["progress"][2] > 1.0 and info["max_progress"][2] > 1.0
-    assert np.all(info["final_obs"][2] != batch.reset(np.array([], dtype=np.int64))[2])  # env 2 was reset
+    assert not np.array_equal(info["final_obs"][2], obs[2])  # env 2 was reset: obs is its next first obs
+    np.testing.assert_array_equal(info["final_obs"][0], obs[0])
+    assert batch.episode_step.tolist() == [1, 1, 0]
     qpos = batch.physics.qpos.copy()
     qpos[0, 3:7] = [np.cos(0.8), np.sin(0.8), 0.0, 0.0]  # rolled by 1.6 rad: fallen
     batch.physics.set_state(np.array([0]), qpos[:1], np.zeros((1, batch.scene.model.nv)))

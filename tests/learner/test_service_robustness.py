@@ -1,0 +1,223 @@
+"""A real LearnerService on loopback survives hostile input on its trajectory and control sockets.
+
+The service runs in-process (a thread running ``serve()``) with a tiny MiniHack run that never ends by
+itself; the test talks to it with raw ZeroMQ sockets, counts what the learner says it counted, and checks
+that a well-formed unroll is still trained on afterwards.
+"""
+from __future__ import annotations
+
+import random
+import threading
+import time
+from typing import Any, Callable, Iterator
+
+import msgpack
+import numpy as np
+import pytest
+import zmq
+
+from curricula.loader import parse_config
+from learner.service import LearnerService
+from protocol.codec import decode, encode
+from protocol.control import request
+from protocol.endpoints import free_tcp_base
+from protocol.messages import PROTOCOL_VERSION, Kind, Message
+from protocol.sockets import make_socket, send
+
+pytestmark = pytest.mark.timeout(120)
+
+TASK_ID = "MiniHack-Room-Random-5x5-v0"
+T, E = 4, 2
+CONFIG = f"""
+name: robustness
+seed: 3
+tasks:
+  - id: {TASK_ID}
+    type: room
+env:
+  observation: glyph-crop
+actors:
+  count: 0
+  envs_per_actor: {E}
+  unroll_length: {T}
+learner:
+  batch_size: {E}
+  device: cpu
+  log_every_s: 3600
+  checkpoint_every_s: 3600
+model:
+  arch: cnn
+curriculum:
+  steps_per_task: 1e9
+"""
+
+
+def _wait_for(what: str, cond: Callable[[], Any], timeout_s: float = 30.0) -> Any:
+    deadline = time.monotonic() + timeout_s
+    while True:
+        value = cond()
+        if value:
+            return value
+        assert time.monotonic() < deadline, f"timed out waiting for {what}"
+        time.sleep(0.02)
+
+
+class Service:
+    """The learner in a thread, and the sockets the test drives it with."""
+
+    def __init__(self, tmp_path) -> None:
+        self.address = free_tcp_base()
+        self.svc = LearnerService(self.address, run_root=str(tmp_path), device="cpu", exit_when_done=False)
+        self.cfg = parse_config(CONFIG, "<robustness test>")
+        self.run_id = self.svc.submit(self.cfg)
+        self.thread = threading.Thread(target=self.svc.serve, name="learner-under-test", daemon=True)
+        self.ctx = zmq.Context()
+        self.push = make_socket(self.ctx, zmq.PUSH, self.svc.endpoints.trajectories, bind=False, hwm=100)
+        self.thread.start()
+
+    def status(self) -> dict[str, Any]:
+        reply = request(self.svc.endpoints.control, Message(Kind.STATUS, sender="cli-test"), timeout_s=10,
+                        ctx=self.ctx)
+        assert reply.kind is Kind.REPLY, reply
+        return reply.meta
+
+    def close(self) -> None:
+        self.push.close(0)
+        self.svc.stop()
+        self.thread.join(timeout=60)
+        self.ctx.destroy(linger=0)
+        assert not self.thread.is_alive(), "serve() did not return after stop()"
+
+
+@pytest.fixture
+def service(tmp_path) -> Iterator[Service]:
+    s = Service(tmp_path)
+    try:
+        yield s
+    finally:
+        s.close()
+
+
+def _unroll(spec, run_id: str, task: str, seq: int, obs_shape=None) -> Message:
+    """A well-formed TRAJECTORY of ``E`` columns for the run's spec (obs shape overridable)."""
+    rng = np.random.default_rng(seq)
+    shape = tuple(obs_shape) if obs_shape is not None else spec.obs_shape
+    obs = rng.integers(0, 100, size=(T + 1, E, *shape)).astype(spec.obs_dtype)
+    return Message(
+        Kind.TRAJECTORY, sender="fake-actor", incarnation=0, seq=seq, policy_version=0,
+        meta={"run": run_id, "task": task, "episodes": [{"task": task, "return": 0.5, "length": 3, "success": True},
+                                                        "not an episode", {"task": task}]},
+        arrays={
+            "obs": obs,
+            "actions": rng.integers(0, spec.num_actions, size=(T, E)).astype(np.int64),
+            "behaviour_logp": np.full((T, E), -np.log(spec.num_actions), np.float32),
+            "rewards": rng.standard_normal((T, E)).astype(np.float32),
+            "terminated": np.zeros((T, E), bool),
+            "truncated": np.zeros((T, E), bool),
+            "trunc_obs": np.zeros((0, *shape), spec.obs_dtype),
+            "trunc_index": np.zeros((0, 2), np.int32),
+            "mask": np.ones(spec.num_actions, bool),
+        },
+    )
+
+
+def _raw_header(**overrides: Any) -> bytes:
+    head = {"v": PROTOCOL_VERSION, "k": int(Kind.TRAJECTORY), "s": "fake-actor", "i": 0, "q": 0, "p": 0,
+            "m": {}, "a": []}
+    head.update(overrides)
+    return msgpack.packb(head, use_bin_type=True)
+
+
+def test_learner_survives_bad_trajectories_and_control_garbage(service: Service) -> None:
+    svc = service.svc
+    current = _wait_for("the run to start", lambda: service.status()["current"])
+    assert current["run_id"] == service.run_id and current["name"] == "robustness"
+    spec = svc.gate.spec
+    assert spec is not None and spec.unroll_length == T
+    task = current["task"] if "task" in current else svc.run.current_task
+    before = service.status()["protocol"]
+    assert before["malformed"] == 0 and before["rejected"] == 0
+
+    # -- the trajectory socket ------------------------------------------------------------------------
+    good = [bytes(f) for f in encode(_unroll(spec, service.run_id, task, seq=1))]
+    rng = random.Random(5)
+    hostile = [
+        [bytes(rng.getrandbits(8) for _ in range(64))],  # random bytes
+        [bytes(rng.getrandbits(8) for _ in range(7)), b"\x00" * 3],  # random bytes, two frames
+        good[:-1],  # truncated frame set: the last array frame is missing
+        [good[0], good[1][:-2], *good[2:]],  # truncated array frame
+        [_raw_header(v=PROTOCOL_VERSION + 1)],  # wrong protocol version
+        [bytes(f) for f in encode(Message(Kind.HEARTBEAT, sender="fake-actor"))],  # not a TRAJECTORY
+        [bytes(f) for f in encode(Message(Kind.PARAMETERS, sender="fake-actor", arrays={"w": np.zeros(3, np.float32)}))],
+        [_raw_header(a=[["obs", "|O", [1]]]), b"\x00" * 8],  # object dtype
+    ]
+    for frames in hostile:
+        service.push.send_multipart(frames)
+    wrong_shape = _unroll(spec, service.run_id, task, seq=2, obs_shape=(spec.obs_shape[0] + 2, *spec.obs_shape[1:]))
+    send(service.push, wrong_shape)  # decodes, but does not fit the run
+    send(service.push, _unroll(spec, "some-other-run", task, seq=3))  # fits, but for another run
+
+    def counted() -> dict[str, int]:
+        p = service.status()["protocol"]
+        return p if p["malformed"] - before["malformed"] >= len(hostile) and p["rejected"] > before["rejected"] \
+            and p["dropped_task"] > before["dropped_task"] else {}
+
+    after = _wait_for("the learner to count the hostile messages", counted)
+    assert after["malformed"] - before["malformed"] == len(hostile)
+    assert after["rejected"] - before["rejected"] == 1
+    assert after["dropped_task"] - before["dropped_task"] == 1
+    assert after["received"] - before["received"] == 2  # only the two decodable TRAJECTORYs are "received"
+    assert service.thread.is_alive() and svc.receiver.is_alive()
+
+    # -- the control socket ---------------------------------------------------------------------------
+    dealer = make_socket(service.ctx, zmq.DEALER, svc.endpoints.control, bind=False)
+    try:
+        rejected_before = svc.control.rejected
+        for frames, expect in [
+            ([b"\xc1garbage"], "malformed message"),
+            ([_raw_header(v=PROTOCOL_VERSION + 7, k=int(Kind.STATUS))], "protocol version"),
+            ([b"", b"two frames, empty header"], "malformed message"),
+            ([bytes(f) for f in encode(_unroll(spec, service.run_id, task, seq=4))], "does not accept TRAJECTORY"),
+        ]:
+            dealer.send_multipart(frames)
+            assert dealer.poll(10_000, zmq.POLLIN), f"no answer to {frames[0][:16]!r}"
+            reply = decode(dealer.recv_multipart(copy=False))
+            assert reply.kind is Kind.ERROR and reply.sender == "learner"
+            assert expect in reply.meta["error"], reply.meta
+        assert svc.control.rejected - rejected_before == 4
+        # the same socket still gets proper answers
+        send(dealer, Message(Kind.STATUS, sender="cli-dealer"))
+        assert dealer.poll(10_000, zmq.POLLIN)
+        answer = decode(dealer.recv_multipart(copy=False))
+        assert answer.kind is Kind.REPLY and answer.meta["current"]["run_id"] == service.run_id
+    finally:
+        dealer.close(0)
+
+    # -- still alive, still learning ------------------------------------------------------------------
+    assert service.thread.is_alive()
+    updates_before = service.status()["current"]["updates"]
+    send(service.push, _unroll(spec, service.run_id, task, seq=5))  # one unroll = one batch of E columns
+    status = _wait_for("an update on a good unroll after the garbage",
+                       lambda: (s := service.status())["current"]["updates"] > updates_before and s)
+    assert status["current"]["run_id"] == service.run_id
+    assert status["protocol"]["batched"] - before["batched"] == 1
+    assert status["protocol"]["malformed"] == after["malformed"]  # nothing new was miscounted
+    assert service.thread.is_alive() and svc.receiver.is_alive() and svc.control.is_alive()
+
+
+def test_status_and_submit_errors_are_answered(service: Service) -> None:
+    _wait_for("the run to start", lambda: service.status()["current"])
+    endpoint = service.svc.endpoints.control
+    bad_yaml = request(endpoint, Message(Kind.SUBMIT, meta={"config": "tasks: [{type: room}]\n", "source": "x.yaml"}),
+                       timeout_s=10, ctx=service.ctx)
+    assert bad_yaml.kind is Kind.ERROR and bad_yaml.meta["error"].startswith("x.yaml: tasks[0].id: required key")
+    unknown = request(endpoint, Message(Kind.SUBMIT, meta={"config": f"tasks: [{{id: {TASK_ID[:-4]}x-v0}}]\n",
+                                                             "source": "y.yaml"}), timeout_s=10, ctx=service.ctx)
+    assert unknown.kind is Kind.ERROR and "unknown task" in unknown.meta["error"]
+    no_text = request(endpoint, Message(Kind.SUBMIT, meta={"config": 5}), timeout_s=10, ctx=service.ctx)
+    assert no_text.kind is Kind.ERROR and "YAML text" in no_text.meta["error"]
+    cancel = request(endpoint, Message(Kind.CANCEL, meta={"run_id": "nope"}), timeout_s=10, ctx=service.ctx)
+    assert cancel.kind is Kind.ERROR and "no queued or running run 'nope'" in cancel.meta["error"]
+    status = service.status()
+    assert status["current"]["run_id"] == service.run_id and status["queued"] == []
+    assert service.thread.is_alive()
