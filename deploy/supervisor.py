@@ -11,6 +11,7 @@ import ctypes
 import json
 import logging
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -29,9 +30,13 @@ def _die_with_parent() -> None:  # runs in the child between fork and exec
         pass
 
 
-def child_env(threads: int) -> dict[str, str]:
-    """Environment for child processes: one BLAS/OpenMP thread each unless told otherwise."""
+def child_env(threads: int, tmpdir: Optional[str] = None) -> dict[str, str]:
+    """Environment for child processes: one BLAS/OpenMP thread each unless told otherwise, and a
+    private TMPDIR (NLE makes a temporary directory per environment; a SIGKILLed process cannot
+    remove its own, so the supervisor removes the whole private folder after the process is gone)."""
     env = dict(os.environ)
+    if tmpdir:
+        env["TMPDIR"] = tmpdir
     for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
         env[var] = str(threads)
     env["PYTHONUNBUFFERED"] = "1"
@@ -46,18 +51,33 @@ class Child:
     argv: list[str]
     log_path: Optional[str]
     threads: int = 1
+    tmp_root: Optional[str] = None
     proc: Optional[subprocess.Popen] = None
     restarts: int = 0
     exits: list = field(default_factory=list)
     pids: list = field(default_factory=list)
 
+    @property
+    def tmpdir(self) -> Optional[str]:
+        """The private temporary folder of the current process."""
+        return os.path.join(self.tmp_root, f"{self.name}-{len(self.pids)}") if self.tmp_root else None
+
+    def cleanup(self) -> None:
+        """Remove the private temporary folder of the process that just ended."""
+        if self.tmpdir and os.path.isdir(self.tmpdir):
+            shutil.rmtree(self.tmpdir, ignore_errors=True)
+
     def start(self) -> None:
         out = open(self.log_path, "ab") if self.log_path else None
         try:
+            self.pids.append(0)  # reserve the number of this start for its tmpdir
+            tmp = self.tmpdir
+            if tmp:
+                os.makedirs(tmp, exist_ok=True)
             self.proc = subprocess.Popen(self.argv, stdout=out or None, stderr=subprocess.STDOUT if out else None,
-                                         stdin=subprocess.DEVNULL, env=child_env(self.threads),
+                                         stdin=subprocess.DEVNULL, env=child_env(self.threads, tmp),
                                          preexec_fn=_die_with_parent)
-            self.pids.append(self.proc.pid)
+            self.pids[-1] = self.proc.pid
         finally:
             if out:
                 out.close()
@@ -86,7 +106,8 @@ class Supervisor:
             argv = py + ["actor", "--connect", address, "--name", f"actor-{i}", "--threads", str(actor_threads)]
             if envs:
                 argv += ["--envs", str(envs)]
-            self.actors.append(Child(f"actor-{i}", argv, os.path.join(logs, f"actor-{i}.log"), actor_threads))
+            self.actors.append(Child(f"actor-{i}", argv, os.path.join(logs, f"actor-{i}.log"), actor_threads,
+                                     tmp_root=os.path.join(run_dir, "tmp")))
         self._stopping = False
 
     def _signal(self, signum: int, _frame: object) -> None:
@@ -125,6 +146,7 @@ class Supervisor:
                     if rc == 0:
                         continue  # a clean exit (the learner said SHUTDOWN)
                     c.exits.append(rc)
+                    c.cleanup()
                     if c.restarts >= self.restart_limit:
                         continue
                     c.restarts += 1
@@ -158,3 +180,8 @@ class Supervisor:
             except subprocess.TimeoutExpired:
                 p.kill()
                 p.wait()
+        for c in self.actors:
+            c.cleanup()
+        tmp = os.path.join(self.run_dir, "tmp")
+        if os.path.isdir(tmp) and not os.listdir(tmp):
+            os.rmdir(tmp)

@@ -135,14 +135,15 @@ def test_scandots_agree_with_ray_casts() -> None:
             ground.append(5.0 - mujoco.mj_ray(model, data, p, np.array([0, 0, -1.0]), _TERRAIN_GROUPS, 1, -1,
                                               np.zeros(1, np.int32)))
         expected = np.clip(z - 0.3 - np.array(ground), -1, 1)
-        assert np.mean(np.abs(scans[i] - expected) < 1e-3) > 0.97  # points on a box edge may differ
+        np.testing.assert_allclose(scans[i], expected, atol=1e-4)
         assert np.ptp(expected) > 0.2  # the robots do see the boxes
 
 
 def _advance(batch: QuadrupedBatch) -> np.ndarray:
-    """Robot states moved 1.2 m forward onto the course, so the scandots cover obstacles."""
+    """Robot states moved ~1.2 m forward onto the course (off the cell boundaries), so scandots see obstacles."""
     qpos = batch.physics.qpos.copy()
-    qpos[:, 0] += 1.2
+    qpos[:, 0] += 1.2137
+    qpos[:, 1] += 0.0113
     qpos[:, 2] = batch.terrain.grid.sample(qpos[:, :2]) + 0.36
     return qpos
 

@@ -126,3 +126,6 @@ def test_run_survives_sigkill_and_accounts_for_every_unroll(tmp_path: Path) -> N
     info = _read_json(run_dir / "supervisor.json")
     pids = info["learner"]["pids"] + [p for a in info["actors"].values() for p in a["pids"]]
     assert not [p for p in pids if _alive(p)], "processes left behind"
+    # every actor ran with a private TMPDIR for NLE's per-environment folders; all are removed, the
+    # SIGKILLed one's too
+    assert not (run_dir / "tmp").exists() or not any((run_dir / "tmp").iterdir())

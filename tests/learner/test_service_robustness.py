@@ -6,6 +6,8 @@ that a well-formed unroll is still trained on afterwards.
 """
 from __future__ import annotations
 
+import json
+import os
 import random
 import threading
 import time
@@ -70,10 +72,20 @@ class Service:
         self.svc = LearnerService(self.address, run_root=str(tmp_path), device="cpu", exit_when_done=False)
         self.cfg = parse_config(CONFIG, "<robustness test>")
         self.run_id = self.svc.submit(self.cfg)
-        self.thread = threading.Thread(target=self.svc.serve, name="learner-under-test", daemon=True)
+        self.thread = threading.Thread(target=self._serve, name="learner-under-test", daemon=True)
         self.ctx = zmq.Context()
         self.push = make_socket(self.ctx, zmq.PUSH, self.svc.endpoints.trajectories, bind=False, hwm=100)
+        self.error: BaseException | None = None
+        self.exit_code: int | None = None
+        self._stopped = False
+        self._reported = False  # stop() already raised serve()'s exception once
         self.thread.start()
+
+    def _serve(self) -> None:
+        try:
+            self.exit_code = self.svc.serve()
+        except BaseException as exc:  # re-raised in the test's thread by stop()
+            self.error = exc
 
     def status(self) -> dict[str, Any]:
         reply = request(self.svc.endpoints.control, Message(Kind.STATUS, sender="cli-test"), timeout_s=10,
@@ -81,12 +93,19 @@ class Service:
         assert reply.kind is Kind.REPLY, reply
         return reply.meta
 
-    def close(self) -> None:
-        self.push.close(0)
-        self.svc.stop()
-        self.thread.join(timeout=60)
-        self.ctx.destroy(linger=0)
-        assert not self.thread.is_alive(), "serve() did not return after stop()"
+    def stop(self) -> None:
+        """Stop the service and join its thread; re-raise whatever ended ``serve()`` abnormally."""
+        if not self._stopped:
+            self._stopped = True
+            self.push.close(0)
+            self.svc.stop()
+            self.thread.join(timeout=60)
+            self.ctx.destroy(linger=0)
+            assert not self.thread.is_alive(), "serve() did not return after stop()"
+        if self.error is not None:
+            err, self.error, self._reported = self.error, None, True
+            raise err
+        assert self._reported or self.exit_code == 0
 
 
 @pytest.fixture
@@ -95,7 +114,7 @@ def service(tmp_path) -> Iterator[Service]:
     try:
         yield s
     finally:
-        s.close()
+        s.stop()
 
 
 def _unroll(spec, run_id: str, task: str, seq: int, obs_shape=None) -> Message:
@@ -134,7 +153,7 @@ def test_learner_survives_bad_trajectories_and_control_garbage(service: Service)
     assert current["run_id"] == service.run_id and current["name"] == "robustness"
     spec = svc.gate.spec
     assert spec is not None and spec.unroll_length == T
-    task = current["task"] if "task" in current else svc.run.current_task
+    task = service.cfg.tasks[0].label
     before = service.status()["protocol"]
     assert before["malformed"] == 0 and before["rejected"] == 0
 
@@ -204,6 +223,18 @@ def test_learner_survives_bad_trajectories_and_control_garbage(service: Service)
     assert status["protocol"]["malformed"] == after["malformed"]  # nothing new was miscounted
     assert service.thread.is_alive() and svc.receiver.is_alive() and svc.control.is_alive()
 
+    # -- a clean stop writes the accounting: every received unroll has exactly one fate ---------------
+    run_dir = status["current"]["run_dir"]
+    service.stop()
+    with open(os.path.join(run_dir, "accounting.json"), encoding="utf-8") as f:
+        acc = json.load(f)
+    assert acc["malformed"] == len(hostile)
+    fake = acc["senders"]["fake-actor#0"]
+    assert (fake["received"], fake["rejected"], fake["dropped_task"], fake["batched"]) == (3, 1, 1, 1)
+    assert fake["received"] == sum(fake[k] for k in ("batched", "dropped_lag", "dropped_task", "rejected", "leftover"))
+    with open(os.path.join(run_dir, "summary.json"), encoding="utf-8") as f:
+        assert json.load(f)["state"] == "stopped"
+
 
 def test_status_and_submit_errors_are_answered(service: Service) -> None:
     _wait_for("the run to start", lambda: service.status()["current"])
@@ -221,3 +252,34 @@ def test_status_and_submit_errors_are_answered(service: Service) -> None:
     status = service.status()
     assert status["current"]["run_id"] == service.run_id and status["queued"] == []
     assert service.thread.is_alive()
+    # one update, so that stopping does not trip over the idle-run bug (see the xfail test below)
+    _train_one(service)
+
+
+def _train_one(service: Service) -> None:
+    before = service.svc.run.updates
+    send(service.push, _unroll(service.svc.gate.spec, service.run_id, service.cfg.tasks[0].label, seq=100))
+    _wait_for("an update", lambda: not service.thread.is_alive() or service.svc.run.updates > before)
+
+
+@pytest.mark.xfail(strict=True, raises=OverflowError,
+                   reason="bug in learner/service.py: _report -> _fmt_duration(inf) when a run stops before its "
+                          "first update (rate 0, ETA infinite), so serve() dies in _finish")
+def test_stopping_a_run_before_its_first_update_is_clean(service: Service) -> None:
+    current = _wait_for("the run to start", lambda: service.status()["current"])
+    service.stop()
+    with open(os.path.join(current["run_dir"], "summary.json"), encoding="utf-8") as f:
+        assert json.load(f)["state"] == "stopped"
+
+
+@pytest.mark.xfail(strict=True, raises=OverflowError,
+                   reason="bug in learner/run.py: EpisodeStats.add catches KeyError/TypeError/ValueError but not "
+                          "the OverflowError of int(inf), so one hostile episode record kills the training loop")
+def test_an_episode_record_with_infinite_length_is_ignored(service: Service) -> None:
+    _wait_for("the run to start", lambda: service.status()["current"])
+    msg = _unroll(service.svc.gate.spec, service.run_id, service.cfg.tasks[0].label, seq=1)
+    msg.meta["episodes"] = [{"task": service.cfg.tasks[0].label, "return": 1.0, "length": float("inf")}]
+    send(service.push, msg)
+    _wait_for("an update or the learner's death",
+              lambda: not service.thread.is_alive() or service.svc.run.updates > 0)
+    service.stop()  # re-raises what killed serve()
