@@ -53,7 +53,7 @@ def measure(terrain: str, backend: str, num_envs: int, steps: int, difficulty: f
     actions = rng.normal(0.0, 0.5, size=(steps, num_envs, 12))
     for k in range(20):  # leave the spawn drop behind
         batch.step(actions[k])
-    targets = batch._q_default + cfg.robot.action_scale * actions
+    targets = batch.default_joint_pos + cfg.robot.action_scale * actions
     phys_cpu, phys_wall = _timed(lambda k: batch.physics.step(targets[k]), steps)
     env_cpu, env_wall = _timed(lambda k: batch.step(actions[k]), steps)
     n = steps * num_envs
@@ -88,7 +88,8 @@ def main(argv: list[str] | None = None) -> int:
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(report, indent=2) + "\n")
-    header = f"{'terrain':12s} {'backend':8s} {'physics/s':>10s} {'env/s':>9s} {'overhead':>9s} {'mj_step/s':>10s}"
+    header = (f"{'terrain':12s} {'backend':8s} {'physics/s':>10s} {'env/s':>9s} {'overhead':>9s} "
+              f"{'mj_step/s':>10s}")
     print(f"Go1 policy steps per second per core, difficulty {args.difficulty}, {args.num_envs} envs")
     print(header)
     for terrain, by_backend in results.items():

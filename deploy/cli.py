@@ -87,6 +87,10 @@ def cmd_learner(args: argparse.Namespace) -> int:
         except ConfigError as exc:
             return _fail(str(exc))
         service.submit(cfg, run_dir=args.run_dir)
+    if args.run_dir:  # tells a supervisor that the sockets are bound and actors may connect
+        os.makedirs(args.run_dir, exist_ok=True)
+        with open(os.path.join(args.run_dir, "endpoints.json"), "w", encoding="utf-8") as f:
+            json.dump(vars(service.endpoints), f)
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: service.stop())
     return service.serve()

@@ -128,6 +128,7 @@ class Supervisor:
         old = {s: signal.signal(s, self._signal) for s in (signal.SIGINT, signal.SIGTERM)}
         try:
             self.learner.start()
+            self._await_learner()
             for c in self.actors:
                 c.start()
             self._record()
@@ -161,6 +162,15 @@ class Supervisor:
             self._stop_all()
             for s, h in old.items():
                 signal.signal(s, h)
+
+    def _await_learner(self, timeout_s: float = 120.0) -> None:
+        """Start actors only once the learner has bound its sockets (it writes endpoints.json)."""
+        marker = os.path.join(self.run_dir, "endpoints.json")
+        deadline = time.monotonic() + timeout_s
+        while not os.path.exists(marker) and self.learner.poll() is None and time.monotonic() < deadline:
+            if self._stopping:
+                return
+            time.sleep(0.1)
 
     def _stop_actors(self, timeout_s: float = 10.0) -> None:
         deadline = time.monotonic() + timeout_s

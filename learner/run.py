@@ -59,7 +59,7 @@ class EpisodeStats:
         try:
             key = (str(ep.get("mode", "train")), str(ep["task"]))
             ret, length = float(ep["return"]), int(ep["length"])
-        except (KeyError, TypeError, ValueError):
+        except (KeyError, TypeError, ValueError, OverflowError):
             return
         self.returns[key].append(ret)
         self.lengths[key].append(length)

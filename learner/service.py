@@ -37,6 +37,8 @@ progress_log = logging.getLogger("dpnet.progress")
 
 
 def _fmt_duration(s: float) -> str:
+    if not np.isfinite(s):
+        return "?"
     s = int(max(0, s))
     return f"{s // 3600}h{s % 3600 // 60:02d}m" if s >= 3600 else f"{s // 60}m{s % 60:02d}s"
 

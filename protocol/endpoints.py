@@ -41,16 +41,30 @@ def derive_endpoints(address: str) -> Endpoints:
     raise ValueError(f"address {address!r}: expected tcp://HOST:PORT or ipc://PATH")
 
 
-def free_tcp_base(host: str = "127.0.0.1", attempts: int = 50) -> str:
-    """Find a loopback ``tcp://host:PORT`` whose PORT..PORT+3 are all free right now (for local runs)."""
+def _ephemeral_range() -> tuple[int, int]:
+    try:
+        with open("/proc/sys/net/ipv4/ip_local_port_range", encoding="ascii") as f:
+            lo, hi = (int(x) for x in f.read().split())
+        return lo, hi
+    except (OSError, ValueError):
+        return 32768, 60999
+
+
+def free_tcp_base(host: str = "127.0.0.1", attempts: int = 200) -> str:
+    """Find a loopback ``tcp://host:PORT`` whose PORT..PORT+3 are all free right now (for local runs).
+
+    The ports are picked below the kernel's ephemeral range: actors start connecting before the
+    learner has bound, and a connect to a free port in the ephemeral range can be answered by the
+    client's own source port (TCP self-connect), which then blocks the learner's bind.
+    """
+    import random
+
+    lo, _hi = _ephemeral_range()
+    rng = random.Random()
     for _ in range(attempts):
-        with socket.socket() as s:
-            s.bind((host, 0))
-            port = s.getsockname()[1]
-        if port > 65535 - 3:
-            continue
+        port = rng.randrange(10000, max(10004, lo - 4))
         ok = True
-        for off in range(1, 4):
+        for off in range(0, 4):
             with socket.socket() as probe:
                 try:
                     probe.bind((host, port + off))

@@ -40,6 +40,7 @@ EnvFactory = Callable[..., ActorEnv]
 
 _FAMILIES: dict[str, EnvFactory | str] = {
     "MiniHack-": "actors.envs.minihack:make_minihack",
+    "dpnet/Go1-": "actors.envs.quadruped:make_quadruped",
     # HOOK: other families register here or via register_family(), e.g.
     # "dpnet/Go1-": "actors.envs.<quadruped module>:<factory>",
 }

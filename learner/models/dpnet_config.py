@@ -24,6 +24,20 @@ Keys shared by both architectures (defaults in brackets):
     activation ['relu']        relu, elu, tanh or silu, used in every hidden layer.
     shared_trunk [false]       one trunk with policy and value heads instead of two identical networks.
     init_log_std [0.0]         initial state-independent log-std of a Gaussian head.
+
+dpnet-mlp only:
+    hidden [[256, 256]]        widths of the branched policy-block layers F_1..F_L.
+    encoders [none]            list of {name, start, size, hidden: [...], out?}: an MLP per observation slice
+                               [start, start+size); the codes and the unencoded rest of the vector form F_0.
+
+dpnet-cnn only:
+    channels [[32, 32, 32]]    output channels of each branched CNN block F_1..F_L.
+    block_convs [2]            'same'-padded convolutions per block, each followed by the activation.
+    kernel [3]                 convolution kernel size (odd).
+    pool [null]                [kernel, stride] of a max-pool after the first convolution of block 1.
+    hidden [[512]]             widths of the unbranched MLP after the flattened F_L.
+    embedding_dim [16]         glyph embedding size (integer [H, W] observations only).
+    num_embeddings [5977]      glyph vocabulary size (nle's MAX_GLYPH + 1).
 """
 from __future__ import annotations
 

@@ -15,7 +15,7 @@ grown network computes exactly the plain one. The bound we claim, computed by
 weight scales, both gating variants, MLP and CNN::
 
     max |y_grown - y_plain| <= 2 * ((1 - g_b^L) + L * beta) * max |y_plain|    (per output, over a batch)
-    beta = s * (a_0 + k * a_r)      per branched layer, k = number of shortcuts into it (<= N)
+    beta = s * (a_0 + k * a_r)      k = min(N, L), the most shortcuts into one layer
 
 with ``a_0`` the self-dilation gate (g_r when gated, 1 when not, 0 without self-dilation), ``a_r`` the
 shortcut gate (g_r, or 1 without branch gating) and L the number of branched layers. The bracket is
@@ -24,8 +24,8 @@ input from scaling the output exactly, and the size of default-initialised proce
 about their input's). It is a first-order estimate with a margin, not a worst case: very large weights
 amplify the change further. Defaults (g_b = 0.99, g_r = s = 0.01), L = 5, N = 3: 0.20 for the
 lightweight variant (half of it the ungated self-dilation), 0.10 for the full one; measured deviations
-reach about half of it. Move ``init.backbone_gate`` towards 1 and
-``init.proc_scale`` towards 0 for a tighter match (at the price of slower-starting gates and branches).
+reach about half of it. Move ``init.backbone_gate`` towards 1 and ``init.proc_scale`` towards 0 for a
+tighter match (at the price of slower-starting gates and branches).
 
 The caller rebuilds the optimizer: the grown model's parameters are new tensors.
 """

@@ -9,7 +9,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from actors.envs.quadruped import OBS_LAYOUT, OBS_SIZE, QuadrupedBatch, QuadrupedConfig, make_quadruped, obs_layout
+from actors.envs.quadruped import (OBS_LAYOUT, OBS_SIZE, QuadrupedBatch, QuadrupedConfig, make_quadruped,
+                                   obs_layout)
 from actors.envs.quadruped.heightgrid import NUM_SCANDOTS, SCAN_POINTS
 from actors.envs.quadruped.observations import COMMAND_SCALE, SCANDOT_INTERVAL
 from actors.envs.quadruped.robot import RobotConfig, default_joint_vector
@@ -24,7 +25,8 @@ def _block(obs: np.ndarray, name: str) -> np.ndarray:
 
 
 def test_observation_layout_matches_spec() -> None:
-    expected = [("scandots", 6 * 132), ("commands", 3), ("imu", 6), ("joint_pos", 8 * 12), ("actions", 2 * 12)]
+    expected = [("scandots", 6 * 132), ("commands", 3), ("imu", 6), ("joint_pos", 8 * 12),
+                ("actions", 2 * 12)]
     assert [(k, n) for k, (_, n) in OBS_LAYOUT.items()] == expected
     start = 0
     for name, (s, n) in OBS_LAYOUT.items():
@@ -33,6 +35,25 @@ def test_observation_layout_matches_spec() -> None:
         start += n
     assert start == OBS_SIZE == 921
     assert NUM_SCANDOTS == 132 and SCAN_POINTS[0].tolist() == [-0.45, -0.75]
+
+
+def test_frame_helpers_match_mujoco() -> None:
+    from actors.envs.quadruped.frames import quat_to_matrix, roll_pitch_yaw, to_base_frame, yaw_quat
+
+    rng = np.random.default_rng(0)
+    quats = rng.normal(size=(5, 4))
+    quats /= np.linalg.norm(quats, axis=-1, keepdims=True)
+    rot = quat_to_matrix(quats)
+    vec = rng.normal(size=(5, 3))
+    for q, r, v, local in zip(quats, rot, vec, to_base_frame(rot, vec)):
+        mat = np.zeros(9)
+        mujoco.mju_quat2Mat(mat, q)
+        np.testing.assert_allclose(r, mat.reshape(3, 3), atol=1e-12)
+        np.testing.assert_allclose(r @ local, v, atol=1e-12)
+    yaw = np.array([0.3, -2.0])
+    np.testing.assert_allclose(roll_pitch_yaw(yaw_quat(yaw))[2], yaw, atol=1e-12)
+    roll, pitch, _ = roll_pitch_yaw(np.array([[np.cos(0.2), np.sin(0.2), 0.0, 0.0]]))
+    np.testing.assert_allclose([roll[0], pitch[0]], [0.4, 0.0], atol=1e-12)
 
 
 def test_pd_actuators_and_torque_limits() -> None:
@@ -108,7 +129,8 @@ def test_observation_contents_and_histories() -> None:
     np.testing.assert_allclose(acts[:, 1], actions[-2], rtol=1e-6)
     joints = _block(last, "joint_pos").reshape(2, 8, 12)
     for k in range(1, 8):
-        np.testing.assert_array_equal(joints[:, k], _block(history[-1 - k], "joint_pos").reshape(2, 8, 12)[:, 0])
+        then = _block(history[-1 - k], "joint_pos").reshape(2, 8, 12)
+        np.testing.assert_array_equal(joints[:, k], then[:, 0])
     q = batch.physics.qpos[:, batch.scene.index.qpos_joints] - default_joint_vector(RobotConfig())
     np.testing.assert_allclose(joints[:, 0], q, atol=1e-6)
     scans = _block(last, "scandots").reshape(2, 6, 132)
@@ -140,7 +162,7 @@ def test_scandots_agree_with_ray_casts() -> None:
 
 
 def _advance(batch: QuadrupedBatch) -> np.ndarray:
-    """Robot states moved ~1.2 m forward onto the course (off the cell boundaries), so scandots see obstacles."""
+    """Robot states ~1.2 m further along the course (off cell boundaries), so scandots see obstacles."""
     qpos = batch.physics.qpos.copy()
     qpos[:, 0] += 1.2137
     qpos[:, 1] += 0.0113
@@ -196,7 +218,8 @@ def test_episode_rules_fall_success_timeout() -> None:
 def test_env_apis_and_registration() -> None:
     from actors.envs import make_env
 
-    env = make_env("dpnet/Go1-TiltedRamp-v0", None, env_kwargs={"difficulty": 3.0}, seed=5, max_episode_steps=7)
+    env = make_env("dpnet/Go1-TiltedRamp-v0", None, env_kwargs={"difficulty": 3.0}, seed=5,
+                   max_episode_steps=7)
     obs = env.reset()
     assert obs.shape == (OBS_SIZE,) and obs.dtype == np.float32
     assert env.batch.max_episode_steps == 7 and env.batch.tile_levels.tolist() == [3.0]
@@ -217,3 +240,7 @@ def test_env_apis_and_registration() -> None:
     with pytest.raises(ValueError):
         make_quadruped("dpnet/Go1-Flat-v0", env_kwargs={"no_such_key": 1})
     assert dataclasses.replace(QuadrupedConfig(), episode_length_s=1.0).max_episode_steps == 50
+    from actors.envs.quadruped import register_envs
+
+    register_envs()  # idempotent
+    assert "dpnet/Go1-Hurdle-v0" in gym.registry

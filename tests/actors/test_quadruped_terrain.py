@@ -7,8 +7,10 @@ import numpy as np
 import pytest
 
 from actors.envs.quadruped.scene import build_scene, grid_boxes
-from actors.envs.quadruped.terrain_map import PARKOUR_TERRAINS, TERRAINS, WALKING_TERRAINS, build_terrain_map, make_tile
-from actors.envs.quadruped.terrain_parkour import climb_step_height, gap_length, hurdle_height_range, ramp_incline
+from actors.envs.quadruped.terrain_map import (PARKOUR_TERRAINS, TERRAINS, WALKING_TERRAINS,
+                                              build_terrain_map, make_tile)
+from actors.envs.quadruped.terrain_parkour import (climb_step_height, gap_length, hurdle_height_range,
+                                                  ramp_incline)
 from actors.envs.quadruped.terrain_walking import slope_gradient, step_height, walking_gap_width
 from actors.envs.quadruped.tile import RESOLUTION, level_fraction
 
@@ -22,7 +24,8 @@ def _ray_heights(model: mujoco.MjModel, xy: np.ndarray, top: float = 10.0) -> np
     geom = np.zeros(1, dtype=np.int32)
     out = np.empty(len(xy))
     for k, (x, y) in enumerate(xy):
-        dist = mujoco.mj_ray(model, data, np.array([x, y, top]), np.array([0.0, 0.0, -1.0]), _TERRAIN_GROUPS, 1, -1, geom)
+        dist = mujoco.mj_ray(model, data, np.array([x, y, top]), np.array([0.0, 0.0, -1.0]), _TERRAIN_GROUPS,
+                             1, -1, geom)
         out[k] = top - dist if dist >= 0 else np.nan
     return out
 
@@ -103,8 +106,8 @@ def test_difficulty_formulas_grow_with_level() -> None:
 
 def _realised(terrain: str, level: float) -> float:
     """A measured size of the generated obstacles (same seed at every level)."""
-    tile = make_tile(terrain, level, np.random.default_rng(3), direction="up") if terrain in ("stairs", "slope") \
-        else make_tile(terrain, level, np.random.default_rng(3))
+    options = {"direction": "up"} if terrain in ("stairs", "slope") else {}
+    tile = make_tile(terrain, level, np.random.default_rng(3), **options)
     h = tile.height
     if terrain == "stairs":
         return float(np.max(np.abs(np.diff(h[:, h.shape[1] // 2]))))  # largest step on the centre line

@@ -1,4 +1,4 @@
-"""Terrain level reached: the 90% / 75% rule on synthetic crossings, its edge cases and the evaluation grid."""
+"""Terrain level reached: the 90% / 75% rule on synthetic crossings, edge cases and the evaluation grid."""
 
 from __future__ import annotations
 
@@ -19,7 +19,8 @@ def _agents(pass_rates: dict[float, float], n: int = 20) -> tuple[np.ndarray, np
 
 
 def test_highest_level_with_ninety_percent_past_three_quarters() -> None:
-    rates = {1.0: 1.0, 2.0: 1.0, 3.0: 0.95, 4.0: 0.9, 5.0: 0.85, 6.0: 0.2, 7.0: 0.0, 8.0: 0.0, 9.0: 0.0, 10.0: 0.0}
+    rates = {1.0: 1.0, 2.0: 1.0, 3.0: 0.95, 4.0: 0.9, 5.0: 0.85, 6.0: 0.2}
+    rates.update({float(k): 0.0 for k in range(7, 11)})
     assert terrain_level_reached(*_agents(rates)) == 4.0  # exactly 90% passes, 85% does not
 
 

@@ -102,7 +102,7 @@ def test_paper_files_match_the_paper() -> None:
     stack = model.actor_trunk.stack
     assert [s[0] for s in stack.shapes[1:]] == [402, 280, 295, 136, 94]
     assert stack.cfg.span == 3 and stack.cfg.gating == "light" and len(stack.layer_gates) == 5
-    assert stack.shapes[0] == (20 + 32 + 53,)
+    assert stack.shapes[0] == (20 + 32 + 9 + 24,)  # codes + commands, IMU, last actions
     assert model.head == "gaussian" and model.critic_trunk is not None
 
 
@@ -125,3 +125,13 @@ def test_ablation_files_cover_table2_and_the_span_study(base: str) -> None:
     for n in range(4):
         block = yaml.safe_load((MODELS / "ablations" / f"{base}-span{n}.yaml").read_text())["model"]
         assert block["span"] == n and block["backbone_gating"] and block["branch_gating"]
+
+
+@pytest.mark.parametrize("name", ["locomotion-paper-mlp", "locomotion-quick-mlp"])
+def test_locomotion_encoders_follow_the_quadruped_observation_layout(name: str) -> None:
+    layout = pytest.importorskip("actors.envs.quadruped.observations")
+    doc = yaml.safe_load((MODELS / f"{name}.yaml").read_text())
+    slices = layout.obs_layout()
+    assert doc["example_spaces"]["observation"]["shape"] == [layout.OBS_SIZE]
+    encoders = {e["name"]: slice(e["start"], e["start"] + e["size"]) for e in doc["model"]["encoders"]}
+    assert encoders == {"scandots": slices["scandots"], "past_joints": slices["joint_pos"]}

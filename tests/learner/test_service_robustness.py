@@ -252,7 +252,6 @@ def test_status_and_submit_errors_are_answered(service: Service) -> None:
     status = service.status()
     assert status["current"]["run_id"] == service.run_id and status["queued"] == []
     assert service.thread.is_alive()
-    # one update, so that stopping does not trip over the idle-run bug (see the xfail test below)
     _train_one(service)
 
 
@@ -262,9 +261,6 @@ def _train_one(service: Service) -> None:
     _wait_for("an update", lambda: not service.thread.is_alive() or service.svc.run.updates > before)
 
 
-@pytest.mark.xfail(strict=True, raises=OverflowError,
-                   reason="bug in learner/service.py: _report -> _fmt_duration(inf) when a run stops before its "
-                          "first update (rate 0, ETA infinite), so serve() dies in _finish")
 def test_stopping_a_run_before_its_first_update_is_clean(service: Service) -> None:
     current = _wait_for("the run to start", lambda: service.status()["current"])
     service.stop()
@@ -272,9 +268,6 @@ def test_stopping_a_run_before_its_first_update_is_clean(service: Service) -> No
         assert json.load(f)["state"] == "stopped"
 
 
-@pytest.mark.xfail(strict=True, raises=OverflowError,
-                   reason="bug in learner/run.py: EpisodeStats.add catches KeyError/TypeError/ValueError but not "
-                          "the OverflowError of int(inf), so one hostile episode record kills the training loop")
 def test_an_episode_record_with_infinite_length_is_ignored(service: Service) -> None:
     _wait_for("the run to start", lambda: service.status()["current"])
     msg = _unroll(service.svc.gate.spec, service.run_id, service.cfg.tasks[0].label, seq=1)

@@ -28,7 +28,8 @@ from .robot import LEGS, NUM_JOINTS, default_joint_vector
 from .scene import build_scene
 from .terrain_map import TerrainMap, build_terrain_map, is_parkour
 
-_SPAWN_FOOTPRINT = np.stack(np.meshgrid(np.linspace(-0.4, 0.4, 9), np.linspace(-0.4, 0.4, 9)), -1).reshape(-1, 2)
+_GRID9 = np.linspace(-0.4, 0.4, 9)
+_SPAWN_FOOTPRINT = np.stack(np.meshgrid(_GRID9, _GRID9), -1).reshape(-1, 2)  # where the spawn height looks
 
 
 @dataclass
@@ -80,10 +81,12 @@ class QuadrupedBatch:
         self.max_episode_steps = cfg.max_episode_steps
         idx = self.scene.index
         self._q_default = default_joint_vector(cfg.robot)
+        self.default_joint_pos = self._q_default.copy()  # joint targets of a zero action [12]
         rng_lo, rng_hi = idx.joint_range[:, 0], idx.joint_range[:, 1]
         mid, half = (rng_lo + rng_hi) / 2, (rng_hi - rng_lo) / 2 * 0.9  # legged_gym soft_dof_pos_limit 0.9
         self._soft_limits = np.stack([mid - half, mid + half], axis=-1)
-        self._contact_leg = np.array([idx.contact_sensor[f"{leg}_{p}"] for leg in LEGS for p in ("thigh", "calf")])
+        legs = [f"{leg}_{part}" for leg in LEGS for part in ("thigh", "calf")]
+        self._contact_leg = np.array([idx.contact_sensor[name] for name in legs])
         self._contact_foot = np.array([idx.contact_sensor[f"foot_{leg}"] for leg in LEGS])
         self._contact_trunk = idx.contact_sensor["trunk"]
         self._tile_tables()
@@ -169,10 +172,11 @@ class QuadrupedBatch:
         rot = quat_to_matrix(qpos[:, 3:7])
         roll, pitch, yaw = roll_pitch_yaw(qpos[:, 3:7])
         return RobotState(
-            pos=qpos[:, :3].copy(), rot=rot, lin_vel=to_base_frame(rot, qvel[:, :3]), ang_vel=qvel[:, 3:6].copy(),
-            gravity=-rot[:, 2, :], roll=roll, pitch=pitch, yaw=yaw,
-            dof_pos=qpos[:, idx.qpos_joints], dof_vel=qvel[:, idx.qvel_joints], torques=sd[:, idx.torque_sensor],
-            trunk_contact=sd[:, self._contact_trunk] > 0, collisions=np.sum(sd[:, self._contact_leg] > 0, axis=-1),
+            pos=qpos[:, :3].copy(), rot=rot, lin_vel=to_base_frame(rot, qvel[:, :3]),
+            ang_vel=qvel[:, 3:6].copy(), gravity=-rot[:, 2, :], roll=roll, pitch=pitch, yaw=yaw,
+            dof_pos=qpos[:, idx.qpos_joints], dof_vel=qvel[:, idx.qvel_joints],
+            torques=sd[:, idx.torque_sensor], trunk_contact=sd[:, self._contact_trunk] > 0,
+            collisions=np.sum(sd[:, self._contact_leg] > 0, axis=-1),
             foot_contact=sd[:, self._contact_foot] > 0, world_vel=qvel[:, :2].copy(),
         )
 
@@ -223,7 +227,8 @@ class QuadrupedBatch:
         if self.parkour:
             self._speed[ids] = sample_speed(self.rng, n, cfg.commands)
             self._goal_index[ids] = 0
-            cmd, heading = parkour_commands(xy, yaw, self._tile_goals[tiles, 0], self._speed[ids], cfg.commands)
+            first_goal = self._tile_goals[tiles, 0]
+            cmd, heading = parkour_commands(xy, yaw, first_goal, self._speed[ids], cfg.commands)
             self.commands[ids], self._goal_heading[ids] = cmd, heading
         else:
             self.commands[ids] = self._walking_commands(n)
@@ -232,10 +237,13 @@ class QuadrupedBatch:
         self._imu[ids] = np.concatenate([np.zeros((n, 3)), gravity], axis=-1)
         self.history.reset(ids, self._scans(qpos[:, :3], yaw), np.zeros((n, NUM_JOINTS), dtype=np.float32))
 
-    def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+    def step(
+        self, actions: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """Apply actions [E, 12]; return ``(obs, reward, terminated, truncated, info)`` (see module doc)."""
         cfg, e = self.cfg, self.num_envs
-        a = np.clip(np.asarray(actions, dtype=np.float64).reshape(e, NUM_JOINTS), -cfg.clip_actions, cfg.clip_actions)
+        a = np.asarray(actions, dtype=np.float64).reshape(e, NUM_JOINTS)
+        a = np.clip(a, -cfg.clip_actions, cfg.clip_actions)
         self.physics.step(self._q_default + cfg.robot.action_scale * a)
         self.episode_step += 1
         s = self._read_state()
@@ -243,15 +251,18 @@ class QuadrupedBatch:
         goal_dir = np.zeros((e, 2))
         if self.parkour:
             goals = self._tile_goals[self.env_tile]
-            self._goal_index = advance_goals(s.pos[:, :2], goals, self._goal_index, cfg.commands.goal_threshold)
+            self._goal_index = advance_goals(s.pos[:, :2], goals, self._goal_index,
+                                             cfg.commands.goal_threshold)
             goal = goals[all_ids, self._goal_index]
-            self.commands, self._goal_heading = parkour_commands(s.pos[:, :2], s.yaw, goal, self._speed, cfg.commands)
+            self.commands, self._goal_heading = parkour_commands(s.pos[:, :2], s.yaw, goal, self._speed,
+                                                                 cfg.commands)
             delta = goal - s.pos[:, :2]
             goal_dir = delta / (np.linalg.norm(delta, axis=-1, keepdims=True) + 1e-5)
         inputs = RewardInputs(
             lin_vel=s.lin_vel, ang_vel=s.ang_vel, projected_gravity=s.gravity, commands=self.commands,
             dof_pos=s.dof_pos, default_dof_pos=self._q_default, soft_dof_limits=self._soft_limits,
-            dof_vel=s.dof_vel, last_dof_vel=self._last_dof_vel, torques=s.torques, last_torques=self._last_torques,
+            dof_vel=s.dof_vel, last_dof_vel=self._last_dof_vel, torques=s.torques,
+            last_torques=self._last_torques,
             actions=a, last_actions=self._last_actions, collisions=s.collisions, foot_contact=s.foot_contact,
             world_vel_xy=s.world_vel, goal_dir=goal_dir, goal_heading=self._goal_heading, yaw=s.yaw,
         )

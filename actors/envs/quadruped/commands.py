@@ -37,9 +37,8 @@ class CommandConfig:
 
 def sample_walking(rng: np.random.Generator, n: int, cfg: CommandConfig) -> np.ndarray:
     """Draw ``n`` walking commands [n, 3] = (vx, vy, yaw_rate)."""
-    cmd = np.stack(
-        [rng.uniform(*cfg.lin_vel_x, n), rng.uniform(*cfg.lin_vel_y, n), rng.uniform(*cfg.yaw_rate, n)], axis=-1
-    )
+    vx, vy, wz = rng.uniform(*cfg.lin_vel_x, n), rng.uniform(*cfg.lin_vel_y, n), rng.uniform(*cfg.yaw_rate, n)
+    cmd = np.stack([vx, vy, wz], axis=-1)
     small = np.linalg.norm(cmd[:, :2], axis=-1) < cfg.min_lin_norm
     cmd[small, :2] = 0.0
     return cmd

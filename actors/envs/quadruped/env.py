@@ -1,10 +1,10 @@
 """Single-robot quadruped environments: a gymnasium Env and the actor-API wrapper ``make_quadruped`` builds.
 
 Env ids (registered by ``registration.register_envs``): ``dpnet/Go1-Flat-v0``, ``-Slope-``, ``-Stairs-``,
-``-Gap-``, ``-Climb-``, ``-Hurdle-``, ``-TiltedRamp-`` with keyword arguments ``difficulty`` (level in [1, 10],
-default 5), ``gaps`` (walking terrains, Fig. S1 j), ``tiles`` ((rows, cols) of terrain tiles the robot is
-spread over, default one), ``tile_options`` (e.g. ``{"direction": "up"}``), ``seed`` (terrain), and any
-``QuadrupedConfig`` field (``robot`` and ``commands`` as nested mappings). Both classes wrap a
+``-Gap-``, ``-Climb-``, ``-Hurdle-``, ``-TiltedRamp-`` with keyword arguments ``difficulty`` (level in
+[1, 10], default 5), ``gaps`` (walking terrains, Fig. S1 j), ``tiles`` ((rows, cols) of terrain tiles the
+robot is spread over, default one), ``tile_options`` (e.g. ``{"direction": "up"}``), ``seed`` (terrain),
+and any ``QuadrupedConfig`` field (``robot`` and ``commands`` as nested mappings). Both classes wrap a
 ``QuadrupedBatch`` of one robot without auto-reset; the time limit comes from ``episode_length_s`` (20 s),
 or from ``max_episode_steps`` where given.
 """
@@ -70,7 +70,9 @@ class QuadrupedGymEnv(gym.Env):
         limit = np.float32(cfg.clip_actions)
         self.action_space = gym.spaces.Box(-limit, limit, (NUM_JOINTS,), np.float32)
 
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict]:
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict]:
         """Start an episode; ``seed`` reseeds spawn and command sampling (the terrain stays)."""
         super().reset(seed=seed)
         if seed is not None:
@@ -92,7 +94,10 @@ class QuadrupedGymEnv(gym.Env):
 
 
 class QuadrupedEnv:
-    """Actor API (as ``actors.envs.ActorEnv``): ``reset(seed) -> obs``; ``step(a) -> (obs, r, term, trunc, info)``."""
+    """Actor API (``actors.envs.ActorEnv``): ``reset(seed) -> obs``, ``step(a) -> (obs, r, te, tr, info)``.
+
+    ``seed`` given at construction seeds the first ``reset()``; later resets continue that stream.
+    """
 
     def __init__(self, env_id: str, gym_env: QuadrupedGymEnv, seed: int | None = None) -> None:
         """Wrap a built gym env; ``seed`` seeds the stream of episodes."""
@@ -142,7 +147,7 @@ def make_quadruped(
     if env_id not in ENV_IDS:
         raise ValueError(f"unknown quadruped task {env_id!r}; known: {', '.join(ENV_IDS)}")
     if observation not in (None, *OBSERVATION_PRESETS):
-        raise ValueError(f"quadruped tasks have the observation presets {OBSERVATION_PRESETS}, got {observation!r}")
+        raise ValueError(f"quadruped observation presets are {OBSERVATION_PRESETS}, got {observation!r}")
     kwargs = dict(env_kwargs or {})
     env_args = {k: kwargs.pop(k) for k in _ENV_KEYS if k in kwargs}
     cfg = QuadrupedConfig.from_kwargs(kwargs)

@@ -23,7 +23,7 @@ NUM_SCANDOTS: int = SCAN_POINTS.shape[0]
 
 
 class HeightGrid:
-    """Terrain heights on a regular grid of cells; cell ``(i, j)`` spans ``origin + [i, i+1) x [j, j+1) * res``."""
+    """Terrain heights on a grid of cells; cell ``(i, j)`` spans ``origin + [i, i+1) x [j, j+1) * res``."""
 
     def __init__(
         self,

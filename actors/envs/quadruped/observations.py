@@ -3,21 +3,21 @@
 One flat float32 vector per robot, ``OBS_SIZE = 921`` values, in this order (``OBS_LAYOUT`` gives the
 ``(start, size)`` of each block; ``obs_layout()`` gives slices):
 
-=============  ======  =====  ==================================================================================
-block          start   size   content
-=============  ======  =====  ==================================================================================
-``scandots``   0       792    6 sets x 132 points: set 0 is the present, set k the scan of ``6 k`` policy steps
-                              ago (k = 1..5). Points in ``heightgrid.SCAN_POINTS`` order (12 x 11 grid in the
-                              yaw frame, x-major). Value ``clip(base_z - 0.3 - terrain_height, -1, 1)`` metres
-                              (Extreme Parkour's convention).
-``commands``   792     3      ``(2 vx, 2 vy, 0.25 yaw_rate)`` (legged_gym's command scales); parkour:
-                              ``(2 speed, 0, 0.25 yaw_rate)`` with the yaw rate steering to the next waypoint.
-``imu``        795     6      base angular velocity in the base frame x 0.25 (3), projected gravity (3).
-``joint_pos``  801     96     8 sets x 12 joints: set 0 is the present, set k is k policy steps ago; values
-                              ``q - q_default`` in ``robot.JOINT_NAMES`` order (Go1 has 12 actuated joints; the
-                              paper's robot reported 16 values per set).
-``actions``    897     24     the last two actions applied (after clipping), most recent first.
-=============  ======  =====  ==================================================================================
+=============  =====  ====  ==============================================================================
+block          start  size  content
+=============  =====  ====  ==============================================================================
+``scandots``   0      792   6 sets x 132 points: set 0 is the present, set k the scan of ``6 k`` policy
+                            steps ago (k = 1..5). Points in ``heightgrid.SCAN_POINTS`` order (12 x 11 grid
+                            in the yaw frame, x-major). Value ``clip(base_z - 0.3 - terrain_height, -1, 1)``
+                            metres (Extreme Parkour's convention).
+``commands``   792    3     ``(2 vx, 2 vy, 0.25 yaw_rate)`` (legged_gym's command scales); parkour:
+                            ``(2 speed, 0, 0.25 yaw_rate)``, the yaw rate steering to the next waypoint.
+``imu``        795    6     base angular velocity in the base frame x 0.25 (3), projected gravity (3).
+``joint_pos``  801    96    8 sets x 12 joints: set 0 is the present, set k is k policy steps ago; values
+                            ``q - q_default`` in ``robot.JOINT_NAMES`` order (Go1 has 12 actuated joints;
+                            the paper's robot reported 16 values per set).
+``actions``    897    24    the last two actions applied (after clipping), most recent first.
+=============  =====  ====  ==============================================================================
 
 Why the two past actions: the action-rate and the progressive-training smoothness rewards depend on
 ``a_{t-1}`` and ``a_{t-2}``; giving them to the policy keeps the reward a function of what it observes

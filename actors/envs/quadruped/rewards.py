@@ -27,9 +27,9 @@ WALK_REWARD_WEIGHTS: dict[str, float] = {
     "dof_pos_limits": -10.0,
 }
 PARKOUR_REWARD_WEIGHTS: dict[str, float] = {
-    "tracking_goal_vel": 1.5, "tracking_yaw": 0.5, "lin_vel_z": -1.0, "ang_vel_xy": -0.05, "orientation": -1.0,
-    "dof_acc": -2.5e-7, "collision": -10.0, "action_rate": -0.1, "delta_torques": -1e-7, "torques": -1e-5,
-    "hip_pos": -0.5, "dof_error": -0.04,
+    "tracking_goal_vel": 1.5, "tracking_yaw": 0.5, "lin_vel_z": -1.0, "ang_vel_xy": -0.05,
+    "orientation": -1.0, "dof_acc": -2.5e-7, "collision": -10.0, "action_rate": -0.1,
+    "delta_torques": -1e-7, "torques": -1e-5, "hip_pos": -0.5, "dof_error": -0.04,
 }
 HIP_JOINTS: np.ndarray = np.array([0, 3, 6, 9])
 
@@ -96,21 +96,26 @@ class RewardComputer:
 
     # --- terms (unweighted) -------------------------------------------------------------------------
     def _tracking_lin_vel(self, x: RewardInputs) -> np.ndarray:
+        """exp(-|v_xy,cmd - v_xy|^2 / sigma), base frame (legged_gym)."""
         err = np.sum((x.commands[:, :2] - x.lin_vel[:, :2]) ** 2, axis=-1)
         return np.exp(-err / self.tracking_sigma)
 
     def _tracking_ang_vel(self, x: RewardInputs) -> np.ndarray:
+        """exp(-(yaw_rate_cmd - w_z)^2 / sigma) (legged_gym)."""
         return np.exp(-((x.commands[:, 2] - x.ang_vel[:, 2]) ** 2) / self.tracking_sigma)
 
     def _tracking_goal_vel(self, x: RewardInputs) -> np.ndarray:
+        """min(v . goal direction, speed) / speed (Extreme Parkour)."""
         speed = x.commands[:, 0]
         along = np.sum(x.goal_dir * x.world_vel_xy, axis=-1)
         return np.minimum(along, speed) / (speed + 1e-5)
 
     def _tracking_yaw(self, x: RewardInputs) -> np.ndarray:
+        """exp(-|heading to the waypoint - yaw|) (Extreme Parkour)."""
         return np.exp(-np.abs(wrap_to_pi(x.goal_heading - x.yaw)))
 
     def _feet_air_time(self, x: RewardInputs) -> np.ndarray:
+        """Sum over touch-downs of (air time - 0.5 s), only while moving is commanded (legged_gym)."""
         contact = x.foot_contact
         filtered = contact | self.last_contacts
         self.last_contacts = contact.copy()
@@ -122,6 +127,7 @@ class RewardComputer:
         return rew
 
     def _dof_pos_limits(self, x: RewardInputs) -> np.ndarray:
+        """How far joints are beyond their soft limits (legged_gym)."""
         lo, hi = x.soft_dof_limits[:, 0], x.soft_dof_limits[:, 1]
         return np.sum(np.clip(lo - x.dof_pos, 0, None) + np.clip(x.dof_pos - hi, 0, None), axis=-1)
 

@@ -22,6 +22,9 @@ Physics settings (honest contacts, fast steps):
   about twice as expensive and not what legged_gym's PhysX setup models);
 - collisions only between the robot and the terrain (robot ``contype=0, conaffinity=1``; terrain
   ``contype=1, conaffinity=0``), no self-collisions (legged_gym ``self_collisions = 1`` for this robot);
+- foot contacts keep the Menagerie foot settings (priority 1, so the foot's friction 0.8 and its stiff
+  ``solimp`` govern foot-terrain contacts; condim lowered from 6 to 3); other contacts mix the robot geom
+  with the terrain's friction 1.0 (Extreme Parkour's terrain friction);
 - robot collision geoms kept: the four foot spheres (condim 3), the trunk box widened to cover the two
   trunk cylinders it replaces, the head plate, one thigh capsule per leg and the two calf capsules per leg
   (the upper one covers the knee); dropped: hip cylinders, the trunk cylinders, the small head capsules and
@@ -45,7 +48,7 @@ import mujoco
 import numpy as np
 
 LEGS: tuple[str, ...] = ("FL", "FR", "RL", "RR")
-JOINT_NAMES: tuple[str, ...] = tuple(f"{leg}_{part}_joint" for leg in LEGS for part in ("hip", "thigh", "calf"))
+JOINT_NAMES: tuple[str, ...] = tuple(f"{leg}_{p}_joint" for leg in LEGS for p in ("hip", "thigh", "calf"))
 NUM_JOINTS: int = len(JOINT_NAMES)
 #: legged_gym / Extreme Parkour default joint angles for the A1/Go1 class (actions are offsets from these).
 DEFAULT_JOINT_ANGLES: dict[str, float] = {
@@ -154,7 +157,10 @@ def build_robot_spec(cfg: RobotConfig) -> mujoco.MjSpec:
         if cfg.armature is not None:
             joint.armature = cfg.armature
 
-    limits = torque_limits_from_spec(spec) if cfg.torque_limit is None else np.full(NUM_JOINTS, cfg.torque_limit)
+    if cfg.torque_limit is None:
+        limits = torque_limits_from_spec(spec)
+    else:
+        limits = np.full(NUM_JOINTS, cfg.torque_limit)
     by_joint = {act.target: act for act in spec.actuators}
     for i, name in enumerate(JOINT_NAMES):
         act = by_joint[name]
@@ -181,11 +187,11 @@ def _add_contact_sensor(spec: mujoco.MjSpec, name: str, objtype: mujoco.mjtObj, 
     sensor = spec.add_sensor(name=name, type=mujoco.mjtSensor.mjSENS_CONTACT)
     sensor.objtype = objtype
     sensor.objname = objname
-    sensor.intprm = [1, 1, 1, 0] if len(sensor.intprm) == 4 else [1, 1, 1]  # data=found, reduce=mindist, num=1
+    sensor.intprm = [1, 1, 1]  # data = "found", reduce = "mindist", num = 1
 
 
 def torque_limits_from_spec(spec: mujoco.MjSpec) -> np.ndarray:
-    """Effective torque limit of each Go1 motor in ``JOINT_NAMES`` order: ``min(ctrlrange * gear, forcerange)``."""
+    """Effective torque limit per Go1 motor (``JOINT_NAMES`` order): ``min(ctrlrange * gear, forcerange)``."""
     by_joint = {act.target: act for act in spec.actuators}
     limits = np.empty(NUM_JOINTS)
     for i, name in enumerate(JOINT_NAMES):
@@ -216,8 +222,8 @@ class RobotIndex:
         jids = [model.joint(name).id for name in JOINT_NAMES]
         sensor_adr = {model.sensor(i).name: int(model.sensor_adr[i]) for i in range(model.nsensor)}
         contact = {n[len("contact_"):]: a for n, a in sensor_adr.items() if n.startswith("contact_")}
-        trunk = model.body("trunk").id
-        robot_geoms = [g for g in range(model.ngeom) if model.geom_bodyid[g] != 0 and model.geom_conaffinity[g]]
+        robot_geoms = [g for g in range(model.ngeom)
+                       if model.geom_contype[g] == 0 and model.geom_conaffinity[g] != 0]
         act_ids = [int(np.flatnonzero(model.actuator_trnid[:, 0] == j)[0]) for j in jids]
         return RobotIndex(
             qpos_joints=np.array([model.jnt_qposadr[j] for j in jids]),
@@ -227,5 +233,5 @@ class RobotIndex:
             contact_sensor=contact,
             torque_sensor=np.array([sensor_adr[f"torque_{name}"] for name in JOINT_NAMES]),
             foot_geoms=np.array([model.geom(leg).id for leg in LEGS]),
-            robot_geoms=np.array(robot_geoms, dtype=np.int64) if trunk >= 0 else np.zeros(0, np.int64),
+            robot_geoms=np.array(robot_geoms, dtype=np.int64),
         )

@@ -28,18 +28,19 @@ from .terrain_map import TerrainMap
 from .tile import RESOLUTION
 
 _HFIELD_BASE = 0.5  # heightfield thickness below its lowest node [m]
-_BOX_FLOOR_MARGIN = 0.5
+_BOX_FLOOR_MARGIN = 0.5  # boxes reach this far below the lowest terrain point [m]
 CHUNK = 2.0  # terrain geoms are grouped into static bodies per CHUNK x CHUNK m (body-level broadphase)
-MAX_BOX = None  # no cap on box size: cutting boxes into <= 2 m pieces measured slower (more geoms)  # boxes reach this far below the lowest terrain point [m]
+MAX_BOX = None  # no cap on box size: cutting boxes into <= 2 m pieces measured slower (more geoms)
+Rect = tuple[int, int, int, int, float]
 
 
-def grid_boxes(box_height: np.ndarray, max_cells: int | None = None) -> list[tuple[int, int, int, int, float]]:
+def grid_boxes(box_height: np.ndarray, max_cells: int | None = None) -> list[Rect]:
     """Rectangles ``(i0, i1, j0, j1, h)`` of equal height covering every non-NaN cell exactly once.
 
     ``max_cells`` caps the side of a rectangle (longer ones are cut into pieces).
     """
     nx, ny = box_height.shape
-    closed: list[tuple[int, int, int, int, float]] = []
+    closed: list[Rect] = []
     open_runs: dict[tuple[int, int, float], int] = {}
     for i in range(nx + 1):
         runs: set[tuple[int, int, float]] = set()
@@ -102,7 +103,8 @@ def add_terrain(spec: mujoco.MjSpec, tmap: TerrainMap, cfg: RobotConfig) -> dict
     bottom = min(lows) - _BOX_FLOOR_MARGIN
     counts = {"boxes": 0, "hfields": 0, "tilted": 0, "wedges": 0}
     chunks: dict = {}
-    for k, (i0, i1, j0, j1, h) in enumerate(grid_boxes(tmap.box_height, max_cells=None if MAX_BOX is None else int(round(MAX_BOX / res)))):
+    max_cells = None if MAX_BOX is None else int(round(MAX_BOX / res))
+    for k, (i0, i1, j0, j1, h) in enumerate(grid_boxes(tmap.box_height, max_cells)):
         _terrain_geom(
             spec, cfg, f"terrain_box{k}", chunks, type=mujoco.mjtGeom.mjGEOM_BOX,
             pos=[x0 + (i0 + i1) * res / 2, y0 + (j0 + j1) * res / 2, (h + bottom) / 2],
@@ -136,7 +138,8 @@ def add_terrain(spec: mujoco.MjSpec, tmap: TerrainMap, cfg: RobotConfig) -> dict
                 scx, scy, signed_slope, flat_radius, half = tile.slope_profile
                 ox, oy = tmap.origins[r, c]
                 for a, b in _slope_bands(tile.box_height, flat_radius, half):
-                    for k, verts in enumerate(pyramid_wedges(ox + scx, oy + scy, signed_slope, half, a, b, bottom)):
+                    wedges = pyramid_wedges(ox + scx, oy + scy, signed_slope, half, a, b, bottom)
+                    for k, verts in enumerate(wedges):
                         name = f"terrain_wedge_{r}_{c}_{a:.2f}_{k}"
                         spec.add_mesh(name=name, uservert=verts.ravel().tolist())
                         _terrain_geom(spec, cfg, name, chunks, type=mujoco.mjtGeom.mjGEOM_MESH, meshname=name,

@@ -17,7 +17,8 @@ from typing import Any
 import numpy as np
 
 from .heightgrid import HeightGrid
-from .terrain_parkour import PARKOUR_LENGTH, PARKOUR_WIDTH, climb_tile, gap_tile, hurdle_tile, tilted_ramp_tile
+from .terrain_parkour import (PARKOUR_LENGTH, PARKOUR_WIDTH, climb_tile, gap_tile, hurdle_tile,
+                              tilted_ramp_tile)
 from .terrain_walking import WALK_TILE_SIZE, add_ring_gaps, flat_tile, slope_tile, stairs_tile
 from .tile import RESOLUTION, Tile, cells
 
@@ -50,7 +51,8 @@ def make_tile(
     """Generate one tile of ``terrain`` at difficulty ``level`` in [1, 10].
 
     ``gaps=True`` adds the Fig. S1 j ring gaps (walking terrains only); ``options`` go to the builder
-    (``direction="up" | "down" | "random"`` for slope and stairs, ``shape="planar" | "legged_gym"`` for slope).
+    (``direction="up" | "down" | "random"`` for slope and stairs; ``shape="planar" | "legged_gym"`` for
+    slope).
     """
     if gaps and is_parkour(terrain):
         raise ValueError(f"gaps=True is for the walking terrains {WALKING_TERRAINS}, not {terrain!r}")
@@ -108,7 +110,7 @@ def _level_array(levels: float | np.ndarray | list, rows: int | None, cols: int 
         return np.tile(arr[None, :], (rows or 1, 1))
     if arr.ndim == 2:
         return arr
-    raise ValueError(f"levels must be a scalar, a per-column list or a [rows, cols] array, got shape {arr.shape}")
+    raise ValueError(f"levels must be a scalar, a per-column list or [rows, cols], got shape {arr.shape}")
 
 
 def build_terrain_map(

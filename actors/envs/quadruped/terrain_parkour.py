@@ -146,8 +146,8 @@ def hurdle_tile(level: float, rng: np.random.Generator) -> Tile:
         offset = _snap(rng.uniform(*Y_RANGE))
         height = lo + (hi - lo) * rng.random()
         x += spacing
-        paint(tile, x - thickness / 2, x + thickness / 2, mid + offset - half_valid, mid + offset + half_valid,
-              height)
+        y0, y1 = mid + offset - half_valid, mid + offset + half_valid
+        paint(tile, x - thickness / 2, x + thickness / 2, y0, y1, height)
         heights.append(height)
         goals.append((x - spacing / 2, mid + offset))
     tile.params = {"f": f, "hurdle_min": lo, "hurdle_max": hi, "thickness": thickness,

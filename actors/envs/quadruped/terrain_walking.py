@@ -93,7 +93,8 @@ def slope_tile(
     if shape == "legged_gym":
         tx = 1.0 - np.abs(xs - half) / half
         ty = 1.0 - np.abs(ys - half) / half
-        tile.height[:] = np.clip(sign * top * np.outer(tx, ty), min(sign * plateau, 0.0), max(sign * plateau, 0.0))
+        bounds = sorted((sign * plateau, 0.0))
+        tile.height[:] = np.clip(sign * top * np.outer(tx, ty), *bounds)
     else:
         flat_radius = cells(half - plateau / slope) * RESOLUTION if slope > 0 else half
         cheb = np.maximum.outer(np.abs(xs - half), np.abs(ys - half))

@@ -86,8 +86,9 @@ class Tile:
 
     ``height`` is the surface at every cell centre (what scandots read). ``box_height`` is what the
     axis-aligned boxes are built from (``None`` for heightfield tiles); it differs from ``height`` under
-    tilted stones, and is NaN on the sloped faces of planar pyramids. ``pit_rim`` holds, for cells at the bottom of a gap or pit, the height of the
-    surface the gap was cut into (NaN elsewhere); it is used to detect a fall into a gap.
+    tilted stones, and is NaN on the sloped faces of planar pyramids. ``pit_rim`` holds, for cells at the
+    bottom of a gap or pit, the height of the surface the gap was cut into (NaN elsewhere); it is used to
+    detect a fall into a gap.
     """
 
     name: str

@@ -61,7 +61,8 @@ def evaluation_grid(
 ) -> TerrainMap:
     """The TLR grid: ``rows`` x ``cols`` tiles, column ``c`` at level ``1 + 9 c / (cols - 1)``."""
     levels = np.linspace(1.0, 10.0, cols) if cols > 1 else np.array([1.0])
-    return build_terrain_map(terrain, np.tile(levels, (rows, 1)), seed=seed, gaps=gaps, tile_options=tile_options)
+    grid = np.tile(levels, (rows, 1))
+    return build_terrain_map(terrain, grid, seed=seed, gaps=gaps, tile_options=tile_options)
 
 
 @dataclass(frozen=True)
@@ -103,7 +104,8 @@ def evaluate_tlr(
             break
     difficulties = batch.tile_levels[batch.env_tile]
     levels = sorted(set(np.round(difficulties, 6).tolist()))
-    rates = {lv: float(np.mean(progress[np.abs(difficulties - lv) < 1e-6] > distance_fraction)) for lv in levels}
+    rates = {lv: float(np.mean(progress[np.abs(difficulties - lv) < 1e-6] > distance_fraction))
+             for lv in levels}
     tlr = terrain_level_reached(difficulties, progress, levels, success_fraction, distance_fraction)
     batch.close()
     return TLRResult(tlr=tlr, difficulties=difficulties, progress=progress, success_rate=rates)

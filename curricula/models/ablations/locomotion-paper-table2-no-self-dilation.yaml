@@ -1,5 +1,5 @@
 # Table 2 row 4: shortcuts, no self-dilation, backbone and branch gates.
-# The locomotion-paper-mlp.yaml block with only these keys changed: span: 3, shortcuts: true, self_dilation: false, backbone_gating: true, branch_gating: true.
+# Generated from ../locomotion-paper-mlp.yaml with only these keys changed: span: 3, shortcuts: true, self_dilation: false, backbone_gating: true, branch_gating: true.
 # The same keys turn any dpnet-mlp or dpnet-cnn block into this variant.
 model:
   arch: dpnet-mlp
@@ -9,8 +9,8 @@ model:
     size: 792
     hidden: [64, 20]
   - name: past_joints
-    start: 792
-    size: 128
+    start: 801
+    size: 96
     hidden: [64]
     out: 32
   hidden: [402, 280, 295, 136, 94]
@@ -29,6 +29,6 @@ model:
   init_log_std: 0.0
 example_spaces:
   observation:
-    shape: [973]
+    shape: [921]
     dtype: float32
   action: {continuous: 12}

@@ -1,8 +1,18 @@
 # Table 2 row 2: shortcuts and self-dilation, no backbone gates, no branch gates.
-# The locomotion-quick-mlp.yaml block with only these keys changed: span: 3, shortcuts: true, self_dilation: true, backbone_gating: false, branch_gating: false.
+# Generated from ../locomotion-quick-mlp.yaml with only these keys changed: span: 3, shortcuts: true, self_dilation: true, backbone_gating: false, branch_gating: false.
 # The same keys turn any dpnet-mlp or dpnet-cnn block into this variant.
 model:
   arch: dpnet-mlp
+  encoders:
+  - name: scandots
+    start: 0
+    size: 792
+    hidden: [32, 16]
+  - name: past_joints
+    start: 801
+    size: 96
+    hidden: [32]
+    out: 16
   hidden: [128, 96, 64]
   activation: elu
   gating: light
@@ -18,6 +28,6 @@ model:
   branch_gating: false
 example_spaces:
   observation:
-    shape: [48]
+    shape: [921]
     dtype: float32
   action: {continuous: 12}

@@ -1,0 +1,90 @@
+"""Learning speed of dpnet (issue 2 and 3 benchmark): env steps and wall time to a target mean return.
+
+For each task and seed, `dpnet run` trains from scratch and stops when the mean training return over
+the last 100 episodes first reaches the target (or at the time limit). Defaults: the peers' 213k glyph
+model, MiniHack's default rewards, Room-Random-5x5 to 0.95 and Corridor-R2 to 0.9, 3 seeds each.
+
+    python benchmarks/learn.py [--model curricula/models/minihack-quick-glyph.yaml] [--seeds 1 2 3]
+        [--tasks room corridor] [--max-seconds 900] [--tag dpnet]
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+
+import numpy as np
+import yaml
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+from benchmarks.common import PEER_MODEL, run_dpnet, save_results  # noqa: E402
+
+TARGETS = {
+    "room": ("MiniHack-Room-Random-5x5-v0", "Room-Random-5x5", 0.95, 0.72),
+    "corridor": ("MiniHack-Corridor-R2-v0", "Corridor-R2", 0.9, None),
+}
+
+
+def first_crossing(metrics: list[dict], label: str, target: float, min_episodes: int = 100):
+    """(env steps, wall seconds since the first record) when the running mean return first reached target."""
+    key, n_key = f"train/{label}/return", f"train/{label}/episodes"
+    t0 = metrics[0]["time"] if metrics else 0.0
+    for r in metrics:
+        if r.get(key) is not None and r.get(n_key, 0) >= min_episodes and r[key] >= target:
+            return r["step"], r["time"] - t0
+    return None
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--model", default=None, help="YAML with a top-level model: block (default: the peers' cnn)")
+    p.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
+    p.add_argument("--tasks", nargs="+", default=list(TARGETS), choices=list(TARGETS))
+    p.add_argument("--max-seconds", type=float, default=900.0)
+    p.add_argument("--max-steps", type=int, default=3_000_000)
+    p.add_argument("--tag", default="cnn")
+    args = p.parse_args()
+    model = PEER_MODEL
+    if args.model:
+        with open(args.model, encoding="utf-8") as f:
+            model = yaml.safe_load(f)["model"]
+    out = {"settings": {**vars(args), "model": model}, "runs": []}
+    for task in args.tasks:
+        env_id, label, target, _random = TARGETS[task]
+        for seed in args.seeds:
+            print(f"[{label} seed {seed}] training to a mean return of {target}", flush=True)
+            config = {"name": f"learn-{task}-{seed}", "seed": seed, "tasks": [{"id": env_id, "type": task}],
+                      "env": {"observation": "glyph-crop"},
+                      "actors": {"count": 2, "envs_per_actor": 16, "unroll_length": 20},
+                      "learner": {"batch_size": 32, "log_every_s": 2, "max_policy_lag": 20},
+                      "optimizer": {"name": "rmsprop", "lr": 6e-4, "eps": 0.01}, "model": model,
+                      "curriculum": {"steps_per_task": args.max_steps}}
+            run_dir = tempfile.mkdtemp(prefix=f"dpnet-learn-{task}-{seed}-")
+            res = run_dpnet(config, run_dir, args.max_seconds, progress=False,
+                            stop_when=lambda m, l=label, t=target: first_crossing(m, l, t) is not None)
+            hit = first_crossing(res["metrics"], label, target)
+            last = res["metrics"][-1] if res["metrics"] else {}
+            edd = {k: v for k, v in last.items() if k.startswith("dpnet/")}
+            row = {"task": label, "seed": seed, "target": target, "reached": hit is not None,
+                   "env_steps": hit[0] if hit else None, "wall_s": hit[1] if hit else None,
+                   "final_return": last.get(f"train/{label}/return"), "steps_run": last.get("step"),
+                   "edd_metrics": edd, "run_dir": run_dir}
+            out["runs"].append(row)
+            print(f"  -> {'reached' if hit else 'NOT reached'}: {row['env_steps']} steps, {row['wall_s']} s", flush=True)
+            save_results(f"learn-{args.tag}", out)
+    print("\n| task | target | seed | env steps to target | wall s |\n|---|---|---|---|---|")
+    for r in out["runs"]:
+        print(f"| {r['task']} | {r['target']} | {r['seed']} | {r['env_steps'] if r['reached'] else 'not reached'} | "
+              f"{r['wall_s']:.0f} |" if r["reached"] else f"| {r['task']} | {r['target']} | {r['seed']} | not reached | - |")
+    for task in args.tasks:
+        label = TARGETS[task][1]
+        steps = [r["env_steps"] for r in out["runs"] if r["task"] == label and r["reached"]]
+        if steps:
+            print(f"{label}: median {np.median(steps):,.0f} steps ({len(steps)}/{len(args.seeds)} seeds reached)")
+    print(f"written to {save_results(f'learn-{args.tag}', out)}")
+
+
+if __name__ == "__main__":
+    main()

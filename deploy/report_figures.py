@@ -1,0 +1,221 @@
+"""The report's figures, drawn with matplotlib's object API (no pyplot: no global state, no display).
+
+Every figure has a fixed size in pixels (``width_in * DPI`` by ``height_in * DPI``; saved without
+``bbox_inches="tight"`` so the size is exactly that), labelled axes with units, a title and a legend.
+Styles follow the paper: the average reward curve is red (Fig. 6), task boundaries are dashed
+vertical lines labelled by the task that starts there, EDD is shown as boxplots (Fig. 4, Fig. S6) and
+the action spectrum as amplitude over frequency (Fig. 5).
+"""
+from __future__ import annotations
+
+from typing import Any, Mapping, Optional, Sequence
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from deploy.report_data import RunData, Segment
+
+DPI = 100
+AVERAGE_COLOUR = "red"
+# tab10 without its red, so that no task curve looks like the average
+TASK_COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:purple", "tab:brown", "tab:pink", "tab:gray",
+                "tab:olive", "tab:cyan", "navy", "darkgoldenrod", "teal")
+WIDE = (11.0, 5.0)  # inches: 1100 x 500 pixels at DPI
+SQUARE = (8.0, 5.0)
+
+
+def figure_pixels(size: tuple[float, float], panels: int = 1) -> tuple[int, int]:
+    """The pixel size (width, height) of a figure of ``size`` inches per panel, ``panels`` stacked."""
+    return int(round(size[0] * DPI)), int(round(size[1] * panels * DPI))
+
+
+def _figure(size: tuple[float, float], panels: int = 1) -> tuple[Figure, list[Any]]:
+    fig = Figure(figsize=(size[0], size[1] * panels), dpi=DPI, layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = [fig.add_subplot(panels, 1, i + 1) for i in range(panels)]
+    return fig, axes
+
+
+def _save(fig: Figure, path: str) -> str:
+    fig.savefig(path, dpi=DPI, format="png")
+    return path
+
+
+def colour(i: int) -> str:
+    """The colour of the i-th task."""
+    return TASK_COLOURS[i % len(TASK_COLOURS)]
+
+
+def series(records: Sequence[Mapping[str, Any]], key: str) -> tuple[np.ndarray, np.ndarray]:
+    """``(steps, values)`` of the numeric ``key`` across metric records (records without it skipped)."""
+    pts = [(r["step"], r[key]) for r in records if isinstance(r.get(key), (int, float)) and not isinstance(r.get(key), bool)]
+    if not pts:
+        return np.zeros(0), np.zeros(0)
+    arr = np.asarray(pts, dtype=np.float64)
+    return arr[:, 0], arr[:, 1]
+
+
+def _boundaries(ax: Any, schedule: Sequence[Segment]) -> None:
+    """Dashed vertical lines at each segment start, labelled with the task that starts there."""
+    for seg in schedule:
+        ax.axvline(seg.start_step, color="0.55", linestyle="--", linewidth=0.8, zorder=0)
+        ax.text(seg.start_step, 1.0, f" {seg.task}", transform=ax.get_xaxis_transform(), rotation=90,
+                va="top", ha="left", fontsize=7, color="0.35")
+
+
+def _reward_panel(ax: Any, run: RunData, order: Sequence[str]) -> None:
+    if run.evaluations:
+        for i, task in enumerate(order):
+            pts = [(e.step, e.tasks[task]["return"]) for e in run.evaluations if task in e.tasks]
+            if pts:
+                x, y = zip(*pts)
+                ax.plot(x, y, marker=".", linewidth=1.2, color=colour(i), label=task)
+        avg = [(e.step, e.mean_return()) for e in run.evaluations if e.mean_return() is not None]
+        what, note = "evaluation return", ""
+    else:
+        avg_by_step: dict[float, list[float]] = {}
+        for i, task in enumerate(order):
+            x, y = series(run.records, f"train/{task}/return")
+            if len(x):
+                ax.plot(x, y, linewidth=1.2, color=colour(i), label=task)
+                for s, v in zip(x, y):
+                    avg_by_step.setdefault(float(s), []).append(float(v))
+        avg = [(s, float(np.mean(v))) for s, v in sorted(avg_by_step.items())]
+        what, note = "training return", " (evaluation not recorded in this run: running training returns)"
+    if avg and len(order) > 1:  # with one task the average is that task's curve
+        x, y = zip(*avg)
+        ax.plot(x, y, color=AVERAGE_COLOUR, linewidth=2.4, label="average over tasks", zorder=5)
+    _boundaries(ax, run.schedule)
+    ax.set_title(f"{run.name}: {what} per task{note}", fontsize=10)
+    ax.set_xlabel("environment steps (frames, summed over actors)")
+    ax.set_ylabel("mean episode return")
+    ax.grid(alpha=0.3)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(loc="center left", bbox_to_anchor=(1.01, 0.5), fontsize=8, title="task")
+    else:
+        ax.text(0.5, 0.5, "no returns recorded in this run", transform=ax.transAxes, ha="center")
+
+
+def reward_curves(runs: Sequence[RunData], order: Sequence[str], path: str) -> str:
+    """Fig. 6 style: one panel per run, a curve per task, the average in red, task boundaries marked."""
+    fig, axes = _figure(WIDE, len(runs))
+    for ax, run in zip(axes, runs):
+        _reward_panel(ax, run, order)
+    return _save(fig, path)
+
+
+def _boxplot(ax: Any, groups: Mapping[str, Sequence[float]], colours: Sequence[str]) -> None:
+    labels = list(groups)
+    box = ax.boxplot([np.asarray(groups[k], dtype=np.float64) for k in labels], patch_artist=True,
+                     showfliers=True, widths=0.6)
+    ax.set_xticks(range(1, len(labels) + 1), labels, rotation=20 if len(labels) > 4 else 0, ha="right"
+                  if len(labels) > 4 else "center", fontsize=8)
+    for patch, c in zip(box["boxes"], colours):
+        patch.set_facecolor(c)
+        patch.set_alpha(0.55)
+    for med in box["medians"]:
+        med.set_color("black")
+    ax.grid(axis="y", alpha=0.3)
+    ax.set_ylabel("effective decision depth (layers)")
+    ax.legend(handles=[box["boxes"][0], box["medians"][0]], labels=["Q1-Q3 (whiskers: 1.5 IQR)", "median"],
+              fontsize=8, loc="lower right")
+
+
+def edd_by_task(edd: Mapping[str, Sequence[float]], types: Mapping[str, str], path: str) -> str:
+    """Fig. S6 style: one EDD box per task, coloured by task type."""
+    fig, (ax,) = _figure(WIDE)
+    kinds = sorted(set(types.get(t, "default") for t in edd))
+    _boxplot(ax, edd, [colour(kinds.index(types.get(t, "default"))) for t in edd])
+    ax.set_xlabel("task (box colour: task type " + ", ".join(f"{k}" for k in kinds) + ")")
+    ax.set_title("Effective decision depth per task (per-sample EDD, Appendix F)")
+    return _save(fig, path)
+
+
+def edd_by_type(edd: Mapping[str, Sequence[float]], types: Mapping[str, str], path: str) -> str:
+    """Fig. 4 style: the samples of all tasks of one type pooled into one box per task type."""
+    pooled: dict[str, list[float]] = {}
+    for task, xs in edd.items():
+        pooled.setdefault(types.get(task, "default"), []).extend(float(x) for x in xs)
+    fig, (ax,) = _figure(SQUARE)
+    _boxplot(ax, pooled, [colour(i) for i in range(len(pooled))])
+    ax.set_xlabel("task type")
+    ax.set_title("Effective decision depth per task type (samples pooled over the type's tasks)")
+    return _save(fig, path)
+
+
+def spectrum(groups: Mapping[str, tuple[Sequence[float], Sequence[float]]], unit: str, path: str,
+             title: str = "Action frequency spectrum") -> str:
+    """Fig. 5 style: amplitude d_f over frequency for each group; the DC bin f = 0 is not drawn.
+
+    ``groups`` maps a label to ``(frequencies, d)``; ``unit`` is ``"Hz"`` or ``"cycles/step"``.
+    """
+    fig, (ax,) = _figure(SQUARE)
+    for i, (label, (freq, d)) in enumerate(groups.items()):
+        f, a = np.asarray(freq, np.float64), np.asarray(d, np.float64)
+        ax.plot(f[1:], a[1:], linewidth=1.5, color=colour(i), label=label)
+    ax.set_xlabel(f"frequency ({unit})")
+    ax.set_ylabel("amplitude d_f (mean |rFFT|, summed over action outputs)")
+    ax.set_title(f"{title} (n = 100 transform; DC bin omitted)", fontsize=10)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, title="task group")
+    return _save(fig, path)
+
+
+def _time_unit(span_s: float) -> tuple[float, str]:
+    """Divisor and name of a readable time unit for a span of ``span_s`` seconds."""
+    if span_s < 120:
+        return 1.0, "seconds"
+    if span_s < 3 * 3600:
+        return 60.0, "minutes"
+    return 3600.0, "hours"
+
+
+def throughput(runs: Sequence[tuple[str, Sequence[Mapping[str, Any]]]], path: str) -> str:
+    """Env steps per second over wall-clock time (top) and env steps over time (bottom), per run.
+
+    ``runs`` is ``[(label, metric records), ...]``; solid: the last log interval's rate
+    (``perf/sps``), dashed: the average since the start (``perf/avg_sps``). The learner's closing
+    record carries ``perf/sps = 0`` (no interval measured); it is left out of the solid line.
+    """
+    fig, (top, bottom) = _figure(WIDE, 2)
+    timed_runs = [(label, [r for r in recs if isinstance(r.get("time"), (int, float))]) for label, recs in runs]
+    span = max((t[-1]["time"] - t[0]["time"] for _, t in timed_runs if t), default=0.0)
+    div, unit = _time_unit(span)
+    for i, (label, timed) in enumerate(timed_runs):
+        if not timed:
+            continue
+        t0 = timed[0]["time"]
+        for key, what, style in (("perf/sps", "steps/s, last interval", "-"),
+                                 ("perf/avg_sps", "steps/s, average since start", "--")):
+            rs = [r for r in timed if isinstance(r.get(key), (int, float))]
+            if key == "perf/sps" and rs and rs[-1][key] == 0:
+                rs = rs[:-1]
+            if rs:
+                top.plot([(r["time"] - t0) / div for r in rs], [r[key] for r in rs], style, color=colour(i),
+                         marker=".", linewidth=1.4, label=f"{label}: {what}")
+        steps = [r for r in timed if isinstance(r.get("step"), int)]
+        bottom.plot([(r["time"] - t0) / div for r in steps], [r["step"] for r in steps], color=colour(i),
+                    marker=".", label=label)
+    top.set_ylabel("environment steps per second")
+    top.set_title("Throughput (environment steps summed over actors)")
+    top.set_ylim(bottom=0)
+    bottom.set_ylabel("environment steps")
+    bottom.set_title("Training progress")
+    for ax in (top, bottom):
+        ax.set_xlabel(f"wall-clock time since the run's first metrics record ({unit})")
+        ax.grid(alpha=0.3)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=8, loc="best")
+    return _save(fig, path)
+
+
+def edd_single(samples: Sequence[float], task: str, path: str) -> str:
+    """One EDD box for one task (``dpnet analyze``)."""
+    return edd_by_task({task: list(samples)}, {task: "default"}, path)
+
+
+def maybe_unit(spectra: Sequence[Mapping[str, Any]]) -> Optional[str]:
+    """The frequency unit the spectra share, or None if they disagree."""
+    units = {str(s.get("frequency_unit", "cycles/step")) for s in spectra}
+    return units.pop() if len(units) == 1 else None

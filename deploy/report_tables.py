@@ -1,0 +1,136 @@
+"""The report's tables: final per-task rewards with R_final (Table S3 style) and EDD box statistics.
+
+Each table is built as plain data first (written to JSON next to the Markdown, so the numbers the
+Markdown shows can be checked against the run's own JSON) and then rendered as Markdown. Over several
+run directories (seeds) a cell is ``mean ± std`` with the population standard deviation (ddof = 0)
+over the runs that have the value.
+"""
+from __future__ import annotations
+
+import math
+import os
+from typing import Any, Mapping, Optional, Sequence
+
+import numpy as np
+
+from deploy.report_data import RunData
+
+NOT_RECORDED = "not recorded in this run"
+
+
+def run_label(run: RunData) -> str:
+    """The column name of a run: its directory's base name."""
+    return os.path.basename(os.path.normpath(run.run_dir))
+
+
+def _mean_std(values: Sequence[Optional[float]]) -> tuple[Optional[float], Optional[float], int]:
+    xs = [float(v) for v in values if v is not None and math.isfinite(float(v))]
+    if not xs:
+        return None, None, 0
+    return float(np.mean(xs)), float(np.std(xs)), len(xs)
+
+
+def final_table(runs: Sequence[RunData], order: Sequence[str]) -> dict[str, Any]:
+    """The final-reward table as plain data.
+
+    Returns:
+        ``{"runs": [label...], "sources": [...], "rows": [{"task", "type", "values": [per run or None],
+        "mean", "std", "n", "forgetting": {...}, "forward_transfer": {...}}], "R_final": {"values",
+        "mean", "std", "n"}}``; runs without results contribute None.
+    """
+    rows = []
+    for task in order:
+        vals, extra = [], {}
+        for run in runs:
+            final = (run.results or {}).get("final", {})
+            vals.append(float(final[task]) if task in final and final[task] is not None else None)
+        m, s, n = _mean_std(vals)
+        for key in ("forgetting", "forward_transfer"):
+            per = [((run.results or {}).get(key) or {}).get(task) for run in runs]
+            em, es, en = _mean_std(per)
+            if en:
+                extra[key] = {"values": per, "mean": em, "std": es, "n": en}
+        types = {run.task_type(task) for run in runs} - {"default"}
+        rows.append({"task": task, "type": ", ".join(sorted(types)) or "default", "values": vals,
+                     "mean": m, "std": s, "n": n, **extra})
+    r_vals = []
+    for run in runs:
+        r = (run.results or {}).get("R_final")
+        r_vals.append(float(r) if r is not None else None)
+    m, s, n = _mean_std(r_vals)
+    return {"runs": [run_label(r) for r in runs], "sources": [r.results_source or NOT_RECORDED for r in runs],
+            "rows": rows, "R_final": {"values": r_vals, "mean": m, "std": s, "n": n}}
+
+
+def fmt(x: Optional[float], std: Optional[float] = None, n: int = 1) -> str:
+    """``0.123``, ``0.123 ± 0.004`` (more than one value), or ``—`` when missing."""
+    if x is None:
+        return "—"
+    return f"{x:.3f} ± {std:.3f}" if n > 1 and std is not None else f"{x:.3f}"
+
+
+def final_table_markdown(table: Mapping[str, Any]) -> str:
+    """Table S3 style Markdown: a row per task, a column per run, mean ± std, and R_final last."""
+    runs = list(table["runs"])
+    several = len(runs) > 1
+    has = {k: any(k in row for row in table["rows"]) for k in ("forgetting", "forward_transfer")}
+    head = ["Task", "Type"] + (runs if several else ["Final reward"])
+    if several:
+        head.append(f"Mean ± std (n ≤ {len(runs)})")
+    head += [name for key, name in (("forgetting", "Forgetting"), ("forward_transfer", "Forward transfer"))
+             if has[key]]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for row in table["rows"]:
+        cells = [row["task"], row["type"]]
+        cells += [fmt(v) for v in row["values"]] if several else [fmt(row["values"][0])]
+        if several:
+            cells.append(fmt(row["mean"], row["std"], row["n"]))
+        for key in ("forgetting", "forward_transfer"):
+            if has[key]:
+                e = row.get(key)
+                cells.append(fmt(e["mean"], e["std"], e["n"]) if e else "—")
+        lines.append("| " + " | ".join(cells) + " |")
+    r = table["R_final"]
+    cells = ["**R_final** (eq. 7)", ""]
+    cells += [fmt(v) for v in r["values"]] if several else [fmt(r["values"][0])]
+    if several:
+        cells.append(fmt(r["mean"], r["std"], r["n"]))
+    cells += [""] * sum(has.values())
+    lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def edd_stats(samples: Sequence[float]) -> dict[str, float]:
+    """Box statistics of EDD samples: n, mean, median, quartiles and 1.5-IQR whiskers (as the boxplot draws)."""
+    x = np.sort(np.asarray(samples, dtype=np.float64))
+    q1, med, q3 = (float(v) for v in np.percentile(x, [25, 50, 75]))
+    iqr = q3 - q1
+    low = float(x[x >= q1 - 1.5 * iqr].min())
+    high = float(x[x <= q3 + 1.5 * iqr].max())
+    return {"n": int(x.size), "mean": float(x.mean()), "median": med, "q1": q1, "q3": q3,
+            "whisker_low": low, "whisker_high": high}
+
+
+def edd_table(edd: Mapping[str, Sequence[float]], types: Mapping[str, str]) -> dict[str, Any]:
+    """EDD box statistics per task and per task type (samples of a type pooled)."""
+    pooled: dict[str, list[float]] = {}
+    for task, xs in edd.items():
+        pooled.setdefault(types.get(task, "default"), []).extend(float(v) for v in xs)
+    return {"tasks": {t: {"type": types.get(t, "default"), **edd_stats(xs)} for t, xs in edd.items()},
+            "types": {k: edd_stats(xs) for k, xs in pooled.items()}}
+
+
+def edd_markdown(table: Mapping[str, Any]) -> str:
+    """Markdown of :func:`edd_table`: per task, then per type."""
+    head = "| {} | Type | n | Median | Q1 | Q3 | Lower whisker | Upper whisker | Mean |"
+    sep = "|---|---|---|---|---|---|---|---|---|"
+
+    def row(name: str, kind: str, s: Mapping[str, float]) -> str:
+        vals = " | ".join(f"{s[k]:.3f}" for k in ("median", "q1", "q3", "whisker_low", "whisker_high", "mean"))
+        return f"| {name} | {kind} | {s['n']} | {vals} |"
+
+    lines = [head.format("Task"), sep]
+    lines += [row(t, s["type"], s) for t, s in table["tasks"].items()]
+    lines += ["", head.format("Task type"), sep]
+    lines += [row(k, k, s) for k, s in table["types"].items()]
+    return "\n".join(lines)
