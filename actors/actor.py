@@ -25,7 +25,7 @@ import zmq
 from actors.envs.minihack import ActionUnion
 from actors.policy import ActorPolicy
 from actors.smoothness import SmoothnessTracker
-from actors.vector import LockstepEnvs
+from actors.quadruped_vector import make_vector_envs
 from protocol.control import ControlClient
 from protocol.endpoints import derive_endpoints
 from protocol.messages import Kind, Message
@@ -47,13 +47,22 @@ class _Task:
         self.union = ActionUnion.from_dict(asg["union"]) if asg.get("union") else None
         self.mask = self.union.mask(asg["env_id"]) if self.union is not None else None
         self.policy.set_mask(self.mask)
-        self.envs = LockstepEnvs.from_task(asg["env_id"], asg["observation"], self.E, asg.get("env_kwargs") or {},
-                                           seed=seed, max_episode_steps=asg.get("max_episode_steps"))
+        self.envs = make_vector_envs(asg["env_id"], asg["observation"], self.E, asg.get("env_kwargs") or {},
+                                     seed=seed, max_episode_steps=asg.get("max_episode_steps"))
         space = self.envs.observation_space
         self.obs = np.empty((self.T + 1, self.E, *space.shape), dtype=space.dtype)
         self.envs.reset(seeds=[seed + i for i in range(self.E)], out=self.obs[0])
-        self.smooth_w = float(asg.get("smoothness_weight", 0.0))
         self.smoother: Optional[SmoothnessTracker] = None
+        self.set_smoothness(float(asg.get("smoothness_weight", 0.0)))
+
+    def set_smoothness(self, weight: float) -> None:
+        """Apply the stage's smoothness weight: inside the environment where it computes the reward on the
+        actions it applies (quadruped), else here on the policy's action output."""
+        if hasattr(self.envs, "set_smoothness_weight"):
+            self.envs.set_smoothness_weight(weight)
+            self.smooth_w = 0.0
+        else:
+            self.smooth_w = weight
 
     def close(self) -> None:
         self.envs.close()
@@ -146,7 +155,7 @@ class Actor:
             self.task = _Task(asg, self.actor_id, self.incarnation, self.envs_override)
         elif asg is not None and self.task is not None:
             self.task.asg = asg  # same task: pick up e.g. a new smoothness weight
-            self.task.smooth_w = float(asg.get("smoothness_weight", 0.0))
+            self.task.set_smoothness(float(asg.get("smoothness_weight", 0.0)))
 
     # -- main loop ---------------------------------------------------------------------------------
     def run(self) -> int:

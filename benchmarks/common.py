@@ -16,6 +16,13 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 RESULTS = os.path.join(ROOT, "benchmarks", "results")
 
 
+def bench_dir() -> str:
+    """Where benchmark run directories go ($DPNET_BENCH_DIR, default ~/.cache/dpnet-bench)."""
+    path = os.environ.get("DPNET_BENCH_DIR", os.path.expanduser("~/.cache/dpnet-bench"))
+    os.makedirs(path, exist_ok=True)
+    return path
+
+
 def machine() -> dict[str, Any]:
     """What the figures were measured on."""
     import torch

@@ -19,7 +19,7 @@ import yaml
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from benchmarks.common import PEER_MODEL, run_dpnet, save_results  # noqa: E402
+from benchmarks.common import PEER_MODEL, bench_dir, run_dpnet, save_results  # noqa: E402
 
 TARGETS = {
     "room": ("MiniHack-Room-Random-5x5-v0", "Room-Random-5x5", 0.95, 0.72),
@@ -61,7 +61,7 @@ def main() -> None:
                       "learner": {"batch_size": 32, "log_every_s": 2, "max_policy_lag": 20},
                       "optimizer": {"name": "rmsprop", "lr": 6e-4, "eps": 0.01}, "model": model,
                       "curriculum": {"steps_per_task": args.max_steps}}
-            run_dir = tempfile.mkdtemp(prefix=f"dpnet-learn-{task}-{seed}-")
+            run_dir = tempfile.mkdtemp(dir=bench_dir(), prefix=f"dpnet-learn-{task}-{seed}-")
             res = run_dpnet(config, run_dir, args.max_seconds, progress=False,
                             stop_when=lambda m, l=label, t=target: first_crossing(m, l, t) is not None)
             hit = first_crossing(res["metrics"], label, target)

@@ -20,7 +20,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from benchmarks.common import PEER_MODEL, run_dpnet, save_results  # noqa: E402
+from benchmarks.common import PEER_MODEL, bench_dir, run_dpnet, save_results  # noqa: E402
 
 TASK = "MiniHack-Room-Random-5x5-v0"
 
@@ -104,7 +104,7 @@ def end_to_end(preset: str, seconds: float, actors: int, envs: int) -> dict:
               "env": {"observation": preset}, "actors": {"count": actors, "envs_per_actor": envs, "unroll_length": 20},
               "learner": {"batch_size": 32, "log_every_s": 10}, "model": PEER_MODEL,
               "curriculum": {"steps_per_task": 50_000_000}}
-    run_dir = tempfile.mkdtemp(prefix=f"dpnet-throughput-{preset}-")
+    run_dir = tempfile.mkdtemp(dir=bench_dir(), prefix=f"dpnet-throughput-{preset}-")
     res = run_dpnet(config, run_dir, max_seconds=seconds)
     m = [r for r in res["metrics"] if "perf/sps" in r]
     steps = max((r["step"] for r in m), default=0)

@@ -4,15 +4,30 @@ its ``metadata["doc"]`` (``dpnet`` prints them in errors).
 
 Step counts are environment steps (frames) summed over all actors. Task budgets and the total
 budget are in these units.
+
+A curriculum has one of two styles (see :class:`CurriculumConfig`):
+
+- sequential (MiniHack, Sec. 4.4): the task list, put in order by ``curriculum.order``, is trained one
+  task at a time for ``steps_per_task`` steps each (``tasks[i].steps`` overrides it), ``cycles`` times;
+- staged (locomotion, Sec. 4 and Appendix B): ``curriculum.stages`` lists stages, each training a set
+  of tasks in parallel with actor shares, with its own budget and settings, optionally growing the
+  network into a DPNet at its start.
 """
 from __future__ import annotations
 
+import difflib
 from dataclasses import dataclass, field
 from typing import Any, Literal, Optional
 
+from curricula.ordering import order_tasks
 from learner.losses import LossConfig
 
 ORDER_POLICIES = ("explicit", "by-type", "atomic-to-compositional", "compositional-to-atomic")
+
+GROW_DEFAULTS: dict[str, Any] = {"span": 3, "shortcuts": True, "self_dilation": True,
+                                 "backbone_gating": True, "branch_gating": True}
+"""Keys of the grown ``model:`` block when a stage says ``grow: dpnet`` (its ``grow_model`` is merged
+over these): the paper's locomotion DPNet, span N = 3 with all branches and gates (Sec. 4)."""
 
 
 def _f(default: Any = None, doc: str = "", factory: Any = None, **meta: Any) -> Any:
@@ -33,6 +48,8 @@ class TaskConfig:
     env_kwargs: dict[str, Any] = _f(doc="keyword arguments for this task's environment (override env.env_kwargs)",
                                     factory=dict)
     max_episode_steps: Optional[int] = _f(None, "time limit (truncation) for this task", min=1)
+    steps: Optional[int] = _f(None, "sequential curricula: steps of each visit of this task (default: "
+                                    "curriculum.steps_per_task); not used with stages", min=1)
 
     @property
     def label(self) -> str:
@@ -49,7 +66,8 @@ class TaskConfig:
 class EnvConfig:
     """Settings shared by all tasks."""
 
-    observation: str = _f("glyph-crop", "observation preset: glyph-crop (9x9 glyph ids) or pixel84 (3x84x84 pixels)")
+    observation: str = _f("glyph-crop", "observation preset: glyph-crop (9x9 glyph ids), pixel84 (3x84x84 "
+                                        "pixels) or proprio-scandots (quadruped)")
     env_kwargs: dict[str, Any] = _f(doc="keyword arguments for every environment (reward_win, penalty_step, ...)",
                                     factory=dict)
     max_episode_steps: Optional[int] = _f(None, "time limit (truncation) for every task", min=1)
@@ -99,13 +117,190 @@ class OptimizerConfig:
     lr_schedule: Literal["constant", "linear"] = _f("constant", "constant, or linear decay to 0 over the budget")
 
 
+# -- curriculum ------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class RegularizerConfig:
+    """The continual-learning regulariser: EWC (Kirkpatrick et al. 2017), optionally online (Schwarz et
+    al. 2018). The penalty is ``lambda_ / 2 * sum_snapshots sum_i F_i (theta_i - theta*_i)^2``
+    (``learner.ewc.ewc_penalty``); a snapshot (Fisher, theta*) is taken at every task boundary.
+
+    ``min_task_steps`` (Table S1 "EWC, min. task steps", CORA's ``ewc_per_task_min_frames``): the
+    penalty applies only while the task being trained now has trained at least this many steps,
+    counted as ``min_task_steps_scope`` says:
+
+    - ``total`` (CORA's semantics): all steps this task has trained in the run so far, earlier cycles
+      included. With 1e6 steps per task and a 1e6 minimum (Table S1) the penalty is OFF for the whole
+      first cycle (no task ever reaches 1e6 before its visit ends) and ON for the whole second cycle;
+    - ``visit``: steps since the current visit of the task began (the penalty is off for the first
+      ``min_task_steps`` of every visit).
+
+    In a staged curriculum the "task" is the stage (its tasks train together, and stages are not
+    repeated, so both scopes count the steps since the stage began). ``0`` applies the penalty from
+    the first step after the first snapshot.
+    """
+
+    kind: Literal["ewc"] = _f("ewc", "regulariser kind (only ewc is implemented)")
+    lambda_: float = _f(100.0, "EWC lambda: weight of the penalty against the loss (its scale depends on "
+                               "loss.reduction: sum over T and B, as in Table S1's IMPALA, or mean)", min=0.0)
+    fisher_samples: int = _f(100, "states from the finished task's recent data used to estimate the "
+                                  "diagonal Fisher at each snapshot", min=1)
+    fisher_estimator: Literal["expected", "sampled"] = _f(
+        "expected", "expected: exact E_a~pi over the actions; sampled: one action a~pi per state")
+    normalize_fisher: bool = _f(False, "normalise each snapshot's Fisher (Table S1: no)")
+    normalize_method: Literal["norm", "max"] = _f(
+        "norm", "with normalize_fisher: norm divides each tensor by its L2 norm (CORA), max by the global max")
+    online: bool = _f(False, "online EWC: one running snapshot, older Fisher decayed by online_decay")
+    online_decay: float = _f(1.0, "online EWC's gamma in [0, 1] (only with online: true)", min=0.0, max=1.0)
+    min_task_steps: int = _f(0, "the penalty applies once the task trained now has trained at least this "
+                                "many steps, counted per min_task_steps_scope (see RegularizerConfig)", min=0)
+    min_task_steps_scope: Literal["total", "visit"] = _f(
+        "total", "total: the task's steps over the whole run, earlier cycles included (CORA); visit: steps "
+                 "since the current visit of the task began")
+
+    def validate(self) -> None:
+        """Cross-field checks."""
+        if not self.online and self.online_decay != 1.0:
+            raise ValueError(f"online_decay: only used with online: true, got {self.online_decay!r}")
+
+
+@dataclass(frozen=True)
+class SmoothnessConfig:
+    """The action-smoothness reward of progressive training (Sec. 3.3, eqs. 5-6):
+    ``r += w * r_smooth`` with ``r_smooth = -sum_k (a_t - 2 a_{t-1} + a_{t-2})^2`` (actors/smoothness.py).
+
+    ``w`` is ``weight`` (alpha_smooth) on atomic stages and ``epsilon * weight`` on compositional stages;
+    a stage's ``smoothness_weight`` overrides both. A sequential curriculum uses ``weight`` throughout.
+    """
+
+    weight: float = _f(0.0, "alpha_smooth: per-step weight of the smoothness reward on atomic stages "
+                            "(MiniHack: 0, Sec. 4)", min=0.0)
+    epsilon: float = _f(1.0, "epsilon of eq. 6: compositional stages use epsilon * weight", min=0.0, max=1.0)
+
+
+@dataclass(frozen=True)
+class EvaluationConfig:
+    """Periodic evaluation of every task (Appendix D: all tasks every 1e5 steps). Evaluation episodes are
+    run by ``actors`` actors (the others keep training) and reported apart from training episodes."""
+
+    every_steps: Optional[int] = _f(None, "evaluate every N environment steps (null: only at start and end)",
+                                    min=1)
+    episodes: int = _f(10, "episodes per task per evaluation (M)", min=1)
+    actors: int = _f(1, "actors that run evaluation episodes during an evaluation (at least one actor keeps "
+                        "training when there are two or more; after the budget is spent all evaluate)", min=1)
+    greedy: bool = _f(False, "act greedily (argmax) in evaluation episodes instead of sampling")
+    at_start: bool = _f(True, "evaluate at step 0 (the untrained policy; forward transfer needs it)")
+    at_end: bool = _f(True, "evaluate when the budget is spent (the final rewards of eq. 7)")
+
+
+@dataclass(frozen=True)
+class StageTaskConfig:
+    """One task of a stage and its share of the training actors."""
+
+    task: str = field(metadata={"doc": "label of a task of the top-level tasks list"})
+    share: float = _f(1.0, "relative share of the stage's training actors (> 0; normalised over the stage)")
+
+    def validate(self) -> None:
+        """Cross-field checks."""
+        if not self.share > 0:
+            raise ValueError(f"share: expected a value > 0, got {self.share!r}")
+
+
+@dataclass(frozen=True)
+class StageConfig:
+    """One stage of a staged curriculum: its tasks train in parallel for ``steps`` steps."""
+
+    name: str = field(metadata={"doc": "stage name (unique; used in metrics)"})
+    steps: int = field(metadata={"doc": "environment steps of this stage", "min": 1})
+    tasks: tuple[StageTaskConfig, ...] = field(metadata={"doc": "the stage's tasks: [{task: LABEL, share: S}, ...]"})
+    role: Literal["atomic", "compositional"] = _f(
+        "atomic", "atomic: smoothness weight curriculum.smoothness.weight (eq. 5); compositional: "
+                  "epsilon * weight (eq. 6)")
+    smoothness_weight: Optional[float] = _f(None, "explicit smoothness weight for this stage (overrides role)",
+                                            min=0.0)
+    regularize: Optional[bool] = _f(None, "train with the regulariser (this stage's block, else "
+                                          "curriculum.regularizer); null: on iff this stage has a block")
+    regularizer: Optional[RegularizerConfig] = _f(None, "this stage's regulariser settings")
+    weight_decay: Optional[float] = _f(None, "weight decay in this stage (null: optimizer.weight_decay)", min=0.0)
+    lr: Optional[float] = _f(None, "learning rate in this stage (null: optimizer.lr)", min=0.0)
+    grow: Optional[Literal["dpnet"]] = _f(None, "dpnet: add the auxiliary branches at this stage's start")
+    grow_model: dict[str, Any] = _f(doc="keys of the grown model block, merged over GROW_DEFAULTS "
+                                        "(see learner.models.growth.grow_dpnet)", factory=dict)
+
+    def validate(self) -> None:
+        """Cross-field checks."""
+        if not self.tasks:
+            raise ValueError("tasks: a stage needs at least one task")
+        labels = [t.task for t in self.tasks]
+        dup = sorted({x for x in labels if labels.count(x) > 1})
+        if dup:
+            raise ValueError(f"tasks: a task may appear once per stage, repeated: {dup}")
+        if self.regularize is False and self.regularizer is not None:
+            raise ValueError("regularize: false contradicts this stage's regularizer block (remove one)")
+        if self.grow_model and self.grow is None:
+            raise ValueError("grow_model: given without grow: dpnet")
+
+    @property
+    def shares(self) -> dict[str, float]:
+        """Task label -> normalised share (sums to 1), in the stage's task order."""
+        total = sum(t.share for t in self.tasks)
+        return {t.task: t.share / total for t in self.tasks}
+
+    @property
+    def uses_regularizer(self) -> bool:
+        """Whether this stage trains with the regulariser."""
+        return bool(self.regularize) or (self.regularize is None and self.regularizer is not None)
+
+
 @dataclass(frozen=True)
 class CurriculumConfig:
-    """How tasks are sequenced (a single task is a curriculum of one)."""
+    """How tasks are sequenced (a single task is a curriculum of one).
+
+    Without ``stages`` (sequential, MiniHack): ``order``, ``type_order``, ``interleave``,
+    ``steps_per_task`` and ``cycles`` define the sequence; ``regularizer`` applies to every task.
+    With ``stages`` (locomotion): each stage sets its budget, tasks and settings; the sequential keys must
+    keep their defaults, and ``regularizer`` holds the settings of stages that say ``regularize: true``.
+    """
 
     order: str = _f("explicit", "task order: " + ", ".join(ORDER_POLICIES), choices=ORDER_POLICIES)
     steps_per_task: int = _f(1_000_000, "environment steps per task per cycle", min=1)
     cycles: int = _f(1, "how many times the task sequence is iterated", min=1)
+    type_order: tuple[str, ...] = _f((), "order: by-type: the order of the task types (default: first seen)")
+    interleave: Literal["zipper", "spread"] = _f(
+        "zipper", "reward-based orders: how the types are interleaved (curricula.ordering)")
+    stages: tuple[StageConfig, ...] = _f((), "staged curriculum: the stages in order (empty: sequential)")
+    regularizer: Optional[RegularizerConfig] = _f(None, "the continual-learning regulariser (null: none)")
+    smoothness: SmoothnessConfig = _f(doc="the action-smoothness reward", factory=SmoothnessConfig)
+    evaluation: Optional[EvaluationConfig] = _f(None, "periodic evaluation of every task (null: none)")
+
+    def validate(self) -> None:
+        """Cross-field checks that need only the curriculum block."""
+        if self.type_order and self.order != "by-type":
+            raise ValueError(f"type_order: only used with order: by-type, not {self.order!r}")
+        if not self.stages:
+            return
+        defaults = CurriculumConfig.__dataclass_fields__
+        for key, why in (("order", "the stage list is the order"), ("steps_per_task", "each stage has steps"),
+                         ("cycles", "stages are not repeated")):
+            if getattr(self, key) != defaults[key].default:
+                raise ValueError(f"{key}: not used with stages ({why}); remove it or the stages")
+        names = [s.name for s in self.stages]
+        dup = sorted({x for x in names if names.count(x) > 1})
+        if dup:
+            raise ValueError(f"stages: stage names must be unique, repeated: {dup}")
+        if self.stages[0].grow is not None:
+            raise ValueError(f"stages: the first stage ({self.stages[0].name!r}) cannot grow the network; "
+                             "write the grown network in model: instead")
+        for i, s in enumerate(self.stages):
+            if s.regularize and s.regularizer is None and self.regularizer is None:
+                raise ValueError(f"stages: stage {i} ({s.name!r}) has regularize: true but neither it nor "
+                                 "curriculum.regularizer has a regularizer block")
+
+    @property
+    def staged(self) -> bool:
+        """Whether this is a staged curriculum."""
+        return bool(self.stages)
 
 
 @dataclass(frozen=True)
@@ -125,7 +320,12 @@ class RunConfig:
     curriculum: CurriculumConfig = _f(doc="task sequencing", factory=CurriculumConfig)
 
     def validate(self) -> None:
-        """Cross-field checks."""
+        """Cross-field checks.
+
+        Problems inside the curriculum that need the task list are reported on the key ``curriculum``
+        with the rest of their key path at the start of the message (``curriculum: stages[1].tasks[0].task:
+        unknown task ...``).
+        """
         if not self.tasks:
             raise ValueError("tasks: at least one task is required")
         labels = [t.label for t in self.tasks]
@@ -134,8 +334,35 @@ class RunConfig:
             raise ValueError(f"tasks: task names must be unique, repeated: {dup}")
         if "arch" not in self.model:
             raise ValueError("model: expected a mapping with an 'arch' key")
+        cur = self.curriculum
+        if not cur.staged:
+            try:
+                order_tasks(cur.order, [(t.label, t.type, t.direct_reward) for t in self.tasks],
+                            type_order=cur.type_order or None, interleave=cur.interleave)
+            except ValueError as exc:
+                raise ValueError(f"curriculum: order {cur.order!r}: {exc}") from None
+            return
+        for i, t in enumerate(self.tasks):
+            if t.steps is not None:
+                raise ValueError(f"tasks: tasks[{i}].steps: not used with curriculum.stages (each stage has steps)")
+        trained: set[str] = set()
+        for i, stage in enumerate(cur.stages):
+            for j, st in enumerate(stage.tasks):
+                if st.task not in labels:
+                    near = difflib.get_close_matches(st.task, labels, n=1)
+                    hint = f" (did you mean {near[0]!r}?)" if near else ""
+                    raise ValueError(f"curriculum: stages[{i}].tasks[{j}].task: unknown task {st.task!r}{hint}; "
+                                     f"tasks are {labels}")
+                trained.add(st.task)
+        idle = [x for x in labels if x not in trained]
+        if idle:
+            raise ValueError(f"curriculum: stages: tasks {idle} are not trained by any stage "
+                             "(remove them from tasks or add them to a stage)")
 
     @property
     def total_steps(self) -> int:
         """The run's budget in environment steps."""
-        return self.curriculum.steps_per_task * len(self.tasks) * self.curriculum.cycles
+        cur = self.curriculum
+        if cur.staged:
+            return sum(s.steps for s in cur.stages)
+        return sum(t.steps or cur.steps_per_task for t in self.tasks) * cur.cycles

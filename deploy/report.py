@@ -58,10 +58,12 @@ def _train_returns_markdown(runs: Sequence[RunData], order: Sequence[str]) -> st
     return "\n".join(lines)
 
 
-def _spectrum_groups(runs: Sequence[RunData]) -> tuple[dict[str, tuple[list[float], list[float]]], str]:
-    """Average the task-level spectra d of each task type (over tasks and runs)."""
+def _spectrum_groups(runs: Sequence[RunData]) -> tuple[dict[str, tuple[list[float], list[float]]], str,
+                                                       Optional[int]]:
+    """Average the task-level spectra d of each task type (over tasks and runs); unit and n."""
     spectra = [(r, s) for r in runs for s in r.spectra]
     unit = figs.maybe_unit([s for _, s in spectra]) or "cycles/step"
+    lengths = {s.get("n") for _, s in spectra}
     by_type: dict[str, list[dict[str, Any]]] = {}
     for r, s in spectra:
         kind = str(s.get("type") or r.task_type(str(s.get("task", ""))))
@@ -73,7 +75,7 @@ def _spectrum_groups(runs: Sequence[RunData]) -> tuple[dict[str, tuple[list[floa
         tasks = sorted({str(s.get("task")) for s in same})
         d = np.mean([np.asarray(s["d"], np.float64) for s in same], axis=0)
         groups[f"{kind} ({', '.join(tasks)})"] = (list(same[0]["frequency"]), d.tolist())
-    return groups, unit
+    return groups, unit, (lengths.pop() if len(lengths) == 1 else None)
 
 
 def write_report(run_dirs: Sequence[str], out_dir: Optional[str] = None) -> list[str]:
@@ -134,10 +136,10 @@ def write_report(run_dirs: Sequence[str], out_dir: Optional[str] = None) -> list
                "has no EDD).", ""]
 
     md += ["## Action frequency spectrum (Fig. 5 style)", ""]
-    groups, unit = _spectrum_groups(runs)
+    groups, unit, n = _spectrum_groups(runs)
     if groups:
         written.append(figs.spectrum(groups, unit, path("action_spectrum.png"),
-                                     "Action frequency spectrum per task group"))
+                                     "Action frequency spectrum per task group", n))
         md += ["![action spectrum](action_spectrum.png)", "",
                "d_f of Appendix E averaged over the group's tasks; from `dpnet analyze` output.", ""]
     else:

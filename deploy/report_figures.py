@@ -145,10 +145,11 @@ def edd_by_type(edd: Mapping[str, Sequence[float]], types: Mapping[str, str], pa
 
 
 def spectrum(groups: Mapping[str, tuple[Sequence[float], Sequence[float]]], unit: str, path: str,
-             title: str = "Action frequency spectrum") -> str:
+             title: str = "Action frequency spectrum", n: Optional[int] = None) -> str:
     """Fig. 5 style: amplitude d_f over frequency for each group; the DC bin f = 0 is not drawn.
 
-    ``groups`` maps a label to ``(frequencies, d)``; ``unit`` is ``"Hz"`` or ``"cycles/step"``.
+    ``groups`` maps a label to ``(frequencies, d)``; ``unit`` is ``"Hz"`` or ``"cycles/step"``;
+    ``n`` is the transform length (shown in the title).
     """
     fig, (ax,) = _figure(SQUARE)
     for i, (label, (freq, d)) in enumerate(groups.items()):
@@ -156,7 +157,8 @@ def spectrum(groups: Mapping[str, tuple[Sequence[float], Sequence[float]]], unit
         ax.plot(f[1:], a[1:], linewidth=1.5, color=colour(i), label=label)
     ax.set_xlabel(f"frequency ({unit})")
     ax.set_ylabel("amplitude d_f (mean |rFFT|, summed over action outputs)")
-    ax.set_title(f"{title} (n = 100 transform; DC bin omitted)", fontsize=10)
+    length = f"n = {n} transform; " if n else ""
+    ax.set_title(f"{title} ({length}DC bin f = 0 omitted)", fontsize=10)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, title="task group")
     return _save(fig, path)

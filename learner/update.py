@@ -82,6 +82,8 @@ def apply_update(model: ActorCritic, optimizer: torch.optim.Optimizer, batch: Ba
                  reward_clip: Optional[float], grad_clip: Optional[float],
                  extra_losses: tuple[ExtraLoss, ...] = (), record: bool = False) -> UpdateResult:
     """Compute the loss (plus extra terms), back-propagate, clip the gradient norm and step."""
+    if hasattr(model, "update_normalizer"):
+        model.update_normalizer(batch.obs.reshape(-1, *batch.obs.shape[2:]))
     out = forward_batch(model, batch, record=record)
     terms, out = compute_loss(model, batch, cfg, reward_clip, out)
     total = terms.total

@@ -40,7 +40,8 @@ def build_model(config: Mapping[str, Any], obs_space: gym.Space, action_space: g
     """Build the actor-critic network that ``config`` (a ``model:`` block) describes.
 
     Args:
-        config: plain mapping with at least ``arch``; the other keys belong to that architecture.
+        config: plain mapping with at least ``arch``; ``normalize_obs: true`` (and ``normalize_clip``) wraps
+            the network in running observation normalisation; the other keys belong to the architecture.
         obs_space: a ``gymnasium.spaces.Box`` (integer dtype for glyph ids, uint8 for pixels, float for vectors).
         action_space: ``Discrete(A)`` (categorical head over the task set's union action space) or
             ``Box(shape=(A,))`` (diagonal Gaussian head).
@@ -48,8 +49,17 @@ def build_model(config: Mapping[str, Any], obs_space: gym.Space, action_space: g
     if not isinstance(config, Mapping) or "arch" not in config:
         raise ModelConfigError("model: expected a mapping with an 'arch' key")
     builder = _resolve(str(config["arch"]))
-    params = {k: v for k, v in config.items() if k != "arch"}
-    return builder(params, obs_space, action_space)
+    params = {k: v for k, v in config.items() if k not in ("arch", "normalize_obs", "normalize_clip")}
+    model = builder(params, obs_space, action_space)
+    if config.get("normalize_obs", False):
+        import numpy as np
+
+        from learner.models.normalize import NormalizedActorCritic
+
+        if not np.issubdtype(np.dtype(obs_space.dtype), np.floating):
+            raise ModelConfigError("model.normalize_obs: only float observations can be normalised")
+        model = NormalizedActorCritic(model, tuple(obs_space.shape), float(config.get("normalize_clip", 10.0)))
+    return model
 
 
 __all__ = ["ActorCritic", "ModelOutput", "ModelConfigError", "available_archs", "build_model"]

@@ -1,0 +1,100 @@
+"""The quadruped tasks through the actor's vector-env interface, stepped as one MuJoCo batch.
+
+``LockstepEnvs`` steps E separate environment objects; for the Go1 terrains that would mean E
+MuJoCo models. ``BatchedQuadrupedEnvs`` drives one ``QuadrupedBatch`` (one model, E robot states,
+``mujoco.rollout`` stepping, scandots from the numpy height grid) and returns the same
+:class:`actors.vector.StepResult` as ``LockstepEnvs`` so the actor loop does not care which it has.
+"""
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping, Sequence
+from typing import Any, Optional
+
+import gymnasium as gym
+import numpy as np
+
+from actors.vector import EpisodeRecord, StepResult
+
+
+class BatchedQuadrupedEnvs:
+    """E Go1 robots of one task in one simulation batch (auto-reset, episode bookkeeping)."""
+
+    def __init__(self, env_id: str, num_envs: int, env_kwargs: Optional[Mapping[str, Any]] = None,
+                 seed: Optional[int] = None, max_episode_steps: Optional[int] = None) -> None:
+        from actors.envs.quadruped import ENV_IDS, QuadrupedBatch, QuadrupedConfig
+        from actors.envs.quadruped.env import _ENV_KEYS
+        from actors.envs.quadruped.observations import OBS_SIZE
+
+        if env_id not in ENV_IDS:
+            raise ValueError(f"unknown quadruped task {env_id!r}; known: {', '.join(ENV_IDS)}")
+        kwargs = dict(env_kwargs or {})
+        env_args = {k: kwargs.pop(k) for k in _ENV_KEYS if k in kwargs}
+        cfg = QuadrupedConfig.from_kwargs(kwargs)
+        if max_episode_steps is not None:
+            cfg = dataclasses.replace(cfg, episode_length_s=max_episode_steps * cfg.robot.policy_dt)
+        if "tiles" in env_args:
+            env_args["tiles"] = tuple(env_args["tiles"])
+        self.batch = QuadrupedBatch(ENV_IDS[env_id], num_envs, seed=0 if seed is None else int(seed), config=cfg,
+                                    **env_args)
+        self.num_envs = num_envs
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (OBS_SIZE,), np.float32)
+        self._returns = np.zeros(num_envs)
+        self._lengths = np.zeros(num_envs, dtype=np.int64)
+        self._closed = False
+
+    def set_smoothness_weight(self, weight: float) -> None:
+        """The stage's weight of the action-smoothness reward (computed inside the batch on applied actions)."""
+        self.batch.set_smoothness_weight(float(weight))
+
+    def reset(self, seeds: Optional[Sequence[Optional[int]]] = None, out: Optional[np.ndarray] = None) -> np.ndarray:
+        """Reset every robot; ``seeds`` is accepted for interface parity (the batch is seeded at construction)."""
+        obs = self.batch.reset()
+        self._returns[:] = 0.0
+        self._lengths[:] = 0
+        if out is not None:
+            out[...] = obs
+            return out
+        return np.array(obs, copy=True)
+
+    def step(self, actions: np.ndarray, out: Optional[np.ndarray] = None) -> StepResult:
+        """Step all robots with joint-target actions ``[E, 12]``; ended episodes restart at once."""
+        obs, reward, term, trunc, info = self.batch.step(np.asarray(actions))
+        self._returns += reward
+        self._lengths += 1
+        episodes, final_obs = [], {}
+        for i in np.flatnonzero(term | trunc):
+            episodes.append(EpisodeRecord(env_index=int(i), episode_return=float(self._returns[i]),
+                                          length=int(self._lengths[i]), success=bool(info["success"][i]),
+                                          truncated=bool(trunc[i])))
+            if trunc[i]:
+                final_obs[int(i)] = np.array(info["final_obs"][i], copy=True)
+            self._returns[i] = 0.0
+            self._lengths[i] = 0
+        if out is not None:
+            out[...] = obs
+            obs = out
+        return StepResult(obs, reward.astype(np.float32), term.astype(bool), trunc.astype(bool), final_obs, episodes)
+
+    def close(self) -> None:
+        """Release the simulation (idempotent)."""
+        if not self._closed:
+            self._closed = True
+            self.batch.close()
+
+    def __enter__(self) -> "BatchedQuadrupedEnvs":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def make_vector_envs(env_id: str, observation: str, num_envs: int, env_kwargs: Optional[Mapping[str, Any]] = None,
+                     seed: Optional[int] = None, max_episode_steps: Optional[int] = None) -> Any:
+    """The fastest vector form of a task: one MuJoCo batch for the Go1 terrains, lockstep envs otherwise."""
+    if env_id.startswith("dpnet/Go1-"):
+        return BatchedQuadrupedEnvs(env_id, num_envs, env_kwargs, seed, max_episode_steps)
+    from actors.vector import LockstepEnvs
+
+    return LockstepEnvs.from_task(env_id, observation, num_envs, env_kwargs or {}, seed=seed,
+                                  max_episode_steps=max_episode_steps)

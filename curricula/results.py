@@ -1,0 +1,237 @@
+"""End-of-run results of a continual-learning run: final rewards, R_final, forgetting, forward transfer.
+
+Pure functions over two plain inputs:
+
+- ``history``: the evaluations, a list of ``{"step": int, "tasks": {label: mean_return}, ...}`` (other
+  keys ignored; a task missing from an entry was not evaluated there), as kept by
+  :attr:`curricula.controller.Controller.history`;
+- ``schedule``: task label -> the ``(start, end)`` step ranges in which the task is trained, in order, as
+  :meth:`curricula.controller.Controller.task_schedule` returns it.
+
+Definitions (R_i(e) is the mean evaluation return of task i in evaluation e, evaluations in step order):
+
+- final reward ``R_i,final``: R_i of the last evaluation of task i (Sec. 4, "final reward").
+- ``R_final`` (eq. 7): the mean of R_i,final over the K tasks.
+- forgetting ``F_i = max_{e : step(e) >= t_i} R_i(e) - R_i,final``, with t_i the end of the first range
+  in which task i is trained. This is the forgetting measure of Chaudhry et al. 2018 (RWalk, "the maximum
+  knowledge gained about the task throughout learning minus the knowledge at the end"), with our
+  periodic evaluations from the end of the task's first training onwards standing in for their
+  "after training each later task". The final evaluation is in the range, so F_i >= 0; 0 means nothing
+  was lost. It is at least Continual World's ``p_i(t_i) - p_i(T)`` (Wolczyk et al. 2021), which uses the
+  evaluation at t_i instead of the maximum. None when the task is never trained or never evaluated
+  from t_i on.
+- forward transfer ``FT_i = R_i(e_i) - R_i(e_0)``: e_i is the last evaluation at or before s_i, the step
+  at which task i is first trained, and e_0 the evaluation at step 0 (the untrained policy). This is
+  the forward transfer of GEM (Lopez-Paz and Ranzato 2017: ``R_{i-1,i} - b_i``, b_i the score of the
+  randomly initialised model): how much training on the earlier tasks changed task i's score before
+  task i was ever trained. We use it because it needs no single-task reference runs (Continual World's
+  forward transfer compares against one per task). A task trained from step 0 has FT_i = 0 by
+  definition and is left out of the mean. None without a step-0 evaluation.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+from typing import Any, Mapping, Optional, Sequence
+
+History = Sequence[Mapping[str, Any]]
+Schedule = Mapping[str, Sequence[Sequence[int]]]
+
+# Table S3 (Appendix H) of the paper: final reward per task, mean and standard deviation over three runs,
+# by method; keys are our task labels (the MiniHack id without "MiniHack-" and "-v0").
+TABLE_S3_SOURCE = "paper Table S3 (Appendix H): final rewards of the individual MiniHack tasks, 3 runs"
+TABLE_S3: dict[str, dict[str, tuple[float, float]]] = {
+    "EWC": {"Room-Random-5x5": (0.897, 0.000), "Corridor-R2": (0.049, 0.062), "Room-Dark-5x5": (0.588, 0.000),
+            "Corridor-R3": (-0.468, 0.001), "Room-Monster-5x5": (0.931, 0.002), "CorridorBattle": (-0.320, 0.001),
+            "Room-Trap-5x5": (0.863, 0.002), "HideNSeek": (0.624, 0.003), "Room-Ultimate-5x5": (0.694, 0.007),
+            "HideNSeek-Lava": (0.597, 0.007)},
+    "P&C": {"Room-Random-5x5": (0.884, 0.000), "Corridor-R2": (0.224, 0.018), "Room-Dark-5x5": (0.850, 0.016),
+            "Corridor-R3": (-0.289, 0.001), "Room-Monster-5x5": (0.812, 0.009), "CorridorBattle": (-0.039, 0.000),
+            "Room-Trap-5x5": (0.781, 0.000), "HideNSeek": (-0.014, 0.000), "Room-Ultimate-5x5": (0.809, 0.002),
+            "HideNSeek-Lava": (0.026, 0.002)},
+    "CLEAR": {"Room-Random-5x5": (0.816, 0.003), "Corridor-R2": (0.505, 0.049), "Room-Dark-5x5": (0.633, 0.019),
+              "Corridor-R3": (-0.596, 0.003), "Room-Monster-5x5": (0.892, 0.008), "CorridorBattle": (0.357, 0.049),
+              "Room-Trap-5x5": (0.780, 0.032), "HideNSeek": (0.698, 0.027), "Room-Ultimate-5x5": (0.636, 0.003),
+              "HideNSeek-Lava": (0.664, 0.015)},
+    "SANE": {"Room-Random-5x5": (0.819, 0.034), "Corridor-R2": (-0.070, 0.140), "Room-Dark-5x5": (0.892, 0.023),
+             "Corridor-R3": (-0.910, 0.004), "Room-Monster-5x5": (0.963, 0.003), "CorridorBattle": (0.008, 0.161),
+             "Room-Trap-5x5": (0.999, 0.000), "HideNSeek": (0.731, 0.002), "Room-Ultimate-5x5": (0.853, 0.001),
+             "HideNSeek-Lava": (0.731, 0.009)},
+    "Ours": {"Room-Random-5x5": (1.000, 0.000), "Corridor-R2": (0.480, 0.014), "Room-Dark-5x5": (0.744, 0.003),
+             "Corridor-R3": (-0.347, 0.001), "Room-Monster-5x5": (1.000, 0.000), "CorridorBattle": (-0.141, 0.006),
+             "Room-Trap-5x5": (1.000, 0.000), "HideNSeek": (0.298, 0.010), "Room-Ultimate-5x5": (0.897, 0.010),
+             "HideNSeek-Lava": (0.847, 0.002)},
+}
+"""Per method, task label -> (mean, std) of the final reward."""
+TABLE_S3_R_FINAL: dict[str, tuple[float, float]] = {
+    "EWC": (0.445, 0.001), "P&C": (0.4045, 0.003), "CLEAR": (0.538, 0.005), "SANE": (0.502, 0.003),
+    "Ours": (0.578, 0.001)}
+"""Per method, the "Final Average Reward" row of Table S3 (also Table 4)."""
+
+DEFINITIONS = {
+    "final": "mean evaluation return of the task in its last evaluation",
+    "R_final": "eq. 7: mean of the final rewards over the K tasks",
+    "forgetting": "max over evaluations from the end of the task's first training on, minus the final "
+                  "reward (Chaudhry et al. 2018); >= 0",
+    "forward_transfer": "evaluation return just before the task is first trained minus the return at step 0, "
+                        "the untrained policy (Lopez-Paz and Ranzato 2017); tasks trained from step 0 are 0 "
+                        "and left out of the mean",
+}
+
+
+def _sorted(history: History) -> list[Mapping[str, Any]]:
+    return sorted(history, key=lambda h: int(h["step"]))  # stable: equal steps keep their order
+
+
+def _values(history: History, task: str) -> list[tuple[int, float]]:
+    """(step, return) of every evaluation of ``task``, in step order."""
+    return [(int(h["step"]), float(h["tasks"][task])) for h in _sorted(history) if task in h.get("tasks", {})]
+
+
+def _labels(history: History, schedule: Optional[Schedule], tasks: Optional[Sequence[str]]) -> list[str]:
+    if tasks is not None:
+        return list(tasks)
+    out: list[str] = list(schedule or {})
+    for h in _sorted(history):
+        out += [x for x in h.get("tasks", {}) if x not in out]
+    return out
+
+
+def final_rewards(history: History, tasks: Optional[Sequence[str]] = None) -> dict[str, Optional[float]]:
+    """Task label -> its return in its last evaluation (None if never evaluated)."""
+    out: dict[str, Optional[float]] = {}
+    for task in _labels(history, None, tasks):
+        vals = _values(history, task)
+        out[task] = vals[-1][1] if vals else None
+    return out
+
+
+def final_average_reward(final: Mapping[str, Optional[float]]) -> Optional[float]:
+    """R_final (eq. 7): the mean of the final rewards of the tasks that have one (None if none has)."""
+    vals = [v for v in final.values() if v is not None]
+    return sum(vals) / len(vals) if vals else None
+
+
+def forgetting(history: History, schedule: Schedule) -> dict[str, Optional[float]]:
+    """Task label -> F_i (module docstring): best return from the end of its first training on, minus final."""
+    out: dict[str, Optional[float]] = {}
+    for task, ranges in schedule.items():
+        if not ranges:
+            out[task] = None
+            continue
+        t_end = int(ranges[0][1])
+        vals = [v for s, v in _values(history, task) if s >= t_end]
+        out[task] = max(vals) - vals[-1] if vals else None
+    return out
+
+
+def forward_transfer(history: History, schedule: Schedule) -> dict[str, Optional[float]]:
+    """Task label -> FT_i (module docstring): return just before its first training minus the step-0 return."""
+    out: dict[str, Optional[float]] = {}
+    for task, ranges in schedule.items():
+        vals = _values(history, task)
+        at0 = [v for s, v in vals if s == 0]
+        if not ranges or not at0:
+            out[task] = None
+            continue
+        before = [v for s, v in vals if s <= int(ranges[0][0])]
+        out[task] = before[-1] - at0[0]
+    return out
+
+
+def _mean(values: Sequence[Optional[float]]) -> Optional[float]:
+    vals = [v for v in values if v is not None]
+    return sum(vals) / len(vals) if vals else None
+
+
+def compute_results(history: History, schedule: Schedule, tasks: Optional[Sequence[str]] = None,
+                    random_policy: Optional[Mapping[str, float]] = None) -> dict[str, Any]:
+    """All results as plain data (what ``results.json`` holds, less the inputs)."""
+    labels = _labels(history, schedule, tasks)
+    final = final_rewards(history, labels)
+    forget = forgetting(history, {x: schedule.get(x, ()) for x in labels})
+    ft = forward_transfer(history, {x: schedule.get(x, ()) for x in labels})
+    rows = []
+    for x in labels:
+        row: dict[str, Any] = {"task": x, "final": final[x], "forgetting": forget[x], "forward_transfer": ft[x]}
+        if random_policy is not None:
+            row["random"] = random_policy.get(x)
+        rows.append(row)
+    first_at_zero = {x for x in labels if schedule.get(x) and int(schedule[x][0][0]) == 0}
+    out: dict[str, Any] = {
+        "tasks": rows,
+        "R_final": final_average_reward(final),
+        "mean_forgetting": _mean([forget[x] for x in labels]),
+        "mean_forward_transfer": _mean([ft[x] for x in labels if x not in first_at_zero]),
+        "missing": [x for x in labels if final[x] is None],
+        "evaluations": len(history),
+        "definitions": dict(DEFINITIONS),
+    }
+    if random_policy is not None:
+        out["random_R_final"] = _mean([random_policy.get(x) for x in labels])
+    return out
+
+
+def _fmt(v: Optional[float], digits: int = 3) -> str:
+    return "–" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{v:.{digits}f}"
+
+
+def results_markdown(results: Mapping[str, Any], paper: Sequence[str] = ("Ours", "EWC"), title: str = "") -> str:
+    """A table shaped like the paper's Table S3: one row per task, the R_final row last.
+
+    Columns: final reward, forgetting, forward transfer, the random policy (when ``results`` has it) and
+    the paper's Table S3 figures for the methods in ``paper`` (e.g. ``("Ours", "EWC")``; ``()`` for none;
+    tasks the paper does not have show "–").
+    """
+    has_random = any("random" in r for r in results["tasks"])
+    head = ["Task", "Final reward", "Forgetting", "Forward transfer"]
+    head += ["Random policy"] if has_random else []
+    head += [f"Paper: {m}" for m in paper]
+    lines = [f"### {title}", ""] if title else []
+    lines += ["| " + " | ".join(head) + " |", "|" + "---|" + "---:|" * (len(head) - 1)]
+
+    def paper_cell(method: str, task: Optional[str]) -> str:
+        pair = TABLE_S3_R_FINAL.get(method) if task is None else TABLE_S3.get(method, {}).get(task)
+        return "–" if pair is None else f"{pair[0]:.3f} ± {pair[1]:.3f}"
+
+    for r in results["tasks"]:
+        cells = [r["task"], _fmt(r["final"]), _fmt(r["forgetting"]), _fmt(r["forward_transfer"])]
+        cells += [_fmt(r.get("random"))] if has_random else []
+        cells += [paper_cell(m, r["task"]) for m in paper]
+        lines.append("| " + " | ".join(cells) + " |")
+    last = ["**Final average reward (R_final, eq. 7)**", f"**{_fmt(results['R_final'])}**",
+            _fmt(results["mean_forgetting"]), _fmt(results["mean_forward_transfer"])]
+    last += [_fmt(results.get("random_R_final"))] if has_random else []
+    last += [paper_cell(m, None) for m in paper]
+    lines.append("| " + " | ".join(last) + " |")
+    lines += ["", "Last row: R_final (eq. 7) in the reward columns, the mean over tasks for forgetting and forward "
+                  "transfer (tasks trained from step 0 left out of the latter).",
+              "Forgetting: " + DEFINITIONS["forgetting"] + ". Forward transfer: " + DEFINITIONS["forward_transfer"] + "."]
+    if paper:
+        lines.append(f"Paper columns: {TABLE_S3_SOURCE}.")
+    if results.get("missing"):
+        lines.append(f"Never evaluated (left out of R_final): {', '.join(results['missing'])}.")
+    return "\n".join(lines) + "\n"
+
+
+def write_results(run_dir: str, history: History, schedule: Schedule, tasks: Optional[Sequence[str]] = None,
+                  random_policy: Optional[Mapping[str, float]] = None, paper: Sequence[str] = ("Ours", "EWC"),
+                  title: str = "") -> tuple[str, str]:
+    """Write ``results.json`` (results, history and schedule) and ``results.md`` into ``run_dir``.
+
+    Returns the two paths. Each file is written to a temporary name and renamed, so a reader never
+    sees half a file.
+    """
+    os.makedirs(run_dir, exist_ok=True)
+    results = compute_results(history, schedule, tasks, random_policy)
+    doc = {**results, "history": [dict(h) for h in _sorted(history)],
+           "schedule": {k: [list(r) for r in v] for k, v in schedule.items()}}
+    paths = (os.path.join(run_dir, "results.json"), os.path.join(run_dir, "results.md"))
+    for path, text in zip(paths, (json.dumps(doc, indent=2, sort_keys=False) + "\n",
+                                  results_markdown(results, paper, title))):
+        tmp = f"{path}.tmp-{os.getpid()}"
+        with open(tmp, "w", encoding="utf-8") as f:
+            f.write(text)
+        os.replace(tmp, path)
+    return paths

@@ -1,0 +1,61 @@
+"""Observation normalisation with running statistics (for continuous-control observations).
+
+``NormalizedActorCritic`` wraps any :class:`ActorCritic`: ``forward`` standardises observations with
+a running mean and variance held in buffers, so they travel with ``state_dict()`` -- into the
+checkpoint and, through the published parameters, to every actor. Only the learner calls
+:meth:`update` (once per batch, before the loss), so actors and learner always normalise alike.
+Enabled with ``normalize_obs: true`` in a ``model:`` block.
+"""
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from learner.models.base import ActorCritic, ModelOutput
+
+
+class RunningMeanStd(nn.Module):
+    """Running mean/variance over the leading dimension (Chan et al. parallel update), in float64."""
+
+    def __init__(self, shape: tuple[int, ...], clip: float = 10.0, eps: float = 1e-8) -> None:
+        super().__init__()
+        self.register_buffer("mean", torch.zeros(shape, dtype=torch.float64))
+        self.register_buffer("var", torch.ones(shape, dtype=torch.float64))
+        self.register_buffer("count", torch.tensor(0.0, dtype=torch.float64))
+        self.clip, self.eps = clip, eps
+
+    @torch.no_grad()
+    def update(self, x: torch.Tensor) -> None:
+        """Fold a batch ``[N, *shape]`` into the statistics."""
+        x = x.detach().to(torch.float64).reshape(-1, *self.mean.shape)
+        n = x.shape[0]
+        if n == 0:
+            return
+        b_mean, b_var = x.mean(0), x.var(0, unbiased=False)
+        total = self.count + n
+        delta = b_mean - self.mean
+        self.mean += delta * n / total
+        self.var.copy_((self.var * self.count + b_var * n + delta.pow(2) * self.count * n / total) / total)
+        self.count.copy_(total)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """``clip((x - mean) / sqrt(var + eps), -clip, clip)`` in the input's float dtype."""
+        mean, std = self.mean.to(x.dtype), torch.sqrt(self.var + self.eps).to(x.dtype)
+        return torch.clamp((x - mean) / std, -self.clip, self.clip)
+
+
+class NormalizedActorCritic(ActorCritic):
+    """An actor-critic whose observations are standardised by running statistics."""
+
+    def __init__(self, inner: ActorCritic, obs_shape: tuple[int, ...], clip: float = 10.0) -> None:
+        super().__init__()
+        self.inner = inner
+        self.obs_norm = RunningMeanStd(tuple(obs_shape), clip=clip)
+        self.head, self.num_actions = inner.head, inner.num_actions
+
+    def update_normalizer(self, obs: torch.Tensor) -> None:
+        """Learner only: fold a batch of raw observations into the statistics."""
+        self.obs_norm.update(obs)
+
+    def forward(self, obs: torch.Tensor, record: bool = False) -> ModelOutput:
+        return self.inner(self.obs_norm(obs.float()), record=record)
