@@ -185,7 +185,7 @@ def cmd_model_info(args: argparse.Namespace) -> int:
     from deploy.model_info import model_info_text
 
     try:
-        print(model_info_text(args.config, args.task))
+        print(model_info_text(args.config, args.task, args.extra))
     except (ValueError, OSError) as exc:
         return _fail(str(exc))
     return 0
@@ -242,6 +242,8 @@ def build_parser() -> argparse.ArgumentParser:
     m = sub.add_parser("model-info", help="parameters, FLOPs and structure of a model")
     m.add_argument("config", help="a model block YAML (top-level 'model:') or a run config")
     m.add_argument("--task", default=None, help="for a run config: describe for this task set (default: all)")
+    m.add_argument("extra", nargs=argparse.REMAINDER,
+                   help="for a model block: --obs-shape 3,84,84 --obs-dtype uint8 --discrete 8 | --continuous 12")
     m.set_defaults(fn=cmd_model_info)
     return p
 

@@ -57,14 +57,24 @@ def series(records: Sequence[Mapping[str, Any]], key: str) -> tuple[np.ndarray, 
 
 
 def _boundaries(ax: Any, schedule: Sequence[Segment]) -> None:
-    """Dashed vertical lines at each segment start, labelled with the task that starts there."""
+    """Dashed vertical lines at the task boundaries; the task names on a top axis, centred on their segment."""
+    if not schedule:
+        return
     for seg in schedule:
         ax.axvline(seg.start_step, color="0.55", linestyle="--", linewidth=0.8, zorder=0)
-        ax.text(seg.start_step, 1.0, f" {seg.task}", transform=ax.get_xaxis_transform(), rotation=90,
-                va="top", ha="left", fontsize=7, color="0.35")
+    ax.axvline(schedule[-1].end_step, color="0.55", linestyle="--", linewidth=0.8, zorder=0)
+    top = ax.secondary_xaxis("top")
+    top.set_xticks([(s.start_step + s.end_step) / 2 for s in schedule],
+                   [s.task for s in schedule], rotation=30 if len(schedule) > 3 else 0, fontsize=7,
+                   ha="left" if len(schedule) > 3 else "center")
+    top.tick_params(length=0)
 
 
 def _reward_panel(ax: Any, run: RunData, order: Sequence[str]) -> None:
+    import os
+
+    label = os.path.basename(os.path.normpath(run.run_dir))
+    label = run.name if label == run.name else f"{run.name} ({label})"
     if run.evaluations:
         for i, task in enumerate(order):
             pts = [(e.step, e.tasks[task]["return"]) for e in run.evaluations if task in e.tasks]
@@ -87,7 +97,7 @@ def _reward_panel(ax: Any, run: RunData, order: Sequence[str]) -> None:
         x, y = zip(*avg)
         ax.plot(x, y, color=AVERAGE_COLOUR, linewidth=2.4, label="average over tasks", zorder=5)
     _boundaries(ax, run.schedule)
-    ax.set_title(f"{run.name}: {what} per task{note}", fontsize=10)
+    ax.set_title(f"{label}: {what} per task{note}", fontsize=10)
     ax.set_xlabel("environment steps (frames, summed over actors)")
     ax.set_ylabel("mean episode return")
     ax.grid(alpha=0.3)
@@ -105,30 +115,40 @@ def reward_curves(runs: Sequence[RunData], order: Sequence[str], path: str) -> s
     return _save(fig, path)
 
 
-def _boxplot(ax: Any, groups: Mapping[str, Sequence[float]], colours: Sequence[str]) -> None:
+def _boxplot(ax: Any, groups: Mapping[str, Sequence[float]], colours: Sequence[str],
+             legend: Mapping[str, str]) -> None:
+    """One box per group; ``legend`` maps a legend label to a box colour."""
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
     labels = list(groups)
     box = ax.boxplot([np.asarray(groups[k], dtype=np.float64) for k in labels], patch_artist=True,
                      showfliers=True, widths=0.6)
-    ax.set_xticks(range(1, len(labels) + 1), labels, rotation=20 if len(labels) > 4 else 0, ha="right"
-                  if len(labels) > 4 else "center", fontsize=8)
+    rotate = len(labels) > 4
+    ax.set_xticks(range(1, len(labels) + 1), labels, rotation=25 if rotate else 0, ha="right" if rotate else "center",
+                  fontsize=8)
     for patch, c in zip(box["boxes"], colours):
         patch.set_facecolor(c)
-        patch.set_alpha(0.55)
+        patch.set_alpha(0.6)
     for med in box["medians"]:
         med.set_color("black")
     ax.grid(axis="y", alpha=0.3)
     ax.set_ylabel("effective decision depth (layers)")
-    ax.legend(handles=[box["boxes"][0], box["medians"][0]], labels=["Q1-Q3 (whiskers: 1.5 IQR)", "median"],
-              fontsize=8, loc="lower right")
+    handles = [Patch(facecolor=c, alpha=0.6, edgecolor="black", label=k) for k, c in legend.items()]
+    handles.append(Line2D([], [], color="black", label="median"))
+    ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, title="task type")
+    ax.text(1.01, 0.0, "box: Q1-Q3\nwhiskers: 1.5 IQR\ncircles: outliers", transform=ax.transAxes, fontsize=7,
+            va="bottom", color="0.3")
 
 
 def edd_by_task(edd: Mapping[str, Sequence[float]], types: Mapping[str, str], path: str) -> str:
     """Fig. S6 style: one EDD box per task, coloured by task type."""
     fig, (ax,) = _figure(WIDE)
     kinds = sorted(set(types.get(t, "default") for t in edd))
-    _boxplot(ax, edd, [colour(kinds.index(types.get(t, "default"))) for t in edd])
-    ax.set_xlabel("task (box colour: task type " + ", ".join(f"{k}" for k in kinds) + ")")
-    ax.set_title("Effective decision depth per task (per-sample EDD, Appendix F)")
+    _boxplot(ax, edd, [colour(kinds.index(types.get(t, "default"))) for t in edd],
+             {k: colour(i) for i, k in enumerate(kinds)})
+    ax.set_xlabel("task")
+    ax.set_title("Effective decision depth per task (one sample per policy step, Appendix F)")
     return _save(fig, path)
 
 
@@ -138,9 +158,10 @@ def edd_by_type(edd: Mapping[str, Sequence[float]], types: Mapping[str, str], pa
     for task, xs in edd.items():
         pooled.setdefault(types.get(task, "default"), []).extend(float(x) for x in xs)
     fig, (ax,) = _figure(SQUARE)
-    _boxplot(ax, pooled, [colour(i) for i in range(len(pooled))])
+    kinds = sorted(pooled)
+    _boxplot(ax, pooled, [colour(kinds.index(k)) for k in pooled], {k: colour(i) for i, k in enumerate(kinds)})
     ax.set_xlabel("task type")
-    ax.set_title("Effective decision depth per task type (samples pooled over the type's tasks)")
+    ax.set_title("Effective decision depth per task type\n(samples pooled over the type's tasks)", fontsize=11)
     return _save(fig, path)
 
 

@@ -122,15 +122,14 @@ def edd_table(edd: Mapping[str, Sequence[float]], types: Mapping[str, str]) -> d
 
 def edd_markdown(table: Mapping[str, Any]) -> str:
     """Markdown of :func:`edd_table`: per task, then per type."""
-    head = "| {} | Type | n | Median | Q1 | Q3 | Lower whisker | Upper whisker | Mean |"
-    sep = "|---|---|---|---|---|---|---|---|---|"
+    stats = "n | Median | Q1 | Q3 | Lower whisker | Upper whisker | Mean |"
 
-    def row(name: str, kind: str, s: Mapping[str, float]) -> str:
+    def row(names: Sequence[str], s: Mapping[str, float]) -> str:
         vals = " | ".join(f"{s[k]:.3f}" for k in ("median", "q1", "q3", "whisker_low", "whisker_high", "mean"))
-        return f"| {name} | {kind} | {s['n']} | {vals} |"
+        return "| " + " | ".join(names) + f" | {s['n']} | {vals} |"
 
-    lines = [head.format("Task"), sep]
-    lines += [row(t, s["type"], s) for t, s in table["tasks"].items()]
-    lines += ["", head.format("Task type"), sep]
-    lines += [row(k, k, s) for k, s in table["types"].items()]
+    lines = ["| Task | Type | " + stats, "|---" * 9 + "|"]
+    lines += [row((t, s["type"]), s) for t, s in table["tasks"].items()]
+    lines += ["", "| Task type | " + stats, "|---" * 8 + "|"]
+    lines += [row((k,), s) for k, s in table["types"].items()]
     return "\n".join(lines)

@@ -19,6 +19,7 @@ from actors.tasks import TaskSpecLite, describe_task_set
 from curricula.controller import Controller
 from curricula.schema import RunConfig
 from learner.batching import Batch, UnrollSpec
+from learner.depth_stats import DepthStats
 from learner.models import build_model
 from learner.update import UpdateResult, apply_update, make_optimizer
 from protocol.messages import Kind, Message
@@ -103,6 +104,8 @@ class Run:
         self.last_terms: dict[str, float] = {}
         self.grad_norm = 0.0
         self.cancelled = False
+        self.depth = DepthStats(seed=cfg.seed)
+        self.record_every = 10  # updates between recorded (EDD) forwards
         if run_dir:
             os.makedirs(os.path.join(run_dir, "checkpoints"), exist_ok=True)
 
@@ -138,8 +141,12 @@ class Run:
     def train(self, batch: Batch) -> UpdateResult:
         """One update on ``batch``; advances the version and the step counter."""
         self.lag.extend((self.version - batch.versions).tolist())
+        record = self.record_every > 0 and self.updates % self.record_every == 0
         res = apply_update(self.model, self.optimizer, batch.to(self.device), self.cfg.loss,
-                           self.cfg.learner.reward_clip, self.cfg.optimizer.grad_clip)
+                           self.cfg.learner.reward_clip, self.cfg.optimizer.grad_clip, record=record)
+        if record and res.output is not None:
+            if not self.depth.add(res.output.record, batch.tasks, batch.obs.shape[0]):
+                self.record_every = 0  # a plain network records nothing: stop asking
         self.version += 1
         self.updates += 1
         self.env_steps += batch.steps

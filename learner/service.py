@@ -268,6 +268,7 @@ class LearnerService:
             "protocol/dropped_task": prot["dropped_task"],
             "protocol/rejected": prot["rejected"] + prot["malformed"] + self.control.rejected,
             **{f"loss/{k}": v for k, v in run.last_terms.items()}, **ep, **run.controller.describe(run.env_steps),
+            **run.depth.latest,
         }
         self.sinks.write(run.env_steps, values)
         self.sinks.flush()
@@ -294,6 +295,7 @@ class LearnerService:
         self._await_in_flight()
         self.receiver.finish()
         path = run.save_checkpoint()
+        run.depth.write(run.run_dir)
         summary = {"run_id": run.run_id, "name": run.cfg.name, "state": state, "env_steps": run.env_steps,
                    "updates": run.updates, "wall_s": time.time() - run.started, "run_dir": run.run_dir,
                    "checkpoint": path, "episodes": run.episodes.metrics()}

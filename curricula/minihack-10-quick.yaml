@@ -1,0 +1,80 @@
+# The quick form of minihack-10-paper.yaml for a 2-core CPU: the same ten tasks, types, direct rewards and
+# atomic-to-compositional order, CORA's rewards, EWC with Table S1's settings and the same two cycles, but the
+# 9x9 glyph crop, a compact DPNet-CNN and 1/20 of the budget (5e4 steps per task).
+#
+# Budget arithmetic: 10 tasks x 2 cycles x 5e4 steps = 1e6 training steps; at the ~1500-2000 env steps/s the
+# peers' glyph CNN reaches on 2 cores (2 actors x 16 envs) that is 8-11 minutes (the compact DPNet-CNN
+# may be somewhat slower). Evaluation: every 5e4 steps (each task boundary) plus step 0 = 21 rounds x
+# 10 tasks x 5 episodes on one actor while the other trains; with 16 envs per actor a task's 5 episodes
+# take at most one episode time limit of the 16 envs, so evaluation costs at most a few minutes more.
+# Well under an hour in total.
+#
+# EWC minimum task steps scaled with the budget (5e4 = the steps of one visit, scope total), so as in the
+# paper file the penalty is off in cycle 1 and on throughout cycle 2; set min_task_steps: 0 for EWC
+# throughout.
+name: minihack-10-quick
+seed: 1
+tasks:  # Appendix D ids; type and direct reward of Table S2
+  - {id: MiniHack-Room-Random-5x5-v0, type: room, direct_reward: 0.845}  # 1
+  - {id: MiniHack-Corridor-R2-v0, type: corridor, direct_reward: -0.862}  # 2
+  - {id: MiniHack-Room-Dark-5x5-v0, type: room, direct_reward: 0.781}  # 3
+  - {id: MiniHack-Corridor-R3-v0, type: corridor, direct_reward: -0.748}  # 4
+  - {id: MiniHack-Room-Monster-5x5-v0, type: room, direct_reward: 0.677}  # 5
+  - {id: MiniHack-CorridorBattle-v0, type: corridor, direct_reward: 0.018}  # 6
+  - {id: MiniHack-Room-Trap-5x5-v0, type: room, direct_reward: 0.816}  # 7
+  - {id: MiniHack-HideNSeek-v0, type: hide-and-seek, direct_reward: 0.019}  # 8
+  - {id: MiniHack-Room-Ultimate-5x5-v0, type: room, direct_reward: 0.565}  # 9
+  - {id: MiniHack-HideNSeek-Lava-v0, type: hide-and-seek, direct_reward: 0.026}  # 10
+env:
+  observation: glyph-crop
+  env_kwargs: {reward_win: 1, reward_lose: 0, penalty_step: -0.001}  # CORA's rewards, as the paper file
+actors:
+  count: 2
+  envs_per_actor: 16
+  unroll_length: 20
+learner:
+  batch_size: 32
+  max_policy_lag: 20
+  reward_clip: 1.0
+  log_every_s: 10
+loss:
+  discount: 0.99
+  entropy_cost: 0.01
+  baseline_cost: 0.5
+  reduction: sum
+optimizer:
+  name: rmsprop
+  lr: 3.0e-4
+  eps: 0.01
+  grad_clip: 40
+# Compact DPNet-CNN, copied from curricula/models/minihack-quick-glyph.yaml (YAML has no include; keep
+# the two in step): 9x9 glyph ids embedded to 8 channels, three 16-channel CNN blocks with span-2 branches
+# and full gating, MLP 128.
+model:
+  arch: dpnet-cnn
+  embedding_dim: 8
+  channels: [16, 16, 16]
+  block_convs: 2
+  kernel: 3
+  pool: [3, 2]
+  hidden: [128]
+  activation: relu
+  gating: full
+  span: 2
+  proc_layers: 2
+  gate_layers: 2
+  gate_hidden: 16
+  shared_trunk: false
+curriculum:
+  order: atomic-to-compositional   # ids 1, 6, 7, 4, 3, 2, 5, 10, 9, 8
+  steps_per_task: 50_000
+  cycles: 2
+  regularizer:
+    kind: ewc
+    lambda_: 100
+    fisher_samples: 100
+    normalize_fisher: false
+    min_task_steps: 50_000
+    min_task_steps_scope: total
+  smoothness: {weight: 0.0}
+  evaluation: {every_steps: 50_000, episodes: 5, actors: 1, greedy: false}

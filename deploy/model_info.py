@@ -1,0 +1,32 @@
+"""`dpnet model-info CONFIG`: for a model block file (top-level ``model:``) or a whole run config."""
+from __future__ import annotations
+
+from typing import Optional
+
+import yaml
+
+
+def model_info_text(path: str, task: Optional[str] = None, extra_args: Optional[list[str]] = None) -> str:
+    """Parameter count, FLOPs per forward pass and per-layer structure of the model ``path`` describes.
+
+    A run config (with ``tasks:``) is described for its own task set's spaces (MiniHack: the union
+    action space); a model block file uses its ``example_spaces:`` or the flags in ``extra_args``.
+    """
+    from learner.models.info import describe, model_info_main
+
+    with open(path, encoding="utf-8") as f:
+        doc = yaml.safe_load(f) or {}
+    if not isinstance(doc, dict) or "tasks" not in doc:
+        return model_info_main([path, *(extra_args or [])])
+    from actors.tasks import describe_task_set
+    from curricula.loader import load_config
+    from learner.run import task_specs
+
+    cfg = load_config(path)
+    specs = task_specs(cfg)
+    if task is not None:
+        specs = [t for t in specs if task in (t.label, t.env_id)]
+        if not specs:
+            raise ValueError(f"{path}: no task {task!r}; tasks are {[t.label for t in task_specs(cfg)]}")
+    info = describe_task_set(specs, cfg.env.observation)
+    return describe(dict(cfg.model), info.obs_space, info.action_space)

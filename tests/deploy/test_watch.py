@@ -1,0 +1,205 @@
+"""`dpnet watch` on recorded run directories and against a live metrics socket on loopback.
+
+Plain mode is checked line by line; the rich dashboard runs under a real pseudo-terminal. The live
+"learner" here is a PUB socket on the learner's metrics endpoint plus a ROUTER on its control
+endpoint that answers STATUS, both bound at a free loopback address.
+"""
+from __future__ import annotations
+
+import io
+import os
+import pty
+import re
+import select
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any, Callable, Optional
+
+import zmq
+
+from deploy.watch import watch
+from learner.metrics import read_jsonl
+from protocol.endpoints import derive_endpoints, free_tcp_base
+from protocol.messages import Kind, Message
+from protocol.sockets import make_socket, recv_routed, send, send_routed
+from tests.deploy.test_report import make_synthetic_run
+from tests.learner.test_metrics_roundtrip import real_run_dir  # noqa: F401  (session fixture)
+
+ANSI = re.compile(r"\x1b\[[0-9;?]*[A-Za-z]|\x1b\][^\x07]*\x07|\r")
+# the live dashboard's row of a task evaluated at least twice: train —, eval +0.xxx, change -0.020
+LIVE_ROW = re.compile(r"Room-Random-5x5\s*│\s*room\s*│\s*—\s*│\s*\+0\.\d+\s*│\s*-0\.020")
+ENV = {**os.environ, "COLUMNS": "150", "LINES": "60", "TERM": "xterm-256color"}
+
+
+def test_replay_in_plain_mode_prints_a_row_per_record_and_evaluation(tmp_path: Path) -> None:
+    truth = make_synthetic_run(tmp_path / "run")
+    out = io.StringIO()
+    assert watch(str(tmp_path / "run"), out=out) == 0
+    lines = out.getvalue().splitlines()
+    assert lines[0] == f"watching {tmp_path / 'run'}"
+    progress = [l for l in lines if l.startswith("step ")]
+    evals = [l for l in lines if l.startswith("eval step ")]
+    assert len(progress) == 12 and len(evals) == len(truth["evaluations"]) == 6
+    assert progress[0].startswith("step 250/3,000 (8.3%) | task 1/3 Room-Random-5x5 (room) · cycle 0 | ETA 0m05s")
+    assert "| 505 SPS (avg 500) | lag 1.5/4 | actors 2 alive, 1 restarts |" in progress[0]
+    assert progress[-1].startswith("step 3,000/3,000 (100.0%) | task 3/3 Room-Dark-5x5 (room)")
+    # the evaluation at 1,500: Room-Random-5x5 fell from 0.8 to 0.7 (forgetting), Corridor-R2 rose
+    assert evals[2] == ("eval step 1,500 | Room-Random-5x5 +0.700 (-0.100) | Corridor-R2 +0.150 (+0.650) | "
+                        "Room-Dark-5x5 -0.500 (+0.000) | avg +0.117")
+    assert evals[0].startswith("eval step 500 | Room-Random-5x5 +0.150 (—)")
+    table = lines[lines.index(next(l for l in lines if l.startswith("task "))):]
+    assert re.match(r"Room-Random-5x5\s+room\s+\+0\.350\s+\+0\.400\s+-0\.100\s+\+0\.800$", table[1]), table[1]
+    assert re.match(r"Room-Dark-5x5\s+room\s+\+0\.750\s+\+0\.800\s+\+0\.650\s+\+0\.800$", table[3]), table[3]
+    assert re.match(r"average\s+\+0\.600$", table[4]), table[4]
+    assert lines[-1] == "watch: finished after 12 records"
+
+
+def test_replay_of_the_real_run(real_run_dir: Path) -> None:
+    recs = read_jsonl(str(real_run_dir / "metrics.jsonl"))
+    proc = subprocess.run([sys.executable, "-m", "deploy.watch", str(real_run_dir)], capture_output=True,
+                          text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    progress = [l for l in proc.stdout.splitlines() if l.startswith("step ")]
+    assert [int(l.split()[1].split("/")[0].replace(",", "")) for l in progress] == [r["step"] for r in recs]
+    last = recs[-1]
+    assert progress[-1].startswith(f"step {last['step']:,}/6,000 (100.0%) | task 1/1 Room-Random-5x5 (room)")
+    assert f"train Room-Random-5x5 {last['train/Room-Random-5x5/return']:+.3f}" in progress[-1]
+    assert proc.stdout.splitlines()[-1] == f"watch: finished after {len(recs)} records"
+
+
+def _read_pty(fd: int, proc: subprocess.Popen, until: Callable[[str], bool], timeout: float) -> str:
+    """Read the pseudo-terminal until ``until(text)``, the process exits, or the timeout."""
+    buf, deadline = b"", time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if select.select([fd], [], [], 0.1)[0]:
+            try:
+                chunk = os.read(fd, 65536)
+            except OSError:  # the child closed its side
+                break
+            buf += chunk
+            if until(ANSI.sub("", buf.decode("utf-8", "replace"))):
+                break
+        elif proc.poll() is not None:
+            break
+    return ANSI.sub("", buf.decode("utf-8", "replace"))
+
+
+def _spawn_tty(args: list[str]) -> tuple[subprocess.Popen, int]:
+    master, slave = pty.openpty()
+    proc = subprocess.Popen([sys.executable, "-m", "deploy.watch", *args], stdin=slave, stdout=slave, stderr=slave,
+                            env=ENV, close_fds=True)
+    os.close(slave)
+    return proc, master
+
+
+def test_dashboard_on_a_terminal_shows_curriculum_throughput_losses_and_tasks(tmp_path: Path) -> None:
+    make_synthetic_run(tmp_path / "run")
+    proc, fd = _spawn_tty([str(tmp_path / "run")])
+    try:
+        text = _read_pty(fd, proc, lambda t: False, timeout=30)
+        assert proc.wait(timeout=10) == 0
+    finally:
+        os.close(fd)
+    assert "dpnet watch · synth (synth0001)" in text
+    assert "task 3/3 Room-Dark-5x5 (room) · cycle 0" in text
+    assert "100.0%  3,000/3,000 steps  ETA 0m00s" in text
+    assert re.search(r"policy lag mean/max\s+1\.5 / 4", text) and re.search(r"actor restarts\s+1", text)
+    assert re.search(r"total\s+0\.27", text) and re.search(r"grad norm\s+1\.5", text)
+    assert re.search(r"Room-Random-5x5\s*│\s*room\s*│\s*\+0\.350\s*│\s*\+0\.400\s*│\s*-0\.100\s*│\s*\+0\.800", text)
+    assert re.search(r"Corridor-R2\s*│\s*corridor\s*│\s*\+0\.550\s*│\s*\+0\.600\s*│\s*-0\.100", text)
+    assert "finished" in text and "Traceback" not in text
+
+
+class FakeLearner:
+    """Publishes metric records on ``derive_endpoints(addr).metrics`` and answers STATUS on ``.control``."""
+
+    def __init__(self, address: str, run_dir: Path) -> None:
+        self.ctx = zmq.Context()
+        eps = derive_endpoints(address)
+        self.pub = make_socket(self.ctx, zmq.PUB, eps.metrics, bind=True)
+        self.router = make_socket(self.ctx, zmq.ROUTER, eps.control, bind=True)
+        self.run_dir, self.step, self.statuses = run_dir, 0, 0
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._run, daemon=True)
+
+    def record(self, i: int) -> dict[str, Any]:
+        rec: dict[str, Any] = {"step": 100 * i, "perf/sps": 400.0 + i, "perf/avg_sps": 400.0, "perf/policy_lag_mean": 2.0,
+                               "perf/policy_lag_max": 5.0, "actors/alive": 3, "actors/restarts": 0, "loss/total": 0.5,
+                               "curriculum/task": "Corridor-R2", "curriculum/task_index": 1, "curriculum/cycle": 0,
+                               "curriculum/progress": 100 * i / 3000, "train/Corridor-R2/return": 0.25}
+        if i % 2 == 0:  # an evaluation every other record; the return drops 0.02 per evaluation
+            rec.update({"eval/Room-Random-5x5/return": 0.9 - 0.01 * i, "eval/Room-Random-5x5/episodes": i})
+        return rec
+
+    def _run(self) -> None:
+        i, next_pub = 1, 0.0
+        while not self.stop.is_set():
+            if self.router.poll(20, zmq.POLLIN):
+                ident, msg = recv_routed(self.router)
+                self.statuses += 1
+                cur = {"run_id": "live01", "name": "synth-live", "env_steps": self.step, "total_steps": 3000,
+                       "sps": 400.0, "curriculum/task": "Corridor-R2", "curriculum/progress": self.step / 3000,
+                       "run_dir": str(self.run_dir)}
+                send_routed(self.router, ident, Message(Kind.REPLY, sender="learner", meta={
+                    "current": cur, "queued": [], "finished": [], "actors": [{"alive": True, "incarnation": 0}]}))
+            if time.monotonic() >= next_pub and i < 30:
+                self.step = 100 * i
+                send(self.pub, Message(Kind.METRICS, sender="learner", seq=i, meta=self.record(i)))
+                i, next_pub = i + 1, time.monotonic() + 0.15
+
+    def __enter__(self) -> "FakeLearner":
+        self.thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop.set()
+        self.thread.join(5)
+        self.pub.close(0)
+        self.router.close(0)
+        self.ctx.term()
+
+
+def test_live_plain_mode_follows_the_metrics_socket(tmp_path: Path) -> None:
+    make_synthetic_run(tmp_path / "run")  # the live run's config.yaml names the tasks
+    address = free_tcp_base()
+    with FakeLearner(address, tmp_path / "run") as learner:
+        proc = subprocess.run([sys.executable, "-m", "deploy.watch", address, "--max-records", "6",
+                               "--status-every", "0.5", "--duration", "30"], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    lines = proc.stdout.splitlines()
+    assert lines[0] == f"watching {address}"
+    assert "run synth-live (live01): 3,000 steps, 3 tasks" in lines
+    progress = [l for l in lines if l.startswith("step ")]
+    assert len(progress) == 6
+    steps = [int(l.split()[1].split("/")[0].replace(",", "")) for l in progress]
+    assert steps == sorted(steps) and all(s % 100 == 0 and s > 0 for s in steps)
+    assert all(l.endswith("train Corridor-R2 +0.250") and "| lag 2.0/5 | actors 3 alive, 0 restarts |" in l
+               and "/3,000 (" in l and "task 2/3 Corridor-R2 (corridor)" in l for l in progress)
+    evals = [l for l in lines if l.startswith("eval step ")]
+    assert len(evals) == 3 and all("(-0.020)" in l for l in evals[1:]), evals
+    assert lines[-1] == "watch: running after 6 records"
+    assert learner.statuses >= 1
+
+
+def test_live_dashboard_on_a_terminal_exits_cleanly_on_ctrl_c(tmp_path: Path) -> None:
+    make_synthetic_run(tmp_path / "run")
+    address = free_tcp_base()
+    with FakeLearner(address, tmp_path / "run"):
+        proc, fd = _spawn_tty([address, "--status-every", "0.5"])
+        try:
+            text = _read_pty(fd, proc, lambda t: LIVE_ROW.search(t) is not None, timeout=30)
+            proc.send_signal(signal.SIGINT)
+            text += _read_pty(fd, proc, lambda t: False, timeout=10)
+            code: Optional[int] = proc.wait(timeout=10)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+            os.close(fd)
+    assert code == 0, text[-2000:]
+    assert "dpnet watch · synth-live (live01)" in text
+    assert LIVE_ROW.search(text)
+    assert "stopped (Ctrl-C)" in text and "Traceback" not in text and "KeyboardInterrupt" not in text
