@@ -39,8 +39,14 @@ class _Task:
 
     def __init__(self, asg: dict[str, Any], actor_id: int, incarnation: int, envs_override: Optional[int]) -> None:
         self.asg = asg
-        self.key = (asg["run"], asg["task"])
+        self.key = task_key(asg)
+        self.mode = asg.get("mode", "train")
+        self.eval = dict(asg.get("eval") or {})
+        self.eval_episodes: list[dict[str, Any]] = []
+        self.eval_done = False
         self.E = int(envs_override or asg["envs"])
+        if self.mode == "eval":  # no more environments than episodes to run
+            self.E = max(1, min(self.E, int(self.eval.get("episodes", self.E))))
         self.T = int(asg["unroll_length"])
         seed = (int(asg.get("seed", 0)) * 1_000_003 + actor_id * 10_007 + incarnation * 101) % (2**31 - 1)
         self.policy = ActorPolicy(asg["model"], asg["spaces"], seed)
@@ -66,6 +72,14 @@ class _Task:
 
     def close(self) -> None:
         self.envs.close()
+
+
+def task_key(asg: Optional[dict[str, Any]]) -> Optional[tuple]:
+    """What identifies the environments and model an assignment needs (a change means a rebuild)."""
+    if asg is None:
+        return None
+    ev = asg.get("eval") or {}
+    return (asg["run"], asg["task"], asg.get("mode", "train"), ev.get("round"), asg.get("model_rev", 0))
 
 
 class Actor:
@@ -146,8 +160,8 @@ class Actor:
     def _sync_task(self) -> None:
         """Apply the current assignment at an unroll boundary (rebuild envs/policy if it changed)."""
         asg = self.assignment
-        key = (asg["run"], asg["task"]) if asg else None
-        if self.task is not None and (key != self.task.key or self.task.asg.get("mode") != asg.get("mode")):
+        key = task_key(asg)
+        if self.task is not None and key != self.task.key:
             self.task.close()
             self.task = None
         if asg is not None and self.task is None:
@@ -177,7 +191,13 @@ class Actor:
                 if self.task is None or self.task.policy.version < 0 or not self.control.connected.is_set():
                     self.stop_event.wait(0.05)
                     continue
-                self._unroll(self.task)
+                if self.task.mode == "eval":
+                    if self.task.eval_done:
+                        self.stop_event.wait(0.05)
+                    else:
+                        self._evaluate(self.task)
+                else:
+                    self._unroll(self.task)
         finally:
             self.control.stop(goodbye={"sent": self.sent, "steps": self.steps})
             if self.task is not None:
@@ -187,6 +207,29 @@ class Actor:
             self.ctx.term()
         log.info("actor %s stopped after %d unrolls (%d steps)", self.name, self.sent, self.steps)
         return 0
+
+    def _evaluate(self, task: _Task) -> None:
+        """Run T steps of evaluation episodes (nothing is sent for training); report when M are done."""
+        want = int(task.eval.get("episodes", 10))
+        greedy = bool(task.eval.get("greedy", False))
+        obs = task.obs[0]
+        for _ in range(task.T):
+            a, _lp, _out = task.policy.act(obs, greedy=greedy)
+            local = task.union.to_local(task.asg["env_id"], a) if task.union is not None else a
+            res = task.envs.step(local)
+            obs = res.obs
+            for ep in res.episodes:
+                if len(task.eval_episodes) < want:
+                    task.eval_episodes.append({"task": task.asg["task"], "return": ep.episode_return,
+                                               "length": ep.length, "success": ep.success, "mode": "eval"})
+            self.steps += task.E
+        task.obs[0] = obs
+        if len(task.eval_episodes) >= want:
+            task.eval_done = True
+            self.control.post(Message(Kind.METRICS, sender=self.name, incarnation=self.incarnation,
+                                      policy_version=task.policy.version,
+                                      meta={"eval": {"round": task.eval.get("round"), "task": task.asg["task"],
+                                                     "episodes": task.eval_episodes}}))
 
     def _unroll(self, task: _Task) -> None:
         T, E = task.T, task.E
@@ -237,7 +280,7 @@ class Actor:
                 self.steps += T * E
                 break
             self._events()  # learner slow or away: keep answering control while we wait
-            if self.assignment is None or (self.assignment["run"], self.assignment["task"]) != task.key:
+            if task_key(self.assignment) != task.key:
                 break  # the unroll is for a task that is over: drop it
         # zmq may still be reading the buffers: start the next unroll from a fresh buffer
         nxt = np.empty_like(task.obs)

@@ -8,7 +8,14 @@ import numpy as np
 import torch
 
 from actors.tasks import spaces_from_meta
-from learner.distributions import categorical_log_prob, categorical_probs, categorical_sample, gaussian_log_prob, gaussian_sample
+from learner.distributions import (
+    categorical_log_prob,
+    categorical_probs,
+    categorical_sample,
+    gaussian_log_prob,
+    gaussian_sample,
+    masked_logits,
+)
 from learner.models import build_model
 from learner.models.base import ActorCritic
 
@@ -46,8 +53,8 @@ class ActorPolicy:
         self.version = int(version)
 
     @torch.inference_mode()
-    def act(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray, Optional[np.ndarray]]:
-        """Choose actions for a batch of observations.
+    def act(self, obs: np.ndarray, greedy: bool = False) -> tuple[np.ndarray, np.ndarray, Optional[np.ndarray]]:
+        """Choose actions for a batch of observations (``greedy``: the most likely legal action / the mean).
 
         Returns:
             ``(actions, log_probs, action_outputs)``: union action indices ``[E]`` int64 (or
@@ -56,10 +63,13 @@ class ActorPolicy:
         """
         out = self.model(torch.from_numpy(obs))
         if self.model.head == "categorical":
-            a = categorical_sample(out.policy, self.mask, generator=self.generator)
+            if greedy:
+                a = masked_logits(out.policy, self.mask).argmax(-1)
+            else:
+                a = categorical_sample(out.policy, self.mask, generator=self.generator)
             logp = categorical_log_prob(out.policy, self.mask, a)
             probs = categorical_probs(out.policy, self.mask)
             return a.numpy().astype(np.int64), logp.numpy().astype(np.float32), probs.numpy()
-        a = gaussian_sample(out.policy, out.log_std, generator=self.generator)
+        a = out.policy if greedy else gaussian_sample(out.policy, out.log_std, generator=self.generator)
         logp = gaussian_log_prob(out.policy, out.log_std, a)
         return a.numpy().astype(np.float32), logp.numpy().astype(np.float32), out.policy.numpy()

@@ -54,6 +54,7 @@ class ControlServer(threading.Thread):
         self.lock = threading.Lock()
         self.rejected = 0
         self.goodbyes: "queue.Queue[tuple[str, int, dict]]" = queue.Queue()
+        self.reports: "queue.Queue[tuple[str, Message]]" = queue.Queue()
         self._out: "queue.Queue[tuple[str, Message]]" = queue.Queue()
         self._stop_evt = threading.Event()
         self._next_id = 0
@@ -158,6 +159,12 @@ class ControlServer(threading.Thread):
                 self.goodbyes.put((msg.sender, inc, dict(msg.meta)))
         elif msg.kind in (Kind.SUBMIT, Kind.STATUS, Kind.CANCEL):
             send_routed(self.sock, identity, self.handler(msg))
+        elif msg.kind == Kind.METRICS:  # an actor's report (evaluation episodes); no answer
+            with self.lock:
+                rec = self.actors.get(msg.sender)
+                if rec is not None:
+                    rec.last_seen = now
+            self.reports.put((msg.sender, msg))
         else:
             self._error(identity, f"the learner does not accept {msg.kind.name} on the control socket")
 

@@ -1,0 +1,119 @@
+"""EWC in the learner: recent states per task, Fisher snapshots at task boundaries, the penalty term.
+
+The learner keeps, per task, the most recent ``capacity`` observations it trained on (with their
+legal-action masks). At a task boundary the controller asks for a snapshot of the finished task:
+the true diagonal Fisher of the policy over ``fisher_samples`` of those states
+(:func:`learner.ewc.diagonal_fisher`, exact expectation over actions for a categorical head,
+sampled for a Gaussian one) and theta* = the current parameters. While the regulariser is active
+the loss gets ``lambda/2 * sum_tasks sum_i F_i (theta_i - theta*_i)^2`` (:func:`learner.ewc.ewc_penalty`),
+logged as ``loss/ewc``. With the default ``reduction: sum`` the other loss terms are sums over the
+T x B samples of a batch, which sets the scale lambda acts against.
+"""
+from __future__ import annotations
+
+import logging
+from collections import deque
+from typing import Any, Callable, Mapping, Optional
+
+import torch
+from torch import nn
+
+from learner.batching import Batch
+from learner.ewc import EWCState, diagonal_fisher, ewc_penalty
+
+log = logging.getLogger(__name__)
+
+
+class StateBuffer:
+    """The most recent observations (and masks) per task, filled from training batches."""
+
+    def __init__(self, capacity: int, per_batch: int = 64, seed: int = 0) -> None:
+        self.capacity, self.per_batch = capacity, per_batch
+        self.obs: dict[str, deque] = {}
+        self.masks: dict[str, deque] = {}
+        self._g = torch.Generator().manual_seed(seed)
+
+    def observe(self, batch: Batch) -> None:
+        """Keep a random subset of the batch's states (obs[:-1]) per task."""
+        T = batch.obs.shape[0] - 1
+        by_task: dict[str, list[int]] = {}
+        for b, task in enumerate(batch.tasks):
+            by_task.setdefault(task, []).append(b)
+        for task, cols in by_task.items():
+            n = min(self.per_batch, T * len(cols))
+            flat = torch.randint(0, T * len(cols), (n,), generator=self._g)
+            t, c = flat // len(cols), torch.tensor(cols)[flat % len(cols)]
+            obs = batch.obs[t, c].cpu()
+            q = self.obs.setdefault(task, deque(maxlen=self.capacity))
+            mq = self.masks.setdefault(task, deque(maxlen=self.capacity))
+            for i in range(n):
+                q.append(obs[i])
+                mq.append(None if batch.mask is None else batch.mask[c[i]].cpu())
+
+    def states(self, task: str, n: int) -> tuple[Optional[torch.Tensor], Optional[torch.Tensor]]:
+        """Up to ``n`` most recent states of ``task`` and their masks (None if there are none)."""
+        q = self.obs.get(task)
+        if not q:
+            return None, None
+        obs = torch.stack(list(q)[-n:])
+        masks = list(self.masks[task])[-n:]
+        return obs, (None if masks[0] is None else torch.stack(masks))
+
+
+class ContinualLearning:
+    """EWC snapshots and penalty for one run (see the module docstring)."""
+
+    def __init__(self, lam: float, fisher_samples: int, normalize: bool = False, online: bool = False,
+                 online_decay: float = 1.0, capacity: Optional[int] = None, seed: int = 0) -> None:
+        self.lam, self.fisher_samples, self.normalize, self.online = lam, fisher_samples, normalize, online
+        self.ewc = EWCState(gamma=online_decay if online else 1.0, keep_snapshots=not online)
+        self.buffer = StateBuffer(capacity or max(fisher_samples, 256), seed=seed)
+        self.snapshots_taken: list[dict[str, Any]] = []
+
+    def observe(self, batch: Batch) -> None:
+        """Remember recent states of the batch's tasks."""
+        self.buffer.observe(batch)
+
+    def snapshot(self, model: nn.Module, task: str, steps: int, device: torch.device) -> bool:
+        """Consolidate ``task``: Fisher over its recent states and theta*. False if it has no data yet."""
+        obs, masks = self.buffer.states(task, self.fisher_samples)
+        if obs is None:
+            log.warning("EWC: no states of task %s were kept; no snapshot taken", task)
+            return False
+        params = {k: v.detach() for k, v in model.named_parameters()}
+        head = getattr(model, "head", "categorical")
+
+        def model_fn(p: Mapping[str, torch.Tensor], x: torch.Tensor) -> Any:
+            out = torch.func.functional_call(model, p, (x,))
+            return out.policy if head == "categorical" else (out.policy, out.log_std)
+
+        batch: dict[str, Any] = {"obs": obs.to(device)}
+        if masks is not None and head == "categorical":
+            batch["action_mask"] = masks.to(device)
+        fisher = diagonal_fisher(model_fn, params, [batch], policy=head,
+                                 estimator="expected" if head == "categorical" else "sampled",
+                                 num_states=self.fisher_samples, normalise="max" if self.normalize else None,
+                                 chunk_size=16)
+        self.ewc.add(fisher, params, task, steps)
+        total = float(sum(f.sum() for f in fisher.values()))
+        self.snapshots_taken.append({"task": task, "step": int(steps), "states": int(obs.shape[0]),
+                                     "fisher_sum": total})
+        log.info("EWC snapshot of %s at step %s: %d states, Fisher sum %.3g", task, f"{steps:,}", obs.shape[0], total)
+        return True
+
+    def penalty(self, model: nn.Module) -> torch.Tensor:
+        """The EWC term for the current parameters."""
+        return ewc_penalty(dict(model.named_parameters()), self.ewc, self.lam, online=self.online)
+
+    def extra_loss(self) -> Callable[[nn.Module], tuple[str, torch.Tensor]]:
+        """The penalty as an extra loss term for :func:`learner.update.apply_update`."""
+        return lambda model: ("ewc", self.penalty(model))
+
+    def state_dict(self) -> dict[str, Any]:
+        """Snapshots for checkpoints (the state buffer is not saved: it refills within a few batches)."""
+        return {"ewc": self.ewc.state_dict(), "snapshots_taken": list(self.snapshots_taken)}
+
+    def load_state_dict(self, state: Mapping[str, Any]) -> None:
+        """Restore from :meth:`state_dict`."""
+        self.ewc.load_state_dict(state["ewc"])
+        self.snapshots_taken = list(state.get("snapshots_taken", []))
