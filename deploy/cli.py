@@ -245,13 +245,22 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("extra", nargs=argparse.REMAINDER,
                    help="for a model block: --obs-shape 3,84,84 --obs-dtype uint8 --discrete 8 | --continuous 12")
     m.set_defaults(fn=cmd_model_info)
+
+    from deploy import eval_tlr
+
+    eval_tlr.add_parser(sub)
     return p
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """Entry point of the ``dpnet`` console script."""
     args = build_parser().parse_args(argv)
-    return int(args.fn(args) or 0)
+    try:
+        return int(args.fn(args) or 0)
+    except KeyboardInterrupt:
+        return 130
+    except (ValueError, OSError, RuntimeError) as exc:  # bad input: one clear line, not a traceback
+        return _fail(str(exc))
 
 
 if __name__ == "__main__":

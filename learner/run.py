@@ -19,6 +19,7 @@ from actors.tasks import TaskSpecLite, describe_task_set
 from curricula.controller import Controller
 from curricula.schema import RunConfig
 from learner.batching import Batch, UnrollSpec
+from learner.checkpoints import save_atomic
 from learner.depth_stats import DepthStats
 from learner.models import build_model
 from learner.update import UpdateResult, apply_update, make_optimizer
@@ -173,7 +174,5 @@ class Run:
                  "updates": self.updates, "model": self.model.state_dict(),
                  "optimizer": self.optimizer.state_dict(), "model_config": dict(self.cfg.model),
                  "spaces": self.info.space_meta(), "torch_rng": torch.get_rng_state()}
-        tmp = f"{path}.tmp-{os.getpid()}"
-        torch.save(state, tmp)
-        os.replace(tmp, path)
+        save_atomic(state, path)
         return path
