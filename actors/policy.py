@@ -8,14 +8,7 @@ import numpy as np
 import torch
 
 from actors.tasks import spaces_from_meta
-from learner.distributions import (
-    categorical_log_prob,
-    categorical_probs,
-    categorical_sample,
-    gaussian_log_prob,
-    gaussian_sample,
-    masked_logits,
-)
+from learner.distributions import categorical_log_probs, gaussian_log_prob, gaussian_sample
 from learner.models import build_model
 from learner.models.base import ActorCritic
 
@@ -63,12 +56,15 @@ class ActorPolicy:
         """
         out = self.model(torch.from_numpy(obs))
         if self.model.head == "categorical":
+            # one masked log-softmax serves sampling, the log-probability and the probabilities
+            # (the same arithmetic as learner.distributions, which the tests hold it to)
+            log_probs = categorical_log_probs(out.policy, self.mask)
+            probs = log_probs.exp()
             if greedy:
-                a = masked_logits(out.policy, self.mask).argmax(-1)
+                a = log_probs.argmax(-1)
             else:
-                a = categorical_sample(out.policy, self.mask, generator=self.generator)
-            logp = categorical_log_prob(out.policy, self.mask, a)
-            probs = categorical_probs(out.policy, self.mask)
+                a = torch.multinomial(probs, 1, generator=self.generator).squeeze(-1)
+            logp = log_probs.gather(-1, a.unsqueeze(-1)).squeeze(-1)
             return a.numpy().astype(np.int64), logp.numpy().astype(np.float32), probs.numpy()
         a = out.policy if greedy else gaussian_sample(out.policy, out.log_std, generator=self.generator)
         logp = gaussian_log_prob(out.policy, out.log_std, a)

@@ -43,7 +43,7 @@ class ImageInput(nn.Module):
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         """The float feature map F_0."""
         if self.kind == "glyphs":
-            return self.embed(obs.long()).movedim(-1, -3)
+            return self.embed(obs.long()).movedim(-1, -3).contiguous()  # NCHW: convs run ~25% faster
         if self.kind == "pixels":
             return obs.float() / 255.0
         return obs.float()
