@@ -209,27 +209,30 @@ class Actor:
         return 0
 
     def _evaluate(self, task: _Task) -> None:
-        """Run T steps of evaluation episodes (nothing is sent for training); report when M are done."""
+        """Run T steps of evaluation episodes (nothing is sent for training) and report the episodes that
+        finished, as they finish; stop after M of them (the learner reassigns this actor then)."""
         want = int(task.eval.get("episodes", 10))
         greedy = bool(task.eval.get("greedy", False))
         obs = task.obs[0]
+        done_now: list[dict[str, Any]] = []
         for _ in range(task.T):
             a, _lp, _out = task.policy.act(obs, greedy=greedy)
             local = task.union.to_local(task.asg["env_id"], a) if task.union is not None else a
             res = task.envs.step(local)
             obs = res.obs
             for ep in res.episodes:
-                if len(task.eval_episodes) < want:
-                    task.eval_episodes.append({"task": task.asg["task"], "return": ep.episode_return,
-                                               "length": ep.length, "success": ep.success, "mode": "eval"})
+                if len(task.eval_episodes) + len(done_now) < want:
+                    done_now.append({"task": task.asg["task"], "return": ep.episode_return, "length": ep.length,
+                                     "success": ep.success, "mode": "eval"})
             self.steps += task.E
         task.obs[0] = obs
-        if len(task.eval_episodes) >= want:
-            task.eval_done = True
+        if done_now:
+            task.eval_episodes += done_now
             self.control.post(Message(Kind.METRICS, sender=self.name, incarnation=self.incarnation,
                                       policy_version=task.policy.version,
                                       meta={"eval": {"round": task.eval.get("round"), "task": task.asg["task"],
-                                                     "episodes": task.eval_episodes}}))
+                                                     "episodes": done_now}}))
+        task.eval_done = len(task.eval_episodes) >= want
 
     def _unroll(self, task: _Task) -> None:
         T, E = task.T, task.E

@@ -214,7 +214,7 @@ class Controller:
         self._ends = [s.end for s in self.segments]
         self.total_steps: int = self.segments[-1].end
         self._settings = [self._make_settings(s) for s in self.segments]
-        self.evaluation = cur.evaluation
+        self.evaluation = cur.evaluation if cur.evaluation.enabled else None
         self.history: list[dict[str, Any]] = []
         self._round: Optional[dict[str, Any]] = None
         self._last_eval_step: Optional[int] = None
@@ -253,8 +253,8 @@ class Controller:
     def _make_settings(self, seg: Segment) -> StageSettings:
         cur, opt = self.cfg.curriculum, self.cfg.optimizer
         if seg.stage is None:
-            return StageSettings(None, seg.name, "atomic", cur.smoothness.weight, cur.regularizer,
-                                 opt.weight_decay, opt.lr)
+            reg = cur.regularizer if cur.regularizer.enabled else None
+            return StageSettings(None, seg.name, "atomic", cur.smoothness.weight, reg, opt.weight_decay, opt.lr)
         st = cur.stages[seg.stage]
         if st.smoothness_weight is not None:
             weight = st.smoothness_weight
@@ -262,7 +262,9 @@ class Controller:
             weight = cur.smoothness.epsilon * cur.smoothness.weight
         else:
             weight = cur.smoothness.weight
-        reg = (st.regularizer or cur.regularizer) if st.uses_regularizer else None
+        reg = None
+        if st.uses_regularizer:
+            reg = st.regularizer if st.regularizer.enabled else cur.regularizer
         wd = opt.weight_decay if st.weight_decay is None else st.weight_decay
         lr = opt.lr if st.lr is None else st.lr
         return StageSettings(seg.stage, st.name, st.role, weight, reg, wd, lr)

@@ -3,8 +3,9 @@
 Pure functions over two plain inputs:
 
 - ``history``: the evaluations, a list of ``{"step": int, "tasks": {label: mean_return}, ...}`` (other
-  keys ignored; a task missing from an entry was not evaluated there), as kept by
-  :attr:`curricula.controller.Controller.history`;
+  keys ignored; a task missing from an entry, or with a None return, was not evaluated there), as kept
+  by :attr:`curricula.controller.Controller.history`; ``{label: {"return": r, ...}}`` entries (the
+  records of ``learner.evaluation``) are read too;
 - ``schedule``: task label -> the ``(start, end)`` step ranges in which the task is trained, in order, as
   :meth:`curricula.controller.Controller.task_schedule` returns it.
 
@@ -84,9 +85,21 @@ def _sorted(history: History) -> list[Mapping[str, Any]]:
     return sorted(history, key=lambda h: int(h["step"]))  # stable: equal steps keep their order
 
 
+def _return(value: Any) -> Optional[float]:
+    """A task's entry of an evaluation: a mean return, or ``{"return": ...}`` (learner.evaluation's records)."""
+    if isinstance(value, Mapping):
+        value = value.get("return")
+    return None if value is None else float(value)
+
+
 def _values(history: History, task: str) -> list[tuple[int, float]]:
-    """(step, return) of every evaluation of ``task``, in step order."""
-    return [(int(h["step"]), float(h["tasks"][task])) for h in _sorted(history) if task in h.get("tasks", {})]
+    """(step, return) of every evaluation of ``task``, in step order (entries without a return skipped)."""
+    out = []
+    for h in _sorted(history):
+        v = _return(h.get("tasks", {}).get(task))
+        if v is not None:
+            out.append((int(h["step"]), v))
+    return out
 
 
 def _labels(history: History, schedule: Optional[Schedule], tasks: Optional[Sequence[str]]) -> list[str]:

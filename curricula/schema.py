@@ -126,6 +126,8 @@ class RegularizerConfig:
     al. 2018). The penalty is ``lambda_ / 2 * sum_snapshots sum_i F_i (theta_i - theta*_i)^2``
     (``learner.ewc.ewc_penalty``); a snapshot (Fisher, theta*) is taken at every task boundary.
 
+    A block must say its ``kind``; no block (or ``kind: none``) means no regulariser.
+
     ``min_task_steps`` (Table S1 "EWC, min. task steps", CORA's ``ewc_per_task_min_frames``): the
     penalty applies only while the task being trained now has trained at least this many steps,
     counted as ``min_task_steps_scope`` says:
@@ -141,7 +143,7 @@ class RegularizerConfig:
     the first step after the first snapshot.
     """
 
-    kind: Literal["ewc"] = _f("ewc", "regulariser kind (only ewc is implemented)")
+    kind: Literal["none", "ewc"] = field(metadata={"doc": "ewc, or none (no regulariser)"})
     lambda_: float = _f(100.0, "EWC lambda: weight of the penalty against the loss (its scale depends on "
                                "loss.reduction: sum over T and B, as in Table S1's IMPALA, or mean)", min=0.0)
     fisher_samples: int = _f(100, "states from the finished task's recent data used to estimate the "
@@ -161,8 +163,15 @@ class RegularizerConfig:
 
     def validate(self) -> None:
         """Cross-field checks."""
+        if self.kind == "none" and self != RegularizerConfig("none"):
+            raise ValueError("kind: 'none' means no regulariser; set kind: ewc to use these settings")
         if not self.online and self.online_decay != 1.0:
             raise ValueError(f"online_decay: only used with online: true, got {self.online_decay!r}")
+
+    @property
+    def enabled(self) -> bool:
+        """Whether this block asks for a regulariser."""
+        return self.kind != "none"
 
 
 @dataclass(frozen=True)
@@ -184,14 +193,24 @@ class EvaluationConfig:
     """Periodic evaluation of every task (Appendix D: all tasks every 1e5 steps). Evaluation episodes are
     run by ``actors`` actors (the others keep training) and reported apart from training episodes."""
 
+    episodes: int = field(metadata={"doc": "episodes per task per evaluation (M; 0: no evaluation)", "min": 0})
     every_steps: Optional[int] = _f(None, "evaluate every N environment steps (null: only at start and end)",
                                     min=1)
-    episodes: int = _f(10, "episodes per task per evaluation (M)", min=1)
     actors: int = _f(1, "actors that run evaluation episodes during an evaluation (at least one actor keeps "
                         "training when there are two or more; after the budget is spent all evaluate)", min=1)
     greedy: bool = _f(False, "act greedily (argmax) in evaluation episodes instead of sampling")
     at_start: bool = _f(True, "evaluate at step 0 (the untrained policy; forward transfer needs it)")
     at_end: bool = _f(True, "evaluate when the budget is spent (the final rewards of eq. 7)")
+
+    def validate(self) -> None:
+        """Cross-field checks."""
+        if self.episodes == 0 and self != EvaluationConfig(0):
+            raise ValueError("episodes: 0 means no evaluation; set episodes >= 1 to use these settings")
+
+    @property
+    def enabled(self) -> bool:
+        """Whether the run evaluates at all."""
+        return self.episodes > 0
 
 
 @dataclass(frozen=True)
@@ -221,7 +240,8 @@ class StageConfig:
                                             min=0.0)
     regularize: Optional[bool] = _f(None, "train with the regulariser (this stage's block, else "
                                           "curriculum.regularizer); null: on iff this stage has a block")
-    regularizer: Optional[RegularizerConfig] = _f(None, "this stage's regulariser settings")
+    regularizer: RegularizerConfig = _f(doc="this stage's regulariser settings (kind: ewc)",
+                                        factory=lambda: RegularizerConfig("none"))
     weight_decay: Optional[float] = _f(None, "weight decay in this stage (null: optimizer.weight_decay)", min=0.0)
     lr: Optional[float] = _f(None, "learning rate in this stage (null: optimizer.lr)", min=0.0)
     grow: Optional[Literal["dpnet"]] = _f(None, "dpnet: add the auxiliary branches at this stage's start")
@@ -236,7 +256,7 @@ class StageConfig:
         dup = sorted({x for x in labels if labels.count(x) > 1})
         if dup:
             raise ValueError(f"tasks: a task may appear once per stage, repeated: {dup}")
-        if self.regularize is False and self.regularizer is not None:
+        if self.regularize is False and self.regularizer.enabled:
             raise ValueError("regularize: false contradicts this stage's regularizer block (remove one)")
         if self.grow_model and self.grow is None:
             raise ValueError("grow_model: given without grow: dpnet")
@@ -250,7 +270,7 @@ class StageConfig:
     @property
     def uses_regularizer(self) -> bool:
         """Whether this stage trains with the regulariser."""
-        return bool(self.regularize) or (self.regularize is None and self.regularizer is not None)
+        return bool(self.regularize) or (self.regularize is None and self.regularizer.enabled)
 
 
 @dataclass(frozen=True)
@@ -270,9 +290,11 @@ class CurriculumConfig:
     interleave: Literal["zipper", "spread"] = _f(
         "zipper", "reward-based orders: how the types are interleaved (curricula.ordering)")
     stages: tuple[StageConfig, ...] = _f((), "staged curriculum: the stages in order (empty: sequential)")
-    regularizer: Optional[RegularizerConfig] = _f(None, "the continual-learning regulariser (null: none)")
+    regularizer: RegularizerConfig = _f(doc="the continual-learning regulariser (default: none)",
+                                        factory=lambda: RegularizerConfig("none"))
     smoothness: SmoothnessConfig = _f(doc="the action-smoothness reward", factory=SmoothnessConfig)
-    evaluation: Optional[EvaluationConfig] = _f(None, "periodic evaluation of every task (null: none)")
+    evaluation: EvaluationConfig = _f(doc="periodic evaluation of every task (default: none)",
+                                      factory=lambda: EvaluationConfig(0))
 
     def validate(self) -> None:
         """Cross-field checks that need only the curriculum block."""
@@ -293,7 +315,7 @@ class CurriculumConfig:
             raise ValueError(f"stages: the first stage ({self.stages[0].name!r}) cannot grow the network; "
                              "write the grown network in model: instead")
         for i, s in enumerate(self.stages):
-            if s.regularize and s.regularizer is None and self.regularizer is None:
+            if s.regularize and not s.regularizer.enabled and not self.regularizer.enabled:
                 raise ValueError(f"stages: stage {i} ({s.name!r}) has regularize: true but neither it nor "
                                  "curriculum.regularizer has a regularizer block")
 
@@ -349,8 +371,9 @@ class RunConfig:
         for i, stage in enumerate(cur.stages):
             for j, st in enumerate(stage.tasks):
                 if st.task not in labels:
-                    near = difflib.get_close_matches(st.task, labels, n=1)
-                    hint = f" (did you mean {near[0]!r}?)" if near else ""
+                    lower = {x.lower(): x for x in labels}
+                    near = difflib.get_close_matches(st.task.lower(), list(lower), n=1)
+                    hint = f" (did you mean {lower[near[0]]!r}?)" if near else ""
                     raise ValueError(f"curriculum: stages[{i}].tasks[{j}].task: unknown task {st.task!r}{hint}; "
                                      f"tasks are {labels}")
                 trained.add(st.task)

@@ -106,31 +106,30 @@ def analyze(checkpoint: str, task: str, out_dir: Optional[str] = None, config: O
     Returns:
         ``{"spectrum": <spectrum.json content>, "edd": <edd.json content>, "files": [paths]}``.
 
+    ``checkpoint`` is a checkpoint file or a run directory (its ``checkpoints/latest.pt``, else
+    ``previous.pt``).
+
     Raises:
         ValueError: unknown task, or a checkpoint that does not fit the run's task set.
-        FileNotFoundError / ConfigError: missing checkpoint or config.
+        CheckpointError: missing or unreadable checkpoint; ConfigError: missing or invalid config.
     """
-    import torch
-
-    from actors.tasks import describe_task_set, spaces_from_meta
+    from actors.tasks import describe_task_set
     from actors.vector import LockstepEnvs
     from curricula.loader import load_config
     from deploy import report_figures as figs
     from deploy.report_tables import edd_stats
-    from learner.models import build_model
+    from learner.checkpoints import policy_from_checkpoint
     from learner.run import task_specs
     from learner.spectrum import action_spectrum, frequency_axis
 
-    if not os.path.isfile(checkpoint):
-        raise FileNotFoundError(f"{checkpoint}: no such checkpoint")
-    run_dir = os.path.dirname(os.path.dirname(os.path.abspath(checkpoint)))
+    if os.path.isdir(checkpoint):  # a run directory: its latest (else previous) checkpoint
+        run_dir = os.path.abspath(checkpoint)
+    else:
+        run_dir = os.path.dirname(os.path.dirname(os.path.abspath(checkpoint)))
+    model, state = policy_from_checkpoint(checkpoint)
     cfg = load_config(config or os.path.join(run_dir, "config.yaml"))
     tcfg = _find_task(cfg, task)
     spec = {s.label: s for s in task_specs(cfg)}[tcfg.label]
-    state = torch.load(checkpoint, map_location="cpu", weights_only=True)
-    model = build_model(dict(state["model_config"]), *spaces_from_meta(state["spaces"]))
-    model.load_state_dict(state["model"])
-    model.eval()
     info = describe_task_set(list(task_specs(cfg)), cfg.env.observation)
     mask = info.masks.get(tcfg.label)
     if mask is not None and len(mask) != model.num_actions:
@@ -176,11 +175,12 @@ def analyze(checkpoint: str, task: str, out_dir: Optional[str] = None, config: O
 def cmd_analyze(args: argparse.Namespace) -> int:
     """`dpnet analyze`: print the files written and a one-line summary."""
     from curricula.validate import ConfigError
+    from learner.checkpoints import CheckpointError
 
     try:
         res = analyze(args.checkpoint, args.task, args.out, args.config, args.envs, args.steps, args.n, args.act,
                       args.seed, args.control_hz)
-    except (ValueError, FileNotFoundError, ConfigError, OSError) as exc:
+    except (ValueError, CheckpointError, ConfigError, OSError) as exc:
         print(f"dpnet analyze: error: {exc}", file=sys.stderr)
         return 2
     for p in res["files"]:
@@ -196,7 +196,7 @@ def cmd_analyze(args: argparse.Namespace) -> int:
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     """Register ``dpnet analyze`` on ``subparsers``."""
     p = subparsers.add_parser("analyze", help="action frequency spectrum and EDD of a checkpoint on a task")
-    p.add_argument("checkpoint", help="a checkpoint, e.g. RUN_DIR/checkpoints/latest.pt")
+    p.add_argument("checkpoint", help="a checkpoint (RUN_DIR/checkpoints/latest.pt) or a run directory")
     p.add_argument("--task", required=True, help="task name (as in metrics) or env id")
     p.add_argument("--config", default=None, help="the run's config (default: RUN_DIR/config.yaml)")
     p.add_argument("--out", default=None, help="output directory (default: RUN_DIR/analysis/TASK)")

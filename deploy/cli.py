@@ -246,8 +246,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="for a model block: --obs-shape 3,84,84 --obs-dtype uint8 --discrete 8 | --continuous 12")
     m.set_defaults(fn=cmd_model_info)
 
-    from deploy import eval_tlr
+    from deploy import analyze, eval_tlr, report, watch
 
+    watch.add_parser(sub)
+    report.add_parser(sub)
+    analyze.add_parser(sub)
     eval_tlr.add_parser(sub)
     return p
 

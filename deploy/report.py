@@ -24,7 +24,6 @@ from typing import Any, Optional, Sequence
 
 import numpy as np
 
-from deploy import report_figures as figs
 from deploy.report_data import RunData, load_run, task_order
 from deploy.report_tables import (NOT_RECORDED, edd_markdown, edd_table, final_table, final_table_markdown,
                                   run_label)
@@ -37,7 +36,10 @@ def _runs_markdown(runs: Sequence[RunData]) -> str:
     for r in runs:
         s = r.summary
         if not s:
-            lines.append(f"| {run_label(r)} | {r.name} | {NOT_RECORDED} (no summary.json) | — | — | — | — |")
+            last = r.records[-1] if r.records else {}
+            steps = f"{int(last['step']):,} (last record)" if "step" in last else "—"
+            lines.append(f"| {run_label(r)} | {r.name} | running or stopped early (no summary.json) | {steps} | "
+                         f"{last.get('perf/updates', '—')} | — | — |")
             continue
         steps, wall = int(s.get("env_steps") or 0), float(s.get("wall_s") or 0.0)
         sps = f"{steps / wall:,.0f}" if wall > 0 else "—"
@@ -46,14 +48,23 @@ def _runs_markdown(runs: Sequence[RunData]) -> str:
     return "\n".join(lines)
 
 
+def _last_train_return(run: RunData, task: str) -> Optional[float]:
+    """The task's running training return in summary.json, else in the last metrics record that has it."""
+    key = f"train/{task}/return"
+    v = ((run.summary or {}).get("episodes") or {}).get(key)
+    if v is None:
+        v = next((r[key] for r in reversed(run.records) if isinstance(r.get(key), (int, float))), None)
+    return float(v) if isinstance(v, (int, float)) else None
+
+
 def _train_returns_markdown(runs: Sequence[RunData], order: Sequence[str]) -> str:
     head = "| Task | " + " | ".join(run_label(r) for r in runs) + " |"
     lines = [head, "|" + "---|" * (len(runs) + 1)]
     for task in order:
         cells = []
         for r in runs:
-            v = ((r.summary or {}).get("episodes") or {}).get(f"train/{task}/return")
-            cells.append(f"{v:.3f}" if isinstance(v, (int, float)) else "—")
+            v = _last_train_return(r, task)
+            cells.append(f"{v:.3f}" if v is not None else "—")
         lines.append(f"| {task} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
@@ -62,7 +73,8 @@ def _spectrum_groups(runs: Sequence[RunData]) -> tuple[dict[str, tuple[list[floa
                                                        Optional[int]]:
     """Average the task-level spectra d of each task type (over tasks and runs); unit and n."""
     spectra = [(r, s) for r in runs for s in r.spectra]
-    unit = figs.maybe_unit([s for _, s in spectra]) or "cycles/step"
+    units = {str(s.get("frequency_unit", "cycles/step")) for _, s in spectra}
+    unit = units.pop() if len(units) == 1 else "cycles/step"
     lengths = {s.get("n") for _, s in spectra}
     by_type: dict[str, list[dict[str, Any]]] = {}
     for r, s in spectra:
@@ -72,6 +84,8 @@ def _spectrum_groups(runs: Sequence[RunData]) -> tuple[dict[str, tuple[list[floa
     for kind, items in by_type.items():
         n_bins = len(items[0]["d"])
         same = [s for s in items if len(s["d"]) == n_bins]
+        if len(same) < len(items):
+            log.warning("task type %s: %d spectra with another transform length left out", kind, len(items) - len(same))
         tasks = sorted({str(s.get("task")) for s in same})
         d = np.mean([np.asarray(s["d"], np.float64) for s in same], axis=0)
         groups[f"{kind} ({', '.join(tasks)})"] = (list(same[0]["frequency"]), d.tolist())
@@ -87,6 +101,8 @@ def write_report(run_dirs: Sequence[str], out_dir: Optional[str] = None) -> list
     Raises:
         FileNotFoundError: if a run directory does not exist.
     """
+    from deploy import report_figures as figs  # matplotlib: imported only when a report is drawn
+
     runs = [load_run(d) for d in run_dirs]
     out_dir = out_dir or os.path.join(run_dirs[0], "report")
     os.makedirs(out_dir, exist_ok=True)
@@ -105,7 +121,7 @@ def write_report(run_dirs: Sequence[str], out_dir: Optional[str] = None) -> list
                final_table_markdown(table), ""]
     else:
         md += [f"Final evaluation rewards: {NOT_RECORDED}. Last running training return per task "
-               "(from summary.json):", "", _train_returns_markdown(runs, order), ""]
+               "(summary.json, else the last metrics record):", "", _train_returns_markdown(runs, order), ""]
 
     written.append(figs.reward_curves(runs, order, path("reward_curves.png")))
     srcs = "; ".join(f"{run_label(r)}: {r.eval_source or 'evaluation ' + NOT_RECORDED + ', training returns shown'}"

@@ -12,12 +12,16 @@ from __future__ import annotations
 import glob
 import json
 import logging
-import math
 import os
 from dataclasses import dataclass, field
 from typing import Any, Optional
 
+from deploy.report_formats import (EvalTracker, Evaluation, Segment, evaluations_from_file, results_from_file,
+                                   schedule_from_file)
 from learner.metrics import read_jsonl
+
+__all__ = ["EvalTracker", "Evaluation", "RunData", "Segment", "TaskInfo", "load_run", "load_tasks_and_schedule",
+           "task_order"]
 
 log = logging.getLogger(__name__)
 
@@ -29,33 +33,6 @@ class TaskInfo:
     label: str
     type: str
     env_id: str
-
-
-@dataclass(frozen=True)
-class Segment:
-    """One stretch of the curriculum: ``task`` trained from ``start_step`` to ``end_step``."""
-
-    task: str
-    type: str
-    start_step: int
-    end_step: int
-    cycle: int
-
-
-@dataclass
-class Evaluation:
-    """One evaluation of (some of) the tasks at env-step ``step``."""
-
-    step: int
-    tasks: dict[str, dict[str, float]]  # task -> {"return", "success", "episodes"}
-    avg_return: Optional[float] = None
-
-    def mean_return(self) -> Optional[float]:
-        """``avg_return`` when recorded, else the mean of the per-task returns."""
-        if self.avg_return is not None:
-            return self.avg_return
-        rets = [v["return"] for v in self.tasks.values() if v.get("return") is not None]
-        return sum(rets) / len(rets) if rets else None
 
 
 @dataclass
@@ -101,14 +78,6 @@ def _read_json(path: str) -> Any:
         return None
 
 
-def _finite(v: Any) -> Optional[float]:
-    try:
-        x = float(v)
-    except (TypeError, ValueError):
-        return None
-    return x if math.isfinite(x) else None
-
-
 def load_tasks_and_schedule(run_dir: str) -> tuple[list[TaskInfo], list[Segment], Optional[int]]:
     """Tasks (config order), the curriculum schedule the config implies, and its total steps."""
     from curricula.controller import Controller
@@ -124,72 +93,13 @@ def load_tasks_and_schedule(run_dir: str) -> tuple[list[TaskInfo], list[Segment]
         log.warning("cannot read the run's config: %s", exc)
         return [], [], None
     tasks = [TaskInfo(t.label, t.type, t.id) for t in cfg.tasks]
+    types = {t.label: t.type for t in cfg.tasks}
     ctl = Controller(cfg)
-    per = ctl.steps_per_task
-    schedule = [Segment(t.label, t.type, k * per, (k + 1) * per, k // len(ctl.order))
-                for k, t in enumerate(ctl.sequence)]
+    schedule = []
+    for seg in ctl.segments:
+        kind = types.get(seg.name, "default") if seg.stage is None else str(cfg.curriculum.stages[seg.stage].role)
+        schedule.append(Segment(seg.name, kind, seg.start, seg.end, seg.cycle, tuple(seg.labels)))
     return tasks, schedule, ctl.total_steps
-
-
-class EvalTracker:
-    """Turns a stream of metric records into evaluations (``eval/<task>/{return,success,episodes}``).
-
-    The learner may repeat the latest evaluation in every record; a task counts as evaluated anew
-    when its episode count (or, without one, its return) differs from the last one seen.
-    """
-
-    def __init__(self) -> None:
-        self._last: dict[str, tuple[Any, Any]] = {}
-
-    def feed(self, rec: dict[str, Any]) -> Optional[Evaluation]:
-        """The new evaluation ``rec`` carries, or None."""
-        new: dict[str, dict[str, float]] = {}
-        for key, value in rec.items():
-            if not (key.startswith("eval/") and key.endswith("/return")) or key == "eval/avg_return":
-                continue
-            task = key[len("eval/"):-len("/return")]
-            ret = _finite(value)
-            if ret is None:
-                continue
-            eps = rec.get(f"eval/{task}/episodes")
-            mark = (eps, None) if eps is not None else (None, ret)
-            if self._last.get(task) == mark:
-                continue
-            self._last[task] = mark
-            entry = {"return": ret}
-            for extra in ("success", "episodes"):
-                x = _finite(rec.get(f"eval/{task}/{extra}"))
-                if x is not None:
-                    entry[extra] = x
-            new[task] = entry
-        if not new:
-            return None
-        return Evaluation(int(rec.get("step", 0)), new, _finite(rec.get("eval/avg_return")))
-
-
-def evaluations_from_file(data: Any) -> list[Evaluation]:
-    """Parse ``evaluations.json`` (a list of ``{"step", "tasks", "avg_return"}``)."""
-    out = []
-    for item in data if isinstance(data, list) else []:
-        if not isinstance(item, dict) or not isinstance(item.get("tasks"), dict):
-            continue
-        tasks = {str(k): {kk: float(vv) for kk, vv in v.items() if _finite(vv) is not None}
-                 for k, v in item["tasks"].items() if isinstance(v, dict) and _finite(v.get("return")) is not None}
-        out.append(Evaluation(int(item.get("step", 0)), tasks, _finite(item.get("avg_return"))))
-    return sorted(out, key=lambda e: e.step)
-
-
-def schedule_from_file(data: Any) -> list[Segment]:
-    """Parse ``curriculum.json`` (``{"schedule": [{"task", "type", "start_step", "end_step", "cycle"}]}``)."""
-    items = data.get("schedule") if isinstance(data, dict) else None
-    out = []
-    for s in items if isinstance(items, list) else []:
-        try:
-            out.append(Segment(str(s["task"]), str(s.get("type", "default")), int(s["start_step"]),
-                               int(s["end_step"]), int(s.get("cycle", 0))))
-        except (KeyError, TypeError, ValueError):
-            continue
-    return out
 
 
 def _load_edd(run_dir: str) -> tuple[dict[str, list[float]], str]:
@@ -233,15 +143,19 @@ def load_run(run_dir: str) -> RunData:
     cur = schedule_from_file(_read_json(os.path.join(run_dir, "curriculum.json")))
     if cur:
         run.schedule, run.schedule_source = cur, "curriculum.json"
+    raw_results = _read_json(os.path.join(run_dir, "results.json"))
     evals = evaluations_from_file(_read_json(os.path.join(run_dir, "evaluations.json")))
+    history = evaluations_from_file((raw_results or {}).get("history") if isinstance(raw_results, dict) else None)
     if evals:
         run.evaluations, run.eval_source = evals, "evaluations.json"
+    elif history:
+        run.evaluations, run.eval_source = history, "results.json (history)"
     else:
         tracker = EvalTracker()
         run.evaluations = [e for e in (tracker.feed(r) for r in records) if e is not None]
         run.eval_source = "metrics.jsonl (eval/<task>/return)" if run.evaluations else ""
-    res = _read_json(os.path.join(run_dir, "results.json"))
-    if isinstance(res, dict) and isinstance(res.get("final"), dict):
+    res = results_from_file(raw_results)
+    if res is not None:
         run.results, run.results_source = res, "results.json"
     elif run.evaluations:
         final: dict[str, float] = {}

@@ -8,13 +8,15 @@ the action spectrum as amplitude over frequency (Fig. 5).
 """
 from __future__ import annotations
 
+import os
 from typing import Any, Mapping, Optional, Sequence
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from deploy.report_data import RunData, Segment
+from deploy.report_data import RunData
+from deploy.report_formats import Segment
 
 DPI = 100
 AVERAGE_COLOUR = "red"
@@ -71,8 +73,6 @@ def _boundaries(ax: Any, schedule: Sequence[Segment]) -> None:
 
 
 def _reward_panel(ax: Any, run: RunData, order: Sequence[str]) -> None:
-    import os
-
     label = os.path.basename(os.path.normpath(run.run_dir))
     label = run.name if label == run.name else f"{run.name} ({label})"
     if run.evaluations:
@@ -236,9 +236,3 @@ def throughput(runs: Sequence[tuple[str, Sequence[Mapping[str, Any]]]], path: st
 def edd_single(samples: Sequence[float], task: str, path: str) -> str:
     """One EDD box for one task (``dpnet analyze``)."""
     return edd_by_task({task: list(samples)}, {task: "default"}, path)
-
-
-def maybe_unit(spectra: Sequence[Mapping[str, Any]]) -> Optional[str]:
-    """The frequency unit the spectra share, or None if they disagree."""
-    units = {str(s.get("frequency_unit", "cycles/step")) for s in spectra}
-    return units.pop() if len(units) == 1 else None

@@ -19,11 +19,13 @@ import sys
 import time
 from typing import Any, Iterator, Optional, Sequence, TextIO
 
-from deploy.report_data import evaluations_from_file, load_tasks_and_schedule
+from deploy.report_data import load_tasks_and_schedule
+from deploy.report_formats import evaluations_from_file
 from deploy.watch_render import dashboard, eval_line, progress_line, task_table_lines
 from deploy.watch_state import WatchState
 
-Event = tuple[str, Any]  # ("record", dict) | ("eval", Evaluation) | ("status", meta) | ("error", str) | ("end", state)
+# ("record", dict) | ("eval", Evaluation) | ("status", STATUS meta) | ("error", str) | ("idle", None) | ("end", None)
+Event = tuple[str, Any]
 
 
 class RunDirSource:
@@ -62,10 +64,10 @@ class RunDirSource:
         lines = (self._partial + chunk).split("\n")
         self._partial = lines.pop()  # an unfinished last line waits for the rest
         out = []
-        for line in lines:
+        for line in filter(str.strip, lines):
             try:
-                out.append(json.loads(line)) if line.strip() else None
-            except json.JSONDecodeError:
+                out.append(json.loads(line))
+            except json.JSONDecodeError:  # a damaged line: skip it, as read_jsonl does
                 continue
         return out
 
@@ -190,16 +192,18 @@ def _apply(state: WatchState, kind: str, payload: Any, out: Optional[TextIO]) ->
             print(f"watch: {payload}", file=out, flush=True)
 
 
-def watch(target: str, out: TextIO = sys.stdout, plain: Optional[bool] = None, follow: bool = False,
+def watch(target: str, out: Optional[TextIO] = None, plain: Optional[bool] = None, follow: bool = False,
           duration_s: Optional[float] = None, max_records: Optional[int] = None, status_every_s: float = 5.0,
           refresh_hz: float = 4.0) -> int:
     """Watch ``target`` (an address or a run directory) until it ends, a limit is hit, or Ctrl-C.
 
-    Returns the exit code: 0, or 2 when ``target`` is neither an existing directory nor an address.
+    ``out`` defaults to ``sys.stdout``. Returns the exit code: 0, or 2 when ``target`` is neither an
+    existing directory nor an address.
     """
     from rich.console import Console
     from rich.live import Live
 
+    out = out if out is not None else sys.stdout
     if os.path.isdir(target):
         source: Any = RunDirSource(target, follow)
     elif target.startswith(("tcp://", "ipc://")):

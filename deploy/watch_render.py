@@ -16,7 +16,7 @@ from rich.progress_bar import ProgressBar
 from rich.table import Table
 from rich.text import Text
 
-from deploy.report_data import Evaluation
+from deploy.report_formats import Evaluation
 from deploy.watch_state import LOSS_KEYS, WatchState
 
 
@@ -39,22 +39,21 @@ def fmt_delta(x: Optional[float]) -> str:
 
 
 def curriculum_text(state: WatchState) -> str:
-    """``stage S · task i/n LABEL (type) · cycle c``."""
-    parts = []
+    """``task i/n LABEL (type) · cycle c`` (sequential) or ``stage i/n NAME (role) · tasks a, b`` (staged)."""
+    idx, n = state.value("curriculum/task_index"), state.stages
+    seg = state.schedule[int(idx)] if idx is not None and 0 <= idx < n else None
+    pos = (f"{int(idx) + 1}/{n} " if n else f"{int(idx) + 1} ") if idx is not None else ""
     stage = state.latest.get("curriculum/stage")
-    if stage is not None:
-        parts.append(f"stage {stage}")
+    if stage is not None:  # a staged curriculum: the stage's tasks train in parallel
+        text = f"stage {pos}{stage}" + (f" ({seg.type})" if seg is not None else "")
+        return text + (f" · tasks {', '.join(seg.tasks)}" if seg is not None and seg.tasks else "")
     task = state.latest.get("curriculum/task")
-    idx = state.value("curriculum/task_index")
-    if task is not None:
-        pos = f"{int(idx) + 1}/{state.stages}" if idx is not None and state.stages else (
-            f"{int(idx) + 1}" if idx is not None else "")
-        kind = state.tasks[task].type if task in state.tasks else "default"
-        parts.append(f"task {pos} {task}".replace("  ", " ") + (f" ({kind})" if kind != "default" else ""))
+    if task is None:
+        return "curriculum: not reported yet"
+    kind = state.tasks[task].type if task in state.tasks else "default"
+    text = f"task {pos}{task}" + (f" ({kind})" if kind != "default" else "")
     cycle = state.value("curriculum/cycle")
-    if cycle is not None:
-        parts.append(f"cycle {int(cycle)}")
-    return " · ".join(parts) or "curriculum: not reported yet"
+    return text + (f" · cycle {int(cycle)}" if cycle is not None else "")
 
 
 def progress_line(state: WatchState) -> str:
@@ -92,11 +91,12 @@ def task_table_lines(state: WatchState) -> list[str]:
     """The per-task table as plain text lines (printed when a plain watch ends)."""
     rows = state.task_order()
     width = max([len("task")] + [len(r.label) for r in rows])
-    out = [f"{'task':<{width}}  {'type':<10} {'train':>8} {'eval':>8} {'change':>8} {'best':>8}"]
+    tw = max([len("type")] + [len(r.type) for r in rows])
+    out = [f"{'task':<{width}}  {'type':<{tw}} {'train':>8} {'eval':>8} {'change':>8} {'best':>8}"]
     for r in rows:
-        out.append(f"{r.label:<{width}}  {r.type:<10} {fmt_num(r.train_return, '+.3f'):>8} "
+        out.append(f"{r.label:<{width}}  {r.type:<{tw}} {fmt_num(r.train_return, '+.3f'):>8} "
                    f"{fmt_num(r.last_eval, '+.3f'):>8} {fmt_delta(r.delta):>8} {fmt_num(r.best, '+.3f'):>8}")
-    out.append(f"{'average':<{width}}  {'':<10} {'':>8} {fmt_num(state.avg_eval(), '+.3f'):>8}")
+    out.append(f"{'average':<{width}}  {'':<{tw}} {'':>8} {fmt_num(state.avg_eval(), '+.3f'):>8}")
     return out
 
 
@@ -129,7 +129,8 @@ def dashboard(state: WatchState) -> RenderableType:
                  f"ETA {fmt_duration(state.eta_s)}")
     tp = state.value("curriculum/task_progress")
     if tp is not None:
-        bars.add_row("task", ProgressBar(total=1.0, completed=tp, width=40), f"{100 * tp:5.1f}%")
+        what = "stage" if state.latest.get("curriculum/stage") is not None else "task"
+        bars.add_row(what, ProgressBar(total=1.0, completed=tp, width=40), f"{100 * tp:5.1f}%")
     v = state.value
     perf = _kv_table("Throughput", [
         ("env steps/s", fmt_num(v("perf/sps"), ",.0f")), ("average steps/s", fmt_num(v("perf/avg_sps"), ",.0f")),
@@ -145,16 +146,19 @@ def dashboard(state: WatchState) -> RenderableType:
     side = Table.grid(padding=(0, 4))
     side.add_row(perf, losses)
     tasks = Table(title="Tasks (latest evaluation; change since the previous one)", title_justify="left")
+    show_edd = any(r.edd is not None for r in state.task_order())
     for name, just in (("task", "left"), ("type", "left"), ("train return", "right"), ("eval return", "right"),
-                       ("change", "right"), ("best", "right"), ("success", "right"), ("eval step", "right")):
+                       ("change", "right"), ("best", "right"), ("success", "right"), ("eval step", "right"),
+                       *((("EDD", "right"),) if show_edd else ())):
         tasks.add_column(name, justify=just)
     current = state.latest.get("curriculum/task")
     for r in state.task_order():
         last = r.evals[-1] if r.evals else None
-        tasks.add_row(Text(r.label, style="bold" if r.label == current else ""), r.type,
-                      fmt_num(r.train_return, "+.3f"), fmt_num(r.last_eval, "+.3f"), _delta_text(r.delta),
-                      fmt_num(r.best, "+.3f"), fmt_num(last[2] if last else None, ".2f"),
-                      f"{last[0]:,}" if last else "—")
+        cells = [fmt_num(r.train_return, "+.3f"), fmt_num(r.last_eval, "+.3f"), _delta_text(r.delta),
+                 fmt_num(r.best, "+.3f"), fmt_num(last[2] if last else None, ".2f"), f"{last[0]:,}" if last else "—"]
+        if show_edd:
+            cells.append(fmt_num(r.edd, ".2f"))
+        tasks.add_row(Text(r.label, style="bold" if r.label == current else ""), r.type, *cells)
     tasks.add_row(Text("average", style="red"), "", "", Text(fmt_num(state.avg_eval(), "+.3f"), style="red"))
     title = f"dpnet watch · {state.name or 'run'}" + (f" ({state.run_id})" if state.run_id else "")
     status = f"{state.source} · {state.state_text}" + (f" · {state.learner_error}" if state.learner_error else "")

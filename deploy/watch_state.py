@@ -13,7 +13,8 @@ import time
 from dataclasses import dataclass, field
 from typing import Any, Mapping, Optional
 
-from deploy.report_data import EvalTracker, Evaluation, Segment, TaskInfo, load_tasks_and_schedule
+from deploy.report_data import TaskInfo, load_tasks_and_schedule
+from deploy.report_formats import EvalTracker, Evaluation, Segment
 
 LOSS_KEYS = ("pg", "baseline", "entropy", "ewc", "total")
 
@@ -26,6 +27,7 @@ class TaskRow:
     type: str = "default"
     train_return: Optional[float] = None
     train_success: Optional[float] = None
+    edd: Optional[float] = None  # latest mean effective decision depth (``dpnet/<task>/edd``)
     evals: list[tuple[int, float, Optional[float]]] = field(default_factory=list)  # (step, return, success)
 
     @property
@@ -66,8 +68,7 @@ class WatchState:
         self.tasks: dict[str, TaskRow] = {}
         self.latest: dict[str, Any] = {}
         self.records = 0
-        self.first: Optional[tuple[float, int]] = None  # (time, step) of the first record
-        self.updated = 0.0
+        self.updated = 0.0  # wall-clock time of the latest record's arrival
         self.finished = False
         self.evals: list[Evaluation] = []
         self.tracker: Optional[EvalTracker] = EvalTracker()
@@ -100,9 +101,6 @@ class WatchState:
             self.reset()  # the step count went back: a new run
         self.records += 1
         self.updated = time.time()
-        now = _num(rec.get("time")) or self.updated
-        if self.first is None:
-            self.first = (now, step)
         self.latest.update(rec)
         self.latest["step"] = step
         self.state_text = "finished" if self.finished else "running"
@@ -110,6 +108,8 @@ class WatchState:
             parts = key.split("/")
             if len(parts) == 3 and parts[0] == "train" and parts[2] in ("return", "success"):
                 setattr(self._row(parts[1]), f"train_{parts[2]}", _num(value))
+            elif len(parts) == 3 and parts[0] == "dpnet" and parts[2] == "edd":
+                self._row(parts[1]).edd = _num(value)
         task = rec.get("curriculum/task")
         if isinstance(task, str):
             self._row(task)

@@ -63,23 +63,40 @@ class StateBuffer:
 class ContinualLearning:
     """EWC snapshots and penalty for one run (see the module docstring)."""
 
-    def __init__(self, lam: float, fisher_samples: int, normalize: bool = False, online: bool = False,
-                 online_decay: float = 1.0, capacity: Optional[int] = None, seed: int = 0) -> None:
+    def __init__(self, lam: float, fisher_samples: int, normalize: Optional[str] = None, online: bool = False,
+                 online_decay: float = 1.0, estimator: str = "expected", capacity: Optional[int] = None,
+                 seed: int = 0) -> None:
         self.lam, self.fisher_samples, self.normalize, self.online = lam, fisher_samples, normalize, online
+        self.estimator = estimator
         self.ewc = EWCState(gamma=online_decay if online else 1.0, keep_snapshots=not online)
         self.buffer = StateBuffer(capacity or max(fisher_samples, 256), seed=seed)
         self.snapshots_taken: list[dict[str, Any]] = []
+
+    @classmethod
+    def from_config(cls, reg: Any, seed: int = 0) -> "ContinualLearning":
+        """From a :class:`curricula.schema.RegularizerConfig`."""
+        return cls(reg.lambda_, reg.fisher_samples, reg.normalize_method if reg.normalize_fisher else None,
+                   reg.online, reg.online_decay, reg.fisher_estimator, seed=seed)
 
     def observe(self, batch: Batch) -> None:
         """Remember recent states of the batch's tasks."""
         self.buffer.observe(batch)
 
-    def snapshot(self, model: nn.Module, task: str, steps: int, device: torch.device) -> bool:
-        """Consolidate ``task``: Fisher over its recent states and theta*. False if it has no data yet."""
-        obs, masks = self.buffer.states(task, self.fisher_samples)
-        if obs is None:
-            log.warning("EWC: no states of task %s were kept; no snapshot taken", task)
+    def snapshot(self, model: nn.Module, tasks: tuple[str, ...], name: str, steps: int,
+                 device: torch.device) -> bool:
+        """Consolidate ``tasks`` (one, or a stage's) under ``name``: Fisher over their recent states, theta*.
+
+        The ``fisher_samples`` states are split evenly over the tasks. False if none has data yet.
+        """
+        per = max(1, self.fisher_samples // max(1, len(tasks)))
+        parts = [self.buffer.states(t, per) for t in tasks]
+        parts = [p for p in parts if p[0] is not None]
+        if not parts:
+            log.warning("EWC: no states of %s were kept; no snapshot taken", ", ".join(tasks))
             return False
+        obs = torch.cat([p[0] for p in parts])
+        masks = None if any(p[1] is None for p in parts) else torch.cat([p[1] for p in parts])
+        task = name
         params = {k: v.detach() for k, v in model.named_parameters()}
         head = getattr(model, "head", "categorical")
 
@@ -90,10 +107,9 @@ class ContinualLearning:
         batch: dict[str, Any] = {"obs": obs.to(device)}
         if masks is not None and head == "categorical":
             batch["action_mask"] = masks.to(device)
-        fisher = diagonal_fisher(model_fn, params, [batch], policy=head,
-                                 estimator="expected" if head == "categorical" else "sampled",
-                                 num_states=self.fisher_samples, normalise="max" if self.normalize else None,
-                                 chunk_size=16)
+        estimator = self.estimator if head == "categorical" else "sampled"
+        fisher = diagonal_fisher(model_fn, params, [batch], policy=head, estimator=estimator,
+                                 num_states=obs.shape[0], normalise=self.normalize, chunk_size=16)
         self.ewc.add(fisher, params, task, steps)
         total = float(sum(f.sum() for f in fisher.values()))
         self.snapshots_taken.append({"task": task, "step": int(steps), "states": int(obs.shape[0]),

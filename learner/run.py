@@ -1,8 +1,9 @@
-"""One training run inside the learner: model, optimiser, curriculum controller, counters, stats.
+"""One training run inside the learner: model, optimiser, curriculum controller, continual learning.
 
 The service (:mod:`learner.service`) owns sockets and threads; a :class:`Run` owns the learning
-state and knows how to turn a batch into an update, what each actor should be doing, and how to
-save itself.
+state: it turns batches into updates, follows the curriculum's events (EWC snapshots at task
+boundaries, stage settings, network growth, evaluation rounds), decides what every actor should run,
+and saves and restores itself.
 """
 from __future__ import annotations
 
@@ -10,30 +11,30 @@ import logging
 import os
 import time
 from collections import defaultdict, deque
-from typing import Any, Optional
+from typing import Any, Mapping, Optional, Sequence
 
 import numpy as np
 import torch
 
 from actors.tasks import TaskSpecLite, describe_task_set
-from curricula.controller import Controller
+from curricula.controller import Assignment, Controller, EvalDue, StageStart, TaskBoundary
 from curricula.schema import RunConfig
 from learner.batching import Batch, UnrollSpec
-from learner.checkpoints import save_atomic
+from learner.checkpoints import CheckpointError, save_atomic
+from learner.continual import ContinualLearning
 from learner.depth_stats import DepthStats
 from learner.models import build_model
 from learner.update import UpdateResult, apply_update, make_optimizer
 from protocol.messages import Kind, Message
 
 log = logging.getLogger(__name__)
+STATE_FORMAT = 1
 
 
 def resolve_device(name: str) -> torch.device:
     """``auto`` -> the first GPU when present, else the CPU; anything else as torch reads it."""
     if name == "auto":
-        if torch.cuda.is_available():
-            return torch.device("cuda")
-        return torch.device("cpu")
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
     return torch.device(name)
 
 
@@ -63,16 +64,18 @@ class EpisodeStats:
             ret, length = float(ep["return"]), int(ep["length"])
         except (KeyError, TypeError, ValueError, OverflowError):
             return
+        if not np.isfinite(ret):
+            return
         self.returns[key].append(ret)
         self.lengths[key].append(length)
         self.success[key].append(bool(ep.get("success", False)))
         self.count[key] += 1
 
-    def metrics(self) -> dict[str, float]:
-        """``<mode>/<task>/{return,success,length,episodes}`` for every task seen."""
+    def metrics(self, modes: Sequence[str] = ("train",)) -> dict[str, float]:
+        """``<mode>/<task>/{return,success,length,episodes}`` for every task seen in ``modes``."""
         out: dict[str, float] = {}
         for (mode, task), rets in self.returns.items():
-            if not rets:
+            if not rets or mode not in modes:
                 continue
             out[f"{mode}/{task}/return"] = float(np.mean(rets))
             out[f"{mode}/{task}/success"] = float(np.mean(self.success[(mode, task)]))
@@ -89,17 +92,22 @@ class Run:
         self.tasks = task_specs(cfg)
         self.by_label = {t.label: t for t in self.tasks}
         self.info = describe_task_set(self.tasks, cfg.env.observation)
-        self.model = build_model(cfg.model, self.info.obs_space, self.info.action_space).to(device)
-        o = cfg.optimizer
-        self.optimizer = make_optimizer(self.model, o.name, o.lr, o.eps, o.alpha, o.momentum, o.betas, o.weight_decay)
         self.controller = Controller(cfg)
+        self.model_config = dict(self.controller.model_config(0))
+        self.model_rev = 0
+        self.model = build_model(self.model_config, self.info.obs_space, self.info.action_space).to(device)
+        self.optimizer = self._make_optimizer()
         self.spec = UnrollSpec(cfg.actors.unroll_length, tuple(self.info.obs_space.shape),
-                               np.dtype(self.info.obs_space.dtype), self.model.head,
-                               int(self.model.num_actions))
+                               np.dtype(self.info.obs_space.dtype), self.model.head, int(self.model.num_actions))
+        reg = cfg.curriculum.regularizer
+        stage_regs = [s.regularizer for s in (cfg.curriculum.stages or ()) if s.regularizer.enabled]
+        reg = reg if reg.enabled else (stage_regs[0] if stage_regs else None)
+        self.continual = ContinualLearning.from_config(reg, seed=cfg.seed) if reg is not None else None
         self.version = 0
         self.env_steps = 0
         self.updates = 0
         self.started = time.time()
+        self.training_done_at: Optional[float] = None
         self.episodes = EpisodeStats(cfg.learner.episode_window)
         self.lag: deque = deque(maxlen=200)
         self.last_terms: dict[str, float] = {}
@@ -107,72 +115,215 @@ class Run:
         self.cancelled = False
         self.depth = DepthStats(seed=cfg.seed)
         self.record_every = 10  # updates between recorded (EDD) forwards
+        self.assignments: dict[str, Assignment] = {}
+        self._sent: dict[str, dict[str, Any]] = {}
+        self.eval_timeout_s = 600.0
         if run_dir:
             os.makedirs(os.path.join(run_dir, "checkpoints"), exist_ok=True)
+
+    def _make_optimizer(self) -> torch.optim.Optimizer:
+        o = self.cfg.optimizer
+        return make_optimizer(self.model, o.name, o.lr, o.eps, o.alpha, o.momentum, o.betas, o.weight_decay)
 
     # -- curriculum --------------------------------------------------------------------------------
     @property
     def current_task(self) -> str:
-        """Label of the task being trained now."""
+        """Label of the (first) task being trained now."""
         return self.controller.position(self.env_steps).task.label
 
     @property
+    def training_done(self) -> bool:
+        """Whether the training budget is spent (a final evaluation may still be running)."""
+        return self.env_steps >= self.controller.total_steps
+
+    @property
     def done(self) -> bool:
-        """Whether the budget is spent (or the run was cancelled)."""
-        return self.cancelled or self.controller.position(self.env_steps).done
+        """Budget spent and final evaluation done (or given up on), or cancelled."""
+        if self.cancelled or self.controller.finished(self.env_steps):
+            return True
+        if self.training_done:
+            self.training_done_at = self.training_done_at or time.monotonic()
+            if time.monotonic() - self.training_done_at > self.eval_timeout_s:
+                log.warning("the final evaluation did not complete within %.0f s; finishing without it",
+                            self.eval_timeout_s)
+                return True
+        return False
 
     def active_tasks(self) -> frozenset:
-        """Tasks whose unrolls are accepted now."""
-        return frozenset({self.current_task})
+        """Tasks whose unrolls are trained on now."""
+        return frozenset() if self.training_done else self.controller.active_tasks(self.env_steps)
 
-    def assignment(self, actor_name: str) -> dict[str, Any]:
-        """What the actor ``actor_name`` should run now (plain data, sent in WELCOME/TASK_ASSIGNMENT)."""
-        t = self.by_label[self.current_task]
-        a = self.cfg.actors
-        return {
+    def start_fresh(self) -> None:
+        """Events at step 0 (an evaluation before training, the first stage's settings)."""
+        self.handle_events(self.controller.advance(-1, 0))
+
+    def reassign(self, alive: Sequence[str]) -> dict[str, dict[str, Any]]:
+        """New assignments for ``alive`` actors; returns the payloads of those that changed."""
+        new = self.controller.assign(self.env_steps, list(alive), current=self.assignments)
+        self.assignments = new
+        payloads = {n: self.payload(a) for n, a in new.items()}
+        # compare what is sent, not the Assignment: the same eval task in a new round is a new job
+        changed = {n: p for n, p in payloads.items() if self._sent.get(n) != p}
+        self._sent = payloads
+        return changed
+
+    def assignment(self, actor_name: str) -> Optional[dict[str, Any]]:
+        """The current assignment payload of ``actor_name`` (None until one was made)."""
+        a = self.assignments.get(actor_name)
+        return self.payload(a) if a is not None else None
+
+    def payload(self, a: Assignment) -> dict[str, Any]:
+        """Everything an actor needs to run ``a`` (plain data for WELCOME / TASK_ASSIGNMENT)."""
+        t = self.by_label[a.task]
+        acfg = self.cfg.actors
+        ev = self.cfg.curriculum.evaluation
+        out = {
             "run": self.run_id, "task": t.label, "env_id": t.env_id, "env_kwargs": dict(t.env_kwargs),
             "max_episode_steps": t.max_episode_steps, "observation": self.cfg.env.observation,
-            "envs": a.envs_per_actor, "unroll_length": a.unroll_length, "threads": a.threads,
-            "model": dict(self.cfg.model), "spaces": self.info.space_meta(),
+            "envs": acfg.envs_per_actor, "unroll_length": acfg.unroll_length, "threads": acfg.threads,
+            "model": dict(self.model_config), "model_rev": self.model_rev, "spaces": self.info.space_meta(),
             "union": self.info.union.to_dict() if self.info.union is not None else None,
-            "mode": "train", "seed": self.cfg.seed, "smoothness_weight": 0.0,
+            "mode": a.mode, "seed": self.cfg.seed, "smoothness_weight": float(a.smoothness_weight),
         }
+        if a.mode == "eval":
+            rnd = self.controller._round  # the open round identifies its episodes
+            out["eval"] = {"round": rnd["step"] if rnd else None, "episodes": ev.episodes, "greedy": bool(a.greedy)}
+        return out
+
+    def record_eval(self, meta: Mapping[str, Any]) -> tuple[bool, bool]:
+        """Fold an evaluator's report into the open round: (pending set changed, round closed)."""
+        ev = meta.get("eval")
+        rnd = self.controller._round
+        if not isinstance(ev, dict) or rnd is None or ev.get("round") != rnd["step"]:
+            return False, False
+        closed_before = len(self.controller.history)
+        changed = False
+        for ep in ev.get("episodes", ()) if isinstance(ev.get("episodes"), list) else ():
+            try:
+                ret = float(ep["return"])
+            except (KeyError, TypeError, ValueError):
+                continue
+            if not np.isfinite(ret):
+                continue
+            self.episodes.add({**ep, "mode": "eval"})
+            changed |= self.controller.record_eval(str(ev.get("task")), ret, bool(ep.get("success", False)))
+        return changed, len(self.controller.history) > closed_before
+
+    def handle_events(self, events: Sequence[Any]) -> bool:
+        """Apply curriculum events in order; returns whether assignments must be recomputed."""
+        for e in events:
+            if isinstance(e, TaskBoundary):
+                if e.snapshot and self.continual is not None:
+                    name = e.finished[0] if len(e.finished) == 1 else self.controller.segments[e.index].name
+                    self.continual.snapshot(self.model, tuple(e.finished), name, e.at_step, self.device)
+                if e.started:
+                    log.info("curriculum: now training %s (step %s)", ", ".join(e.started), f"{e.at_step:,}")
+            elif isinstance(e, StageStart):
+                log.info("curriculum: stage %s starts at step %s", e.name, f"{e.at_step:,}")
+                if e.grow is not None:
+                    self._grow(e.at_step)
+                self._apply_settings(e.settings)
+        return bool(events)
+
+    def _apply_settings(self, settings: Any) -> None:
+        for g in self.optimizer.param_groups:
+            g["weight_decay"] = settings.weight_decay
+            g["lr"] = settings.lr
+
+    def _grow(self, at_step: int) -> None:
+        from learner.models.growth import grow_dpnet
+        from learner.models.normalize import NormalizedActorCritic
+
+        new_cfg = dict(self.controller.model_config(at_step))
+        inner = self.model.inner if isinstance(self.model, NormalizedActorCritic) else self.model
+        grown = grow_dpnet(inner, {k: v for k, v in new_cfg.items() if k not in ("normalize_obs", "normalize_clip")})
+        if isinstance(self.model, NormalizedActorCritic):
+            wrapper = self.model
+            wrapper.inner = grown
+            grown = wrapper
+        self.model = grown.to(self.device)
+        self.model_config, self.model_rev = new_cfg, self.model_rev + 1
+        self.optimizer = self._make_optimizer()
+        n = sum(p.numel() for p in self.model.parameters())
+        log.info("grew the network into a DPNet at step %s (%d parameters); optimiser rebuilt", f"{at_step:,}", n)
 
     # -- learning ----------------------------------------------------------------------------------
-    def train(self, batch: Batch) -> UpdateResult:
-        """One update on ``batch``; advances the version and the step counter."""
+    def train(self, batch: Batch) -> tuple[UpdateResult, list[Any]]:
+        """One update on ``batch``; returns it and the curriculum events it crossed."""
         self.lag.extend((self.version - batch.versions).tolist())
         record = self.record_every > 0 and self.updates % self.record_every == 0
-        res = apply_update(self.model, self.optimizer, batch.to(self.device), self.cfg.loss,
-                           self.cfg.learner.reward_clip, self.cfg.optimizer.grad_clip, record=record)
+        batch = batch.to(self.device)
+        extra = ()
+        if self.continual is not None:
+            self.continual.observe(batch)
+            if self.controller.regularizer_active(self.env_steps):
+                extra = (self.continual.extra_loss(),)
+        res = apply_update(self.model, self.optimizer, batch, self.cfg.loss, self.cfg.learner.reward_clip,
+                           self.cfg.optimizer.grad_clip, extra_losses=extra, record=record)
         if record and res.output is not None:
             if not self.depth.add(res.output.record, batch.tasks, batch.obs.shape[0]):
                 self.record_every = 0  # a plain network records nothing: stop asking
+        before = self.env_steps
         self.version += 1
         self.updates += 1
         self.env_steps += batch.steps
         self.last_terms, self.grad_norm = res.terms, res.grad_norm
+        if "ewc" not in self.last_terms and self.continual is not None:
+            self.last_terms["ewc"] = 0.0
         if self.cfg.optimizer.lr_schedule == "linear":
             frac = max(0.0, 1.0 - self.env_steps / self.controller.total_steps)
             for g in self.optimizer.param_groups:
-                g["lr"] = self.cfg.optimizer.lr * frac
-        return res
+                g["lr"] = self.controller.stage_settings(self.env_steps).lr * frac
+        return res, self.controller.advance(before, self.env_steps)
 
     def parameters_message(self) -> Message:
         """The current weights as a PARAMETERS message (CPU arrays, one frame per tensor)."""
         arrays = {k: v.detach().to("cpu").contiguous().numpy() for k, v in self.model.state_dict().items()}
         return Message(Kind.PARAMETERS, sender="learner", seq=self.version, policy_version=self.version,
-                       meta={"run": self.run_id}, arrays=arrays)
+                       meta={"run": self.run_id, "model_rev": self.model_rev}, arrays=arrays)
 
     # -- persistence -------------------------------------------------------------------------------
+    def state_dict(self) -> dict[str, Any]:
+        """The whole run state as plain data (loads with ``torch.load(weights_only=True)``)."""
+        return {
+            "format": STATE_FORMAT, "run_id": self.run_id, "version": self.version, "env_steps": self.env_steps,
+            "updates": self.updates, "model": self.model.state_dict(), "optimizer": self.optimizer.state_dict(),
+            "model_config": dict(self.model_config), "model_rev": self.model_rev, "spaces": self.info.space_meta(),
+            "controller": self.controller.state_dict(),
+            "continual": self.continual.state_dict() if self.continual is not None else None,
+            "depth": self.depth.state_dict(), "wall_s": time.time() - self.started,
+            "rng": {"torch": torch.get_rng_state()},
+        }
+
+    def load_state_dict(self, state: Mapping[str, Any]) -> None:
+        """Continue from :meth:`state_dict` output (raises CheckpointError if it does not fit this run)."""
+        if state.get("format") != STATE_FORMAT:
+            raise CheckpointError(f"checkpoint format {state.get('format')!r} is not {STATE_FORMAT}")
+        try:
+            self.controller.load_state_dict(state["controller"])
+        except ValueError as exc:
+            raise CheckpointError(f"the checkpoint does not belong to this curriculum: {exc}") from None
+        self.model_config, self.model_rev = dict(state["model_config"]), int(state["model_rev"])
+        self.model = build_model(self.model_config, self.info.obs_space, self.info.action_space).to(self.device)
+        try:
+            self.model.load_state_dict(state["model"])
+        except RuntimeError as exc:
+            raise CheckpointError(f"the checkpoint's weights do not fit the model: {exc}") from None
+        self.optimizer = self._make_optimizer()
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.version, self.env_steps, self.updates = int(state["version"]), int(state["env_steps"]), int(state["updates"])
+        if self.continual is not None and state.get("continual"):
+            self.continual.load_state_dict(state["continual"])
+        self.depth.load_state_dict(state.get("depth") or {})
+        self.started = time.time() - float(state.get("wall_s", 0.0))
+        rng = state.get("rng") or {}
+        if "torch" in rng:
+            torch.set_rng_state(rng["torch"])
+
     def save_checkpoint(self, path: Optional[str] = None) -> Optional[str]:
         """Write the run's state atomically (write to a temporary file, then rename)."""
         if not self.run_dir and path is None:
             return None
         path = path or os.path.join(self.run_dir, "checkpoints", "latest.pt")
-        state = {"run_id": self.run_id, "version": self.version, "env_steps": self.env_steps,
-                 "updates": self.updates, "model": self.model.state_dict(),
-                 "optimizer": self.optimizer.state_dict(), "model_config": dict(self.cfg.model),
-                 "spaces": self.info.space_meta(), "torch_rng": torch.get_rng_state()}
-        save_atomic(state, path)
+        save_atomic(self.state_dict(), path)
         return path

@@ -27,7 +27,10 @@ from learner.accounting import Accounting
 from learner.control_server import ControlServer
 from learner.metrics import MultiSink, optional_sinks
 from learner.receiver import Gate, TrajectoryReceiver
+from curricula.results import write_results
+from learner.checkpoints import latest_checkpoint
 from learner.run import Run, resolve_device
+from learner.run_files import eval_metrics, eval_record, write_evaluations, write_schedule
 from protocol.endpoints import derive_endpoints
 from protocol.messages import Kind, Message
 from protocol.sockets import make_socket, send
@@ -64,7 +67,8 @@ class LearnerService:
         self.gate = Gate()
         self.batches: "queue.Queue" = queue.Queue(maxsize=2)
         self.episodes: "queue.Queue" = queue.Queue()
-        self.pending: list[tuple[str, RunConfig, Optional[str]]] = []
+        self.pending: list[tuple[str, RunConfig, Optional[str], bool]] = []
+        self._last_alive: list[str] = []
         self.finished: list[dict[str, Any]] = []
         self.lock = threading.Lock()
         self.run: Optional[Run] = None
@@ -78,11 +82,11 @@ class LearnerService:
         self.metrics_pub = make_socket(self.ctx, zmq.PUB, self.endpoints.metrics, bind=True, hwm=100)
 
     # -- requests (called from the control thread) ------------------------------------------------
-    def submit(self, cfg: RunConfig, run_dir: Optional[str] = None) -> str:
-        """Queue ``cfg``; returns its run id."""
+    def submit(self, cfg: RunConfig, run_dir: Optional[str] = None, resume: bool = False) -> str:
+        """Queue ``cfg`` (``resume``: continue the run in ``run_dir`` from its checkpoint); returns its run id."""
         run_id = uuid.uuid4().hex[:12]
         with self.lock:
-            self.pending.append((run_id, cfg, run_dir))
+            self.pending.append((run_id, cfg, run_dir, resume))
         log.info("queued run %s (%s)", run_id, cfg.name)
         return run_id
 
@@ -91,8 +95,8 @@ class LearnerService:
         self._stop.set()
 
     def _assignment(self, actor_name: str) -> Optional[dict[str, Any]]:
-        run = self.run
-        return run.assignment(actor_name) if run is not None and not run.done else None
+        run = self.run  # called from the control thread: the main loop sends new actors theirs shortly
+        return run.assignment(actor_name) if run is not None else None
 
     def _handle_request(self, msg: Message) -> Message:
         reply = lambda **meta: Message(Kind.REPLY, sender="learner", meta=meta)  # noqa: E731
@@ -111,7 +115,7 @@ class LearnerService:
         if msg.kind == Kind.CANCEL:
             run_id = str(msg.meta.get("run_id", ""))
             with self.lock:
-                for i, (rid, _cfg, _d) in enumerate(self.pending):
+                for i, (rid, _cfg, _d, _r) in enumerate(self.pending):
                     if rid == run_id:
                         self.pending.pop(i)
                         return reply(cancelled=run_id, state="queued")
@@ -133,7 +137,7 @@ class LearnerService:
                    "sps": run.env_steps / elapsed, **run.controller.describe(run.env_steps),
                    "run_dir": run.run_dir}
         with self.lock:
-            queued = [{"run_id": rid, "name": cfg.name} for rid, cfg, _ in self.pending]
+            queued = [{"run_id": rid, "name": cfg.name} for rid, cfg, _d, _r in self.pending]
         return {"current": cur, "queued": queued, "finished": list(self.finished),
                 "actors": self.control.snapshot(), "protocol": self.acc.totals()}
 
@@ -168,63 +172,85 @@ class LearnerService:
             self.ctx.term()
         return code
 
-    def _start(self, run_id: str, cfg: RunConfig, run_dir: Optional[str]) -> Run:
+    def _start(self, run_id: str, cfg: RunConfig, run_dir: Optional[str], resume: bool) -> Run:
         run_dir = run_dir or make_run_dir(self.run_root, cfg.name, run_id)
-        with open(os.path.join(run_dir, "config.yaml"), "w", encoding="utf-8") as f:
-            f.write(dump_config(cfg))
+        os.makedirs(run_dir, exist_ok=True)
         run = Run(run_id, cfg, run_dir, resolve_device(self.device_name))
+        if resume:
+            path, state = latest_checkpoint(run_dir)
+            run.run_id = state.get("run_id", run_id)
+            run.load_state_dict(state)
+            log.info("resumed run %s from %s at step %s (%d updates)", run.run_id, path, f"{run.env_steps:,}",
+                     run.updates)
+        else:
+            with open(os.path.join(run_dir, "config.yaml"), "w", encoding="utf-8") as f:
+                f.write(dump_config(cfg))
+            write_schedule(run_dir, run)
+            run.start_fresh()
         self.sinks = optional_sinks(run_dir, self.metrics_pub)
         with self.gate.lock:
             self.gate.spec, self.gate.batch_size = run.spec, cfg.learner.batch_size
-            self.gate.max_lag, self.gate.version = cfg.learner.max_policy_lag, 0
-            self.gate.active_tasks, self.gate.run_id = run.active_tasks(), run_id
+            self.gate.max_lag, self.gate.version = cfg.learner.max_policy_lag, run.version
+            self.gate.active_tasks, self.gate.run_id = run.active_tasks(), run.run_id
         self.run = run
         n_params = sum(p.numel() for p in run.model.parameters())
-        log.info("run %s (%s) started in %s: %d tasks, %s steps, model %s (%d parameters) on %s", run_id,
-                 cfg.name, run_dir, len(cfg.tasks), f"{run.controller.total_steps:,}", cfg.model.get("arch"),
+        log.info("run %s (%s) in %s: %d tasks, %s steps, model %s (%d parameters) on %s", run.run_id,
+                 cfg.name, run_dir, len(cfg.tasks), f"{run.controller.total_steps:,}", run.model_config.get("arch"),
                  n_params, run.device)
         self._publish(run)
-        self.control.broadcast(lambda name: Message(Kind.TASK_ASSIGNMENT, sender="learner",
-                                                    meta={"assignment": run.assignment(name)}))
+        self._reassign(run, force=True)
         return run
 
     def _publish(self, run: Run) -> None:
         send(self.params_pub, run.parameters_message())
 
-    def _train_run(self, run_id: str, cfg: RunConfig, run_dir: Optional[str]) -> None:
+    def _reassign(self, run: Run, force: bool = False) -> None:
+        """Recompute every live actor's assignment and send the ones that changed."""
+        alive = self.control.alive_names()
+        if not force and alive == self._last_alive:
+            return
+        self._last_alive = alive
+        for name, payload in run.reassign(alive).items():
+            self.control.send_to(name, Message(Kind.TASK_ASSIGNMENT, sender="learner", meta={"assignment": payload}))
+        with self.gate.lock:
+            self.gate.active_tasks = run.active_tasks()
+
+    def _train_run(self, run_id: str, cfg: RunConfig, run_dir: Optional[str], resume: bool = False) -> None:
         try:
-            run = self._start(run_id, cfg, run_dir)
-        except Exception as exc:  # a bad model block or task set fails this run, not the learner
+            run = self._start(run_id, cfg, run_dir, resume)
+        except Exception as exc:  # a bad model block, task set or checkpoint fails this run, not the learner
             log.error("run %s (%s) could not start: %s", run_id, cfg.name, exc)
             self.finished.append({"run_id": run_id, "name": cfg.name, "state": "failed", "error": str(exc)})
+            self.run = None
             return
         last_log = last_pub = last_ckpt = time.monotonic()
         window_steps, window_t = 0, time.monotonic()
-        task = run.current_task
         lcfg = cfg.learner
         while not run.done and not self._stop.is_set():
             try:
-                batch = self.batches.get(timeout=0.1)
+                batch = self.batches.get(timeout=0.05)
             except queue.Empty:
                 batch = None
             self._drain_episodes(run)
             now = time.monotonic()
-            if batch is not None and batch.tasks and batch.tasks[0] in run.active_tasks():
-                before = run.env_steps
-                run.train(batch)
+            changed = False
+            if batch is not None and batch.tasks and set(batch.tasks) <= run.active_tasks():
+                model_rev = run.model_rev
+                _res, events = run.train(batch)
                 window_steps += batch.steps
                 with self.gate.lock:
                     self.gate.version = run.version
-                if run.version % lcfg.publish_every == 0:
+                changed = run.handle_events(events)
+                if events and lcfg.checkpoint_every_s and any(type(e).__name__ == "StageStart" for e in events):
+                    run.save_checkpoint()  # every stage boundary is a checkpoint
+                if run.version % lcfg.publish_every == 0 or run.model_rev != model_rev:
                     self._publish(run)
                     last_pub = now
-                if run.controller.boundaries(before, run.env_steps) and not run.done:
-                    self._task_changed(run)
             elif now - last_pub > 1.0:
                 self._publish(run)  # late joiners and idle periods: keep the newest weights on the wire
                 last_pub = now
-            if run.current_task != task and not run.done:
-                task = run.current_task
+            changed |= self._eval_reports(run)
+            self._reassign(run, force=changed)
             if now - last_log >= lcfg.log_every_s:
                 sps = window_steps / max(1e-9, now - window_t)
                 self._report(run, sps)
@@ -234,12 +260,24 @@ class LearnerService:
                 last_ckpt = now
         self._finish(run)
 
-    def _task_changed(self, run: Run) -> None:
-        with self.gate.lock:
-            self.gate.active_tasks = run.active_tasks()
-        log.info("curriculum: now training %s (step %s)", run.current_task, f"{run.env_steps:,}")
-        self.control.broadcast(lambda name: Message(Kind.TASK_ASSIGNMENT, sender="learner",
-                                                    meta={"assignment": run.assignment(name)}))
+    def _eval_reports(self, run: Run) -> bool:
+        """Fold evaluators' reports into the open round; log and write a round when it closes."""
+        changed = False
+        while True:
+            try:
+                _name, msg = self.control.reports.get_nowait()
+            except queue.Empty:
+                return changed
+            moved, closed = run.record_eval(msg.meta)
+            changed |= moved
+            if closed:
+                rec = eval_record(run.controller.history[-1])
+                self.sinks.write(rec["step"], eval_metrics(rec))
+                write_evaluations(run.run_dir, run.controller.history)
+                progress_log.info("evaluation at step %s: average return %s | %s", f"{rec['step']:,}",
+                                  "n/a" if rec["avg_return"] is None else f"{rec['avg_return']:+.3f}",
+                                  " ".join(f"{t} {v['return']:+.2f}" for t, v in rec["tasks"].items()
+                                           if v["return"] is not None))
 
     def _drain_episodes(self, run: Run) -> None:
         while True:
@@ -253,7 +291,7 @@ class LearnerService:
         elapsed = time.time() - run.started
         rate = run.env_steps / max(1e-9, elapsed)
         eta = (total - run.env_steps) / rate if rate > 0 else float("inf")
-        ep = run.episodes.metrics()
+        ep = run.episodes.metrics(("train",))
         actors = self.control.snapshot()
         alive = sum(a["alive"] for a in actors)
         lag = list(run.lag)
@@ -283,6 +321,7 @@ class LearnerService:
 
     def _finish(self, run: Run) -> None:
         state = "cancelled" if run.cancelled else ("stopped" if self._stop.is_set() else "finished")
+        self._eval_reports(run)
         self._report(run, 0.0)
         with self.gate.lock:
             self.gate.run_id, self.gate.spec, self.gate.active_tasks = None, None, frozenset()
@@ -296,6 +335,11 @@ class LearnerService:
         self.receiver.finish()
         path = run.save_checkpoint()
         run.depth.write(run.run_dir)
+        if run.run_dir:
+            write_evaluations(run.run_dir, run.controller.history)
+            if run.controller.history:
+                write_results(run.run_dir, run.controller.history, run.controller.task_schedule(),
+                              [t.label for t in run.cfg.tasks], title=run.cfg.name)
         summary = {"run_id": run.run_id, "name": run.cfg.name, "state": state, "env_steps": run.env_steps,
                    "updates": run.updates, "wall_s": time.time() - run.started, "run_dir": run.run_dir,
                    "checkpoint": path, "episodes": run.episodes.metrics()}

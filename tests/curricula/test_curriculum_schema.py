@@ -76,7 +76,7 @@ def test_staged_config_values_and_total_steps() -> None:
     assert cur.stages[1].shares == pytest.approx({"Flat": 0.4, "Gap": 0.6})  # normalised
     assert cur.stages[0].shares == pytest.approx({"Flat": 0.5, "Slope": 0.5})  # default share 1
     assert cur.stages[1].uses_regularizer and not cur.stages[0].uses_regularizer
-    assert cur.regularizer is not None and cur.regularizer.lambda_ == 5.0
+    assert cur.regularizer.enabled and cur.regularizer.lambda_ == 5.0
     assert cur.regularizer.min_task_steps == 0 and cur.regularizer.min_task_steps_scope == "total"
     assert parse_config(dump_config(cfg)) == cfg
 
@@ -97,7 +97,7 @@ def test_stage_block_on_a_stage_turns_the_regulariser_on() -> None:
 def test_existing_single_task_quick_config_still_loads() -> None:
     cfg = load_config(str(REPO / "curricula" / "minihack-room-quick.yaml"))
     assert not cfg.curriculum.staged and cfg.total_steps == 1_000_000
-    assert cfg.curriculum.regularizer is None and cfg.curriculum.evaluation is None
+    assert not cfg.curriculum.regularizer.enabled and not cfg.curriculum.evaluation.enabled
 
 
 # -- errors -----------------------------------------------------------------------------------------
@@ -185,7 +185,7 @@ def test_regularize_true_needs_a_block(tmp_path: Path) -> None:
 
 
 def test_regularize_false_contradicts_a_block(tmp_path: Path) -> None:
-    err, path = _error(tmp_path, _stage_text(stage1_extra="      regularize: false\n      regularizer: {lambda_: 1}\n"))
+    err, path = _error(tmp_path, _stage_text(stage1_extra="      regularize: false\n      regularizer: {kind: ewc, lambda_: 1}\n"))
     assert str(err) == (f"{path}: curriculum.stages[1].regularize: false contradicts this stage's regularizer "
                         "block (remove one)")
 
@@ -198,22 +198,30 @@ def test_task_not_trained_by_any_stage(tmp_path: Path) -> None:
 
 
 def test_online_decay_needs_online(tmp_path: Path) -> None:
-    err, path = _error(tmp_path, MH + "curriculum:\n  regularizer: {online_decay: 0.5}\n")
+    err, path = _error(tmp_path, MH + "curriculum:\n  regularizer: {kind: ewc, online_decay: 0.5}\n")
     assert str(err) == f"{path}: curriculum.regularizer.online_decay: only used with online: true, got 0.5"
 
 
 @pytest.mark.parametrize("snippet,key_path,problem", [
-    ("regularizer: {kind: l2}", "curriculum.regularizer.kind", "expected one of 'ewc', got 'l2'"),
-    ("regularizer: {min_task_steps_scope: task}", "curriculum.regularizer.min_task_steps_scope",
+    ("regularizer: {kind: l2}", "curriculum.regularizer.kind", "expected one of 'none', 'ewc', got 'l2'"),
+    ("regularizer: {kind: none, lambda_: 5}", "curriculum.regularizer.kind",
+     "'none' means no regulariser; set kind: ewc to use these settings"),
+    ("regularizer: {lambda_: 100}", "curriculum.regularizer.kind", "required key is missing (ewc, or none (no regulariser))"),
+    ("regularizer: null", "curriculum.regularizer.kind", "required key is missing (ewc, or none (no regulariser))"),
+    ("regularizer: {kind: ewc, min_task_steps_scope: task}", "curriculum.regularizer.min_task_steps_scope",
      "expected one of 'total', 'visit', got 'task'"),
-    ("regularizer: {fisher_samples: 0}", "curriculum.regularizer.fisher_samples", "expected a value >= 1, got 0"),
-    ("regularizer: {min_task_steps: -1}", "curriculum.regularizer.min_task_steps", "expected a value >= 0, got -1"),
-    ("regularizer: {normalize_fisher: 1}", "curriculum.regularizer.normalize_fisher", "expected true or false, got 1"),
+    ("regularizer: {kind: ewc, fisher_samples: 0}", "curriculum.regularizer.fisher_samples", "expected a value >= 1, got 0"),
+    ("regularizer: {kind: ewc, min_task_steps: -1}", "curriculum.regularizer.min_task_steps", "expected a value >= 0, got -1"),
+    ("regularizer: {kind: ewc, normalize_fisher: 1}", "curriculum.regularizer.normalize_fisher", "expected true or false, got 1"),
     ("smoothness: {epsilon: 1.5}", "curriculum.smoothness.epsilon", "expected a value <= 1.0, got 1.5"),
     ("smoothness: {weight: -0.1}", "curriculum.smoothness.weight", "expected a value >= 0.0, got -0.1"),
-    ("evaluation: {episodes: 0}", "curriculum.evaluation.episodes", "expected a value >= 1, got 0"),
-    ("evaluation: {every_steps: 0}", "curriculum.evaluation.every_steps", "expected a value >= 1, got 0"),
-    ("evaluation: {greedy: maybe}", "curriculum.evaluation.greedy", "expected true or false, got 'maybe'"),
+    ("evaluation: {episodes: -1}", "curriculum.evaluation.episodes", "expected a value >= 0, got -1"),
+    ("evaluation: {episodes: 0, every_steps: 1000}", "curriculum.evaluation.episodes",
+     "0 means no evaluation; set episodes >= 1 to use these settings"),
+    ("evaluation: {every_steps: 1000}", "curriculum.evaluation.episodes",
+     "required key is missing (episodes per task per evaluation (M; 0: no evaluation))"),
+    ("evaluation: {episodes: 3, every_steps: 0}", "curriculum.evaluation.every_steps", "expected a value >= 1, got 0"),
+    ("evaluation: {episodes: 3, greedy: maybe}", "curriculum.evaluation.greedy", "expected true or false, got 'maybe'"),
     ("interleave: shuffle", "curriculum.interleave", "expected one of 'zipper', 'spread', got 'shuffle'"),
     ("type_order: [room, corridor]", "curriculum.type_order", "only used with order: by-type, not 'explicit'"),
 ])

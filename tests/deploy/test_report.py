@@ -17,7 +17,9 @@ import pytest
 from PIL import Image
 
 from deploy import report_figures as figs
-from deploy.report import write_report
+from curricula.results import write_results
+from deploy.report import main, write_report
+from deploy.report_formats import Segment, evaluations_from_file, results_from_file, schedule_from_file
 from learner.spectrum import action_spectrum
 from tests.learner.test_metrics_roundtrip import real_run_dir  # noqa: F401  (session fixture)
 
@@ -72,13 +74,12 @@ def make_synthetic_run(run_dir: Path, shift: float = 0.0) -> dict[str, Any]:
     schedule = [{"task": t, "type": kind, "start_step": i * STEPS_PER_TASK, "end_step": (i + 1) * STEPS_PER_TASK,
                  "cycle": 0} for i, (_, t, kind) in enumerate(TASKS)]
     (run_dir / "curriculum.json").write_text(json.dumps({"schedule": schedule}))
-    final = evals[-1]["tasks"]
-    best = {t: max(e["tasks"][t]["return"] for e in evals) for t in labels}
-    results = {"final": {t: final[t]["return"] for t in labels},
-               "R_final": float(np.mean([final[t]["return"] for t in labels])),
-               "forgetting": {t: round(best[t] - final[t]["return"], 4) for t in labels},
-               "forward_transfer": {t: 0.01 * i for i, t in enumerate(labels)}}
-    (run_dir / "results.json").write_text(json.dumps(results))
+    # results.json as the learner writes it (curricula.results: rows per task, history and schedule)
+    write_results(str(run_dir), evals, {t: [(i * STEPS_PER_TASK, (i + 1) * STEPS_PER_TASK)]
+                                        for i, t in enumerate(labels)}, labels)
+    doc = json.loads((run_dir / "results.json").read_text())
+    results = {"final": {r["task"]: r["final"] for r in doc["tasks"]}, "R_final": doc["R_final"],
+               "forgetting": {r["task"]: r["forgetting"] for r in doc["tasks"]}}
     rng = np.random.default_rng(7)
     edd = {t: (rng.normal(4.0 if kind == "room" else 5.5, 0.4, 200)).tolist() for _, t, kind in TASKS}
     (run_dir / "edd.json").write_text(json.dumps(edd))
@@ -124,7 +125,7 @@ def test_report_on_a_complete_recorded_run(tmp_path: Path) -> None:
     md = (out / "report.md").read_text()
     for row in table["rows"]:
         assert row["values"] == [res["final"][row["task"]]]
-        assert row["forgetting"]["mean"] == res["forgetting"][row["task"]]
+        assert row["forgetting"]["mean"] == pytest.approx(res["forgetting"][row["task"]])
         line = next(l for l in md.splitlines() if l.startswith(f"| {row['task']} |"))
         assert f"| {res['final'][row['task']]:.3f} |" in line
         assert f"{res['forgetting'][row['task']]:.3f}" in line
@@ -132,6 +133,7 @@ def test_report_on_a_complete_recorded_run(tmp_path: Path) -> None:
     assert f"{res['R_final']:.3f}" in next(l for l in md.splitlines() if "R_final" in l and l.startswith("|"))
     assert "| Room-Random-5x5 | room |" in md and "| Corridor-R2 | corridor |" in md
     assert "not recorded" not in md
+    assert res["final"] == {"Room-Random-5x5": 0.4, "Corridor-R2": 0.6, "Room-Dark-5x5": 0.8}  # the synthetic truth
 
     stats = json.loads((out / "edd_stats.json").read_text())
     room = truth["edd"]["Room-Random-5x5"] + truth["edd"]["Room-Dark-5x5"]
@@ -159,12 +161,11 @@ def test_report_over_seeds_gives_mean_and_std(tmp_path: Path) -> None:
     assert_png(out / "reward_curves.png", figs.figure_pixels(figs.WIDE, 3))  # one panel per run (Fig. 6)
 
 
-def test_report_cli_on_the_real_run_says_what_was_not_recorded(real_run_dir: Path, tmp_path: Path) -> None:
+def test_report_cli_on_the_real_run_says_what_was_not_recorded(real_run_dir: Path, tmp_path: Path,
+                                                                capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "real-report"
-    proc = subprocess.run([sys.executable, "-m", "deploy.report", str(real_run_dir), "--out", str(out)],
-                          capture_output=True, text=True, timeout=60)
-    assert proc.returncode == 0, proc.stderr
-    listed = [Path(line).name for line in proc.stdout.split()]
+    assert main([str(real_run_dir), "--out", str(out)]) == 0
+    listed = [Path(line).name for line in capsys.readouterr().out.split()]
     assert listed == ["report.md", "final_rewards.json", "reward_curves.png", "throughput.png"]
     assert_png(out / "reward_curves.png", figs.figure_pixels(figs.WIDE))
     assert_png(out / "throughput.png", figs.figure_pixels(figs.WIDE, 2))
@@ -182,3 +183,27 @@ def test_report_rejects_a_missing_run_directory(tmp_path: Path) -> None:
     proc = subprocess.run([sys.executable, "-m", "deploy.report", str(tmp_path / "nope")],
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2 and "no such run directory" in proc.stderr
+
+
+def test_results_and_evaluations_are_read_in_every_shape_the_learner_writes() -> None:
+    rows = {"tasks": [{"task": "A", "final": 0.5, "forgetting": 0.1, "forward_transfer": None},
+                      {"task": "B", "final": None, "forgetting": None, "forward_transfer": 0.2}], "R_final": 0.5}
+    assert results_from_file(rows) == {"final": {"A": 0.5}, "R_final": 0.5, "forgetting": {"A": 0.1},
+                                       "forward_transfer": {"B": 0.2}}
+    mapping = {"final": {"A": 0.25, "B": 0.75}, "forgetting": {"A": 0.0}}
+    assert results_from_file(mapping) == {"final": {"A": 0.25, "B": 0.75}, "R_final": 0.5, "forgetting": {"A": 0.0},
+                                          "forward_transfer": {}}
+    assert results_from_file({"unrelated": 1}) is None and results_from_file([1]) is None
+    learner = [{"step": 10, "round": 0, "tasks": {"A": {"return": 0.5, "success": 1.0, "episodes": 4},
+                                                  "B": {"return": None, "success": None, "episodes": 0}},
+                "avg_return": 0.5}]
+    controller = [{"step": 20, "tasks": {"A": 0.75}, "success": {"A": 0.5}, "episodes": {"A": 2}, "complete": True}]
+    (e1,), (e2,) = evaluations_from_file(learner), evaluations_from_file(controller)
+    assert (e1.step, e1.tasks, e1.avg_return) == (10, {"A": {"return": 0.5, "success": 1.0, "episodes": 4.0}}, 0.5)
+    assert (e2.step, e2.tasks, e2.mean_return()) == (20, {"A": {"return": 0.75, "success": 0.5, "episodes": 2.0}}, 0.75)
+    rows = [{"task": "Flat", "type": "walking", "start_step": 0, "end_step": 10, "cycle": 0, "segment": "walk"},
+            {"task": "Flat", "type": "walking", "start_step": 10, "end_step": 30, "cycle": 0, "segment": "parkour"},
+            {"task": "Gap", "type": "parkour", "start_step": 10, "end_step": 30, "cycle": 0, "segment": "parkour"},
+            {"task": "broken"}]
+    assert schedule_from_file({"schedule": rows}) == [Segment("walk", "walking", 0, 10, 0, ("Flat",)),
+                                                      Segment("parkour", "walking+parkour", 10, 30, 0, ("Flat", "Gap"))]

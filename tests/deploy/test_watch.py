@@ -7,6 +7,7 @@ endpoint that answers STATUS, both bound at a free loopback address.
 from __future__ import annotations
 
 import io
+import json
 import os
 import pty
 import re
@@ -19,9 +20,10 @@ import time
 from pathlib import Path
 from typing import Any, Callable, Optional
 
+import pytest
 import zmq
 
-from deploy.watch import watch
+from deploy.watch import main, watch
 from learner.metrics import read_jsonl
 from protocol.endpoints import derive_endpoints, free_tcp_base
 from protocol.messages import Kind, Message
@@ -58,17 +60,16 @@ def test_replay_in_plain_mode_prints_a_row_per_record_and_evaluation(tmp_path: P
     assert lines[-1] == "watch: finished after 12 records"
 
 
-def test_replay_of_the_real_run(real_run_dir: Path) -> None:
+def test_replay_of_the_real_run(real_run_dir: Path, capsys: pytest.CaptureFixture[str]) -> None:
     recs = read_jsonl(str(real_run_dir / "metrics.jsonl"))
-    proc = subprocess.run([sys.executable, "-m", "deploy.watch", str(real_run_dir)], capture_output=True,
-                          text=True, timeout=60)
-    assert proc.returncode == 0, proc.stderr
-    progress = [l for l in proc.stdout.splitlines() if l.startswith("step ")]
+    assert main([str(real_run_dir)]) == 0  # stdout is not a TTY here: plain lines
+    printed = capsys.readouterr().out
+    progress = [l for l in printed.splitlines() if l.startswith("step ")]
     assert [int(l.split()[1].split("/")[0].replace(",", "")) for l in progress] == [r["step"] for r in recs]
     last = recs[-1]
     assert progress[-1].startswith(f"step {last['step']:,}/6,000 (100.0%) | task 1/1 Room-Random-5x5 (room)")
     assert f"train Room-Random-5x5 {last['train/Room-Random-5x5/return']:+.3f}" in progress[-1]
-    assert proc.stdout.splitlines()[-1] == f"watch: finished after {len(recs)} records"
+    assert printed.splitlines()[-1] == f"watch: finished after {len(recs)} records"
 
 
 def _read_pty(fd: int, proc: subprocess.Popen, until: Callable[[str], bool], timeout: float) -> str:
@@ -203,3 +204,59 @@ def test_live_dashboard_on_a_terminal_exits_cleanly_on_ctrl_c(tmp_path: Path) ->
     assert "dpnet watch · synth-live (live01)" in text
     assert LIVE_ROW.search(text)
     assert "stopped (Ctrl-C)" in text and "Traceback" not in text and "KeyboardInterrupt" not in text
+
+
+def test_follow_reads_appended_records_and_stops_when_the_run_ends(tmp_path: Path) -> None:
+    make_synthetic_run(tmp_path / "run")
+    run = tmp_path / "run"
+    full = (run / "metrics.jsonl").read_text().splitlines(keepends=True)
+    (run / "summary.json").unlink()
+    (run / "evaluations.json").unlink()  # evaluations then come from eval/<task>/return in the records
+    (run / "metrics.jsonl").write_text("".join(full[:3]) + full[3][:20])  # ends in a half-written line
+    out = io.StringIO()
+    t = threading.Thread(target=watch, args=(str(run),), kwargs={"out": out, "follow": True, "duration_s": 30})
+    t.start()
+    time.sleep(1.0)
+    assert len([l for l in out.getvalue().splitlines() if l.startswith("step ")]) == 3
+    extra = json.loads(full[4])
+    extra.update({"eval/Corridor-R2/return": -0.25, "eval/Corridor-R2/episodes": 4, "dpnet/Corridor-R2/edd": 4.5})
+    with open(run / "metrics.jsonl", "a") as f:
+        f.write(full[3][20:] + json.dumps(extra) + "\n")
+    time.sleep(1.0)
+    (run / "summary.json").write_text(json.dumps({"name": "synth", "run_id": "r1", "state": "finished"}))
+    t.join(10)
+    assert not t.is_alive()
+    lines = out.getvalue().splitlines()
+    assert [l.split(" | ")[0] for l in lines if l.startswith("step ")] == [
+        "step 250/3,000 (8.3%)", "step 500/3,000 (16.7%)", "step 750/3,000 (25.0%)", "step 1,000/3,000 (33.3%)",
+        "step 1,250/3,000 (41.7%)"]
+    assert "eval step 1,250 | Corridor-R2 -0.250 (—) | avg -0.250" in lines
+    assert lines[-1] == "watch: finished after 5 records"
+
+
+STAGED = """
+name: staged
+tasks:
+  - {id: dpnet/Go1-Flat-v0, name: Flat, type: walking}
+  - {id: dpnet/Go1-Gap-v0, name: Gap, type: parkour}
+env:
+  observation: proprio-scandots
+model: {arch: mlp}
+curriculum:
+  stages:
+    - {name: walk, steps: 1000, role: atomic, tasks: [{task: Flat}]}
+    - {name: parkour, steps: 3000, role: compositional, tasks: [{task: Flat, share: 4}, {task: Gap, share: 6}]}
+"""
+
+
+def test_a_staged_curriculum_shows_its_stage_and_parallel_tasks(tmp_path: Path) -> None:
+    (tmp_path / "config.yaml").write_text(STAGED)
+    (tmp_path / "metrics.jsonl").write_text(json.dumps(
+        {"step": 2000, "time": 1.0, "perf/avg_sps": 100.0, "curriculum/task": "Flat", "curriculum/task_index": 1,
+         "curriculum/stage": "parkour", "curriculum/stage_index": 1, "curriculum/progress": 0.5,
+         "curriculum/task_progress": 1 / 3}) + "\n")
+    out = io.StringIO()
+    assert watch(str(tmp_path), out=out) == 0
+    line = out.getvalue().splitlines()[1]
+    assert line.startswith("step 2,000/4,000 (50.0%) | stage 2/2 parkour (compositional) · tasks Flat, Gap | "
+                           "ETA 0m20s"), line

@@ -31,7 +31,7 @@ actors:
   unroll_length: 10
 learner:
   batch_size: 4
-  log_every_s: 2
+  log_every_s: 1
 model:
   arch: cnn
   channels: [8, 8]
@@ -39,8 +39,6 @@ model:
 curriculum:
   steps_per_task: 6000
 """
-# log_every_s is 2, not 1: a progress report before the first update makes the learner's ETA
-# formatting fail (rate 0 -> infinite ETA, learner/service.py _fmt_duration).
 
 
 def make_real_run(base: Path) -> Path:

@@ -1,0 +1,166 @@
+"""The optional files of a run directory, parsed into plain data: evaluations, results, schedule.
+
+Each parser accepts what the learner writes and the older or alternative shapes documented on it, and
+skips entries it cannot read instead of failing: a report or a dashboard over a half-written run
+directory shows what is there.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Optional
+
+
+@dataclass(frozen=True)
+class Segment:
+    """One stretch of the curriculum from ``start_step`` to ``end_step``.
+
+    Sequential curricula: ``task`` is the task trained, ``type`` its type. Staged curricula: ``task`` is
+    the stage name, ``type`` its role (atomic, compositional) and ``tasks`` the tasks trained in parallel.
+    """
+
+    task: str
+    type: str
+    start_step: int
+    end_step: int
+    cycle: int
+    tasks: tuple[str, ...] = ()
+
+
+@dataclass
+class Evaluation:
+    """One evaluation of (some of) the tasks at env-step ``step``."""
+
+    step: int
+    tasks: dict[str, dict[str, float]]  # task -> {"return", "success", "episodes"}
+    avg_return: Optional[float] = None
+
+    def mean_return(self) -> Optional[float]:
+        """``avg_return`` when recorded, else the mean of the per-task returns."""
+        if self.avg_return is not None:
+            return self.avg_return
+        rets = [v["return"] for v in self.tasks.values() if v.get("return") is not None]
+        return sum(rets) / len(rets) if rets else None
+
+
+def _finite(v: Any) -> Optional[float]:
+    try:
+        x = float(v)
+    except (TypeError, ValueError):
+        return None
+    return x if math.isfinite(x) else None
+
+
+class EvalTracker:
+    """Turns a stream of metric records into evaluations (``eval/<task>/{return,success,episodes}``).
+
+    The learner may repeat the latest evaluation in later records; a task counts as evaluated anew when
+    its (return, success, episodes) differ from the last ones seen. (Two evaluations in a row with the
+    very same three numbers read as one; the dashboard then shows a change of 0 one round late.)
+    """
+
+    def __init__(self) -> None:
+        self._last: dict[str, tuple[Optional[float], ...]] = {}
+
+    def feed(self, rec: dict[str, Any]) -> Optional[Evaluation]:
+        """The new evaluation ``rec`` carries, or None."""
+        new: dict[str, dict[str, float]] = {}
+        for key, value in rec.items():
+            if not (key.startswith("eval/") and key.endswith("/return")) or key == "eval/avg_return":
+                continue
+            task = key[len("eval/"):-len("/return")]
+            ret = _finite(value)
+            if ret is None:
+                continue
+            entry = {"return": ret}
+            for extra in ("success", "episodes"):
+                x = _finite(rec.get(f"eval/{task}/{extra}"))
+                if x is not None:
+                    entry[extra] = x
+            mark = (ret, entry.get("success"), entry.get("episodes"))
+            if self._last.get(task) == mark:
+                continue
+            self._last[task] = mark
+            new[task] = entry
+        if not new:
+            return None
+        return Evaluation(int(rec.get("step", 0)), new, _finite(rec.get("eval/avg_return")))
+
+
+def _eval_entry(item: dict[str, Any], task: str, value: Any) -> Optional[dict[str, float]]:
+    """One task's result in an evaluation record: ``{"return", "success"?, "episodes"?}`` or None."""
+    if isinstance(value, dict):  # learner.evaluation: {task: {"return", "success", "episodes"}}
+        entry = {k: float(v) for k, v in value.items() if _finite(v) is not None}
+    else:  # the controller's history: {task: mean return}, with "success"/"episodes" mappings beside it
+        entry = {"return": _finite(value)}
+        for key in ("success", "episodes"):
+            extra = item.get(key)
+            if isinstance(extra, dict) and _finite(extra.get(task)) is not None:
+                entry[key] = float(extra[task])
+    return entry if entry.get("return") is not None else None
+
+
+def evaluations_from_file(data: Any) -> list[Evaluation]:
+    """Parse an evaluation history: ``evaluations.json`` or ``results.json``'s ``history``.
+
+    Each item is ``{"step", "tasks": {task: {"return", "success", "episodes"}}, "avg_return"}`` or
+    ``{"step", "tasks": {task: return}, "success": {...}, "episodes": {...}}``; tasks without a return
+    (not evaluated there) are left out.
+    """
+    out = []
+    for item in data if isinstance(data, list) else []:
+        if not isinstance(item, dict) or not isinstance(item.get("tasks"), dict):
+            continue
+        tasks = {str(k): e for k, v in item["tasks"].items() if (e := _eval_entry(item, str(k), v)) is not None}
+        out.append(Evaluation(int(item.get("step", 0)), tasks, _finite(item.get("avg_return"))))
+    return sorted(out, key=lambda e: e.step)
+
+
+def results_from_file(data: Any) -> Optional[dict[str, Any]]:
+    """Normalise ``results.json`` to ``{"final": {task: r}, "R_final", "forgetting": {...}, "forward_transfer": {...}}``.
+
+    Reads both the row form of :func:`curricula.results.write_results` (``"tasks": [{"task", "final",
+    "forgetting", "forward_transfer"}]``) and the mapping form (``"final": {task: r}``); None if neither.
+    """
+    if not isinstance(data, dict):
+        return None
+    if isinstance(data.get("final"), dict):
+        out = {k: data.get(k) for k in ("final", "R_final", "forgetting", "forward_transfer")}
+    elif isinstance(data.get("tasks"), list):
+        rows = [r for r in data["tasks"] if isinstance(r, dict) and "task" in r]
+        out = {key: {str(r["task"]): r.get(key) for r in rows} for key in ("final", "forgetting", "forward_transfer")}
+        out["R_final"] = data.get("R_final")
+    else:
+        return None
+    out["final"] = {k: float(v) for k, v in (out["final"] or {}).items() if _finite(v) is not None}
+    for key in ("forgetting", "forward_transfer"):
+        out[key] = {k: float(v) for k, v in (out.get(key) or {}).items() if _finite(v) is not None}
+    out["R_final"] = _finite(out.get("R_final"))
+    if out["R_final"] is None and out["final"]:  # eq. 7 over the tasks that have a final reward
+        out["R_final"] = sum(out["final"].values()) / len(out["final"])
+    return out
+
+
+def schedule_from_file(data: Any) -> list[Segment]:
+    """Parse ``curriculum.json``: ``{"schedule": [{"task", "type", "start_step", "end_step", "cycle",
+    "segment", "share"}, ...]}`` with one row per task per segment.
+
+    Rows of one segment (a stage's tasks trained in parallel) become one :class:`Segment` named after
+    the segment, with its tasks in row order and their types joined; a sequential curriculum's
+    segments are single tasks. Unreadable rows are skipped.
+    """
+    items = data.get("schedule") if isinstance(data, dict) else None
+    groups: dict[tuple[str, int, int], list[tuple[str, str, int]]] = {}
+    for s in items if isinstance(items, list) else []:
+        try:
+            task, start, end = str(s["task"]), int(s["start_step"]), int(s["end_step"])
+            key = (str(s.get("segment") or task), start, end)
+            groups.setdefault(key, []).append((task, str(s.get("type", "default")), int(s.get("cycle", 0))))
+        except (KeyError, TypeError, ValueError):
+            continue
+    out = []
+    for (name, start, end), rows in sorted(groups.items(), key=lambda kv: (kv[0][1], kv[0][2])):
+        types = list(dict.fromkeys(t for _, t, _ in rows))
+        out.append(Segment(name, types[0] if len(types) == 1 else "+".join(types), start, end, rows[0][2],
+                           tuple(t for t, _, _ in rows)))
+    return out
