@@ -44,22 +44,36 @@ def cmd_run(args: argparse.Namespace) -> int:
     from learner.service import make_run_dir
     from protocol.endpoints import free_tcp_base
 
-    try:
-        cfg = _load_checked(args.config)
-    except ConfigError as exc:
-        return _fail(str(exc))
-    run_dir = args.run_dir or make_run_dir(args.runs_root, cfg.name, f"{os.getpid():06d}")
-    os.makedirs(run_dir, exist_ok=True)
-    resolved = os.path.join(run_dir, "config.yaml")
-    with open(resolved, "w", encoding="utf-8") as f:
-        f.write(dump_config(cfg))
+    from learner.checkpoints import CheckpointError, latest_checkpoint
+
+    if args.resume:
+        run_dir = args.resume
+        resolved = os.path.join(run_dir, "config.yaml")
+        if not os.path.isfile(resolved):
+            return _fail(f"--resume {run_dir}: not a run directory (no config.yaml)")
+        try:
+            cfg = _load_checked(resolved)
+            latest_checkpoint(run_dir)  # fail here, clearly, rather than in the learner
+        except (ConfigError, CheckpointError) as exc:
+            return _fail(str(exc))
+    else:
+        try:
+            cfg = _load_checked(args.config)
+        except ConfigError as exc:
+            return _fail(str(exc))
+        run_dir = args.run_dir or make_run_dir(args.runs_root, cfg.name, f"{os.getpid():06d}")
+        os.makedirs(run_dir, exist_ok=True)
+        resolved = os.path.join(run_dir, "config.yaml")
+        with open(resolved, "w", encoding="utf-8") as f:
+            f.write(dump_config(cfg))
     setup_logging("supervisor", os.path.join(run_dir, "logs", "supervisor.log"))
     address = args.address or free_tcp_base()
     n = cfg.actors.count if args.actors is None else args.actors
     log.info("run directory %s; learner at %s; %d actors x %d envs", run_dir, address, n,
              args.envs or cfg.actors.envs_per_actor)
     sup = Supervisor(address, resolved, run_dir, n, cfg.actors.restart_limit, device=args.device,
-                     learner_threads=cfg.learner.threads, actor_threads=cfg.actors.threads, envs=args.envs)
+                     learner_threads=cfg.learner.threads, actor_threads=cfg.actors.threads, envs=args.envs,
+                     resume=bool(args.resume))
     code = sup.run()
     log.info("done: %s", run_dir)
     return code
@@ -86,7 +100,9 @@ def cmd_learner(args: argparse.Namespace) -> int:
             cfg = _load_checked(args.config)
         except ConfigError as exc:
             return _fail(str(exc))
-        service.submit(cfg, run_dir=args.run_dir)
+        if args.resume and not args.run_dir:
+            return _fail("--resume needs --run-dir (the run directory to continue)")
+        service.submit(cfg, run_dir=args.run_dir, resume=args.resume)
     if args.run_dir:  # tells a supervisor that the sockets are bound and actors may connect
         os.makedirs(args.run_dir, exist_ok=True)
         with open(os.path.join(args.run_dir, "endpoints.json"), "w", encoding="utf-8") as f:
@@ -202,6 +218,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--envs", type=int, default=None, help="environments per actor (default: actors.envs_per_actor)")
     r.add_argument("--runs-root", default="runs", help="where run directories are made")
     r.add_argument("--run-dir", default=None, help="use this run directory")
+    r.add_argument("--resume", default=None, metavar="RUN_DIR", help="continue the run in RUN_DIR from its checkpoint")
     r.add_argument("--address", default=None, help="learner address (default: a free loopback port)")
     r.add_argument("--device", default="auto", help="learner torch device (auto, cpu, cuda, ...)")
     r.set_defaults(fn=cmd_run)
@@ -214,6 +231,7 @@ def build_parser() -> argparse.ArgumentParser:
     l.add_argument("--device", default="auto")
     l.add_argument("--threads", type=int, default=1, help="torch threads")
     l.add_argument("--exit-when-done", action="store_true", help="exit once the queue is empty")
+    l.add_argument("--resume", action="store_true", help="continue --config's run in --run-dir from its checkpoint")
     l.add_argument("--log-file", default=None)
     l.set_defaults(fn=cmd_learner)
 

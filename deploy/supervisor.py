@@ -91,7 +91,7 @@ class Supervisor:
 
     def __init__(self, address: str, config_path: str, run_dir: str, num_actors: int, restart_limit: int,
                  device: str = "auto", learner_threads: int = 1, actor_threads: int = 1,
-                 envs: Optional[int] = None) -> None:
+                 envs: Optional[int] = None, resume: bool = False) -> None:
         self.address, self.run_dir = address, run_dir
         self.restart_limit = restart_limit
         py = [sys.executable, "-m", "deploy.cli"]
@@ -100,6 +100,8 @@ class Supervisor:
         largv = py + ["learner", "--bind", address, "--config", config_path, "--run-dir", run_dir,
                       "--exit-when-done", "--device", device, "--threads", str(learner_threads),
                       "--log-file", os.path.join(logs, "learner.log")]
+        if resume:
+            largv.append("--resume")
         self.learner = Child("learner", largv, None, learner_threads)
         self.actors = []
         for i in range(num_actors):
@@ -127,6 +129,9 @@ class Supervisor:
         """Supervise until the learner exits; returns the learner's exit code."""
         old = {s: signal.signal(s, self._signal) for s in (signal.SIGINT, signal.SIGTERM)}
         try:
+            marker = os.path.join(self.run_dir, "endpoints.json")
+            if os.path.exists(marker):
+                os.remove(marker)  # a resumed run's directory still has the previous learner's
             self.learner.start()
             self._await_learner()
             for c in self.actors:
