@@ -7,7 +7,6 @@ MuJoCo models. ``BatchedQuadrupedEnvs`` drives one ``QuadrupedBatch`` (one model
 """
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Mapping, Sequence
 from typing import Any, Optional
 
@@ -22,19 +21,13 @@ class BatchedQuadrupedEnvs:
 
     def __init__(self, env_id: str, num_envs: int, env_kwargs: Optional[Mapping[str, Any]] = None,
                  seed: Optional[int] = None, max_episode_steps: Optional[int] = None) -> None:
-        from actors.envs.quadruped import ENV_IDS, QuadrupedBatch, QuadrupedConfig
-        from actors.envs.quadruped.env import _ENV_KEYS
+        from actors.envs.quadruped import ENV_IDS, QuadrupedBatch
+        from actors.envs.quadruped.env import split_env_kwargs
         from actors.envs.quadruped.observations import OBS_SIZE
 
         if env_id not in ENV_IDS:
             raise ValueError(f"unknown quadruped task {env_id!r}; known: {', '.join(ENV_IDS)}")
-        kwargs = dict(env_kwargs or {})
-        env_args = {k: kwargs.pop(k) for k in _ENV_KEYS if k in kwargs}
-        cfg = QuadrupedConfig.from_kwargs(kwargs)
-        if max_episode_steps is not None:
-            cfg = dataclasses.replace(cfg, episode_length_s=max_episode_steps * cfg.robot.policy_dt)
-        if "tiles" in env_args:
-            env_args["tiles"] = tuple(env_args["tiles"])
+        env_args, cfg = split_env_kwargs(env_kwargs, max_episode_steps)
         self.batch = QuadrupedBatch(ENV_IDS[env_id], num_envs, seed=0 if seed is None else int(seed), config=cfg,
                                     **env_args)
         self.num_envs = num_envs

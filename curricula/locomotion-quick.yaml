@@ -32,7 +32,7 @@ optimizer:
   lr: 1.0e-3
   eps: 1.0e-8
   grad_clip: 1.0
-model: {arch: mlp, hidden: [128, 128]}
+model: {arch: mlp, hidden: [128, 128], normalize_obs: true}   # running mean/std of the 921 inputs
 curriculum:
   smoothness: {weight: 0.01}   # PLACEHOLDER alpha_smooth, as locomotion-paper.yaml
   evaluation: {every_steps: 500_000, episodes: 10, actors: 1, greedy: true}

@@ -5,6 +5,9 @@
     dpnet actor --connect ADDR       one actor process
     dpnet submit CONFIG --learner ADDR / dpnet status --learner ADDR / dpnet cancel RUN_ID --learner ADDR
     dpnet model-info CONFIG          parameter count, FLOPs and structure of a model block
+    dpnet watch / report / analyze   live dashboard, figures and tables of a run, spectrum and EDD of a checkpoint
+    dpnet probe CONFIG               direct-training reward of each task (for atomic-to-compositional order)
+    dpnet eval-tlr CHECKPOINT        terrain level reached of a quadruped policy
 """
 from __future__ import annotations
 
@@ -264,12 +267,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="for a model block: --obs-shape 3,84,84 --obs-dtype uint8 --discrete 8 | --continuous 12")
     m.set_defaults(fn=cmd_model_info)
 
-    from deploy import analyze, eval_tlr, report, watch
+    from deploy import analyze, eval_tlr, probe, report, watch
 
     watch.add_parser(sub)
     report.add_parser(sub)
     analyze.add_parser(sub)
     eval_tlr.add_parser(sub)
+    probe.add_parser(sub)
     return p
 
 

@@ -40,6 +40,11 @@ def _figure(size: tuple[float, float], panels: int = 1) -> tuple[Figure, list[An
 
 
 def _save(fig: Figure, path: str) -> str:
+    for ax in fig.axes:  # plain tick labels: an offset like "1e-6+9.839e-1" is unreadable
+        for axis in (ax.xaxis, ax.yaxis):
+            fmt = axis.get_major_formatter()
+            if hasattr(fmt, "set_useOffset"):
+                fmt.set_useOffset(False)
     fig.savefig(path, dpi=DPI, format="png")
     return path
 

@@ -18,12 +18,6 @@ IMG = gym.spaces.Box(0, 255, (3, 8, 8), np.uint8)
 A = gym.spaces.Discrete(3)
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_thread():
-    saved = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(saved)
 
 
 @pytest.mark.parametrize("block, space, message", [

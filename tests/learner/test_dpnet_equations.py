@@ -17,13 +17,6 @@ from learner.models import build_model
 
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_thread():
-    """Tiny ops on a shared 2-core machine are ~100x faster single-threaded (no thread hand-off)."""
-    saved = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(saved)
 
 
 SWITCHES = list(itertools.product([False, True], repeat=4))  # shortcuts, self_dilation, backbone_g, branch_g

@@ -13,12 +13,6 @@ CNN = ({"arch": "dpnet-cnn", "channels": [8, 8, 8], "pool": [3, 2], "hidden": [1
        gym.spaces.Box(0, 255, (3, 12, 12), np.uint8))
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_thread():
-    saved = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(saved)
 
 
 def stack_inputs(stack, n: int = 64) -> list[torch.Tensor]:

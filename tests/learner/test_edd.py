@@ -18,12 +18,6 @@ from learner.models.edd import edd_by_task, effective_decision_depth
 ON, OFF, HALF = 40.0, -40.0, 0.0  # gate biases: sigmoid = 1, 0, 0.5
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_thread():
-    saved = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(saved)
 
 
 def pin(module: torch.nn.Module, bias) -> None:

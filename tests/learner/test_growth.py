@@ -15,12 +15,6 @@ CNN = ("dpnet-cnn", gym.spaces.Box(0, 5976, (9, 9), np.int64), {"channels": [16,
                                                                  "hidden": [32], "embedding_dim": 8})
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_thread():
-    saved = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(saved)
 
 
 def plain_model(spec, action_space=gym.spaces.Discrete(5), weight_scale: float = 1.0):

@@ -15,12 +15,6 @@ from learner.models.info import count_params, describe, forward_flops, model_inf
 MODELS = Path(__file__).resolve().parents[2] / "curricula" / "models"
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_thread():
-    saved = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(saved)
 
 
 def test_flops_of_a_tiny_network_counted_by_hand() -> None:

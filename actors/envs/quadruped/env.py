@@ -134,6 +134,20 @@ class QuadrupedEnv:
             self._closed = True
 
 
+def split_env_kwargs(env_kwargs: Mapping[str, Any] | None, max_episode_steps: int | None = None,
+                     ) -> tuple[dict[str, Any], QuadrupedConfig]:
+    """Split a task's env kwargs into terrain arguments (difficulty, gaps, tiles, tile_options) and the
+    ``QuadrupedConfig`` the rest describes; ``max_episode_steps`` (policy steps) sets the time limit."""
+    kwargs = dict(env_kwargs or {})
+    env_args = {k: kwargs.pop(k) for k in _ENV_KEYS if k in kwargs}
+    if "tiles" in env_args:
+        env_args["tiles"] = tuple(env_args["tiles"])
+    cfg = QuadrupedConfig.from_kwargs(kwargs)
+    if max_episode_steps is not None:
+        cfg = dataclasses.replace(cfg, episode_length_s=max_episode_steps * cfg.robot.policy_dt)
+    return env_args, cfg
+
+
 def make_quadruped(
     env_id: str, observation: str | None = None, env_kwargs: Mapping[str, Any] | None = None,
     seed: int | None = None, max_episode_steps: int | None = None,
@@ -148,10 +162,6 @@ def make_quadruped(
         raise ValueError(f"unknown quadruped task {env_id!r}; known: {', '.join(ENV_IDS)}")
     if observation not in (None, *OBSERVATION_PRESETS):
         raise ValueError(f"quadruped observation presets are {OBSERVATION_PRESETS}, got {observation!r}")
-    kwargs = dict(env_kwargs or {})
-    env_args = {k: kwargs.pop(k) for k in _ENV_KEYS if k in kwargs}
-    cfg = QuadrupedConfig.from_kwargs(kwargs)
-    if max_episode_steps is not None:
-        cfg = dataclasses.replace(cfg, episode_length_s=max_episode_steps * cfg.robot.policy_dt)
+    env_args, cfg = split_env_kwargs(env_kwargs, max_episode_steps)
     gym_env = QuadrupedGymEnv(ENV_IDS[env_id], seed=0 if seed is None else int(seed), config=cfg, **env_args)
     return QuadrupedEnv(env_id, gym_env, seed=seed)
