@@ -81,7 +81,7 @@ def run_dpnet(config: dict[str, Any], run_dir: str, max_seconds: float,
             stopped = True
         time.sleep(0.5)
     return {"run_dir": run_dir, "wall_s": time.time() - t0, "metrics": read_metrics(run_dir), "stopped_early": stopped,
-            "returncode": proc.returncode, "last_line": last_line}
+            "returncode": proc.returncode, "last_line": last_line, "launched": t0}
 
 
 def save_results(name: str, data: dict[str, Any]) -> str:

@@ -27,10 +27,13 @@ TARGETS = {
 }
 
 
-def first_crossing(metrics: list[dict], label: str, target: float, min_episodes: int = 100):
-    """(env steps, wall seconds since the first record) when the running mean return first reached target."""
+def first_crossing(metrics: list[dict], label: str, target: float, min_episodes: int = 100,
+                   t0: float | None = None):
+    """(env steps, wall seconds since ``t0`` -- the launch of `dpnet run`, start-up included -- or since
+    the first record) when the running mean return over the last 100 episodes first reached target."""
     key, n_key = f"train/{label}/return", f"train/{label}/episodes"
-    t0 = metrics[0]["time"] if metrics else 0.0
+    if t0 is None:
+        t0 = metrics[0]["time"] if metrics else 0.0
     for r in metrics:
         if r.get(key) is not None and r.get(n_key, 0) >= min_episodes and r[key] >= target:
             return r["step"], r["time"] - t0
@@ -64,7 +67,7 @@ def main() -> None:
             run_dir = tempfile.mkdtemp(dir=bench_dir(), prefix=f"dpnet-learn-{task}-{seed}-")
             res = run_dpnet(config, run_dir, args.max_seconds, progress=False,
                             stop_when=lambda m, l=label, t=target: first_crossing(m, l, t) is not None)
-            hit = first_crossing(res["metrics"], label, target)
+            hit = first_crossing(res["metrics"], label, target, t0=res["launched"])
             last = res["metrics"][-1] if res["metrics"] else {}
             edd = {k: v for k, v in last.items() if k.startswith("dpnet/")}
             row = {"task": label, "seed": seed, "target": target, "reached": hit is not None,

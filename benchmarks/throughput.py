@@ -11,6 +11,7 @@ benchmarks/results/throughput.json.
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
 import tempfile
@@ -20,9 +21,12 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from benchmarks.common import PEER_MODEL, bench_dir, run_dpnet, save_results  # noqa: E402
+from benchmarks.common import PEER_MODEL, RESULTS, bench_dir, run_dpnet, save_results  # noqa: E402
 
 TASK = "MiniHack-Room-Random-5x5-v0"
+#: pixel84 gets the same conv stack with stride 2 (84 -> 41 -> 20): with stride 1 the FC layer alone would
+#: hold 26M parameters (32 x 80 x 80 inputs), which measures that layer rather than the pipe.
+MODELS = {"glyph-crop": PEER_MODEL, "pixel84": {"arch": "cnn", "channels": [32, 32], "stride": 2, "hidden": [128]}}
 
 
 def _spaces(preset: str):
@@ -54,7 +58,7 @@ def actor_steps(preset: str, seconds: float, num_envs: int) -> float:
     from actors.vector import LockstepEnvs
 
     info = _spaces(preset)
-    pol = ActorPolicy(PEER_MODEL, info.space_meta(), 0)
+    pol = ActorPolicy(MODELS[preset], info.space_meta(), 0)
     pol.set_mask(info.masks["room"])
     with LockstepEnvs.from_task(TASK, preset, num_envs, seed=0) as envs:
         obs = envs.reset()
@@ -76,7 +80,7 @@ def learner_samples(preset: str, seconds: float, batch: int = 32, unroll: int = 
     from learner.update import apply_update, make_optimizer
 
     info = _spaces(preset)
-    model = build_model(PEER_MODEL, info.obs_space, info.action_space)
+    model = build_model(MODELS[preset], info.obs_space, info.action_space)
     opt = make_optimizer(model, "rmsprop", 6e-4, 0.01, 0.99, 0.0, (0.9, 0.999), 0.0)
     shape, dtype = info.obs_space.shape, info.obs_space.dtype
     high = 5976 if np.issubdtype(dtype, np.integer) and dtype != np.uint8 else 255
@@ -102,7 +106,7 @@ def end_to_end(preset: str, seconds: float, actors: int, envs: int) -> dict:
     """`dpnet run` for ``seconds`` from a fresh start: env steps / wall seconds (start-up included)."""
     config = {"name": f"throughput-{preset}", "seed": 1, "tasks": [{"id": TASK, "type": "room"}],
               "env": {"observation": preset}, "actors": {"count": actors, "envs_per_actor": envs, "unroll_length": 20},
-              "learner": {"batch_size": 32, "log_every_s": 10}, "model": PEER_MODEL,
+              "learner": {"batch_size": 32, "log_every_s": 10}, "model": MODELS[preset],
               "curriculum": {"steps_per_task": 50_000_000}}
     run_dir = tempfile.mkdtemp(dir=bench_dir(), prefix=f"dpnet-throughput-{preset}-")
     res = run_dpnet(config, run_dir, max_seconds=seconds)
@@ -120,12 +124,16 @@ def main() -> None:
     p.add_argument("--presets", nargs="+", default=["glyph-crop", "pixel84"])
     p.add_argument("--actors", type=int, default=2)
     p.add_argument("--envs", type=int, default=16)
+    p.add_argument("--merge", action="store_true", help="keep the other presets' figures already in the results file")
     args = p.parse_args()
     import torch
 
     torch.set_num_threads(1)
     peers = {"Sample Factory 2.1.1 APPO (2x8 envs)": 2039, "TorchBeast monobeast": 1432, "RLlib 2.60 IMPALA": 910}
-    results = {"settings": vars(args), "peers_reported_sps": peers, "presets": {}}
+    results = {"settings": vars(args), "peers_reported_sps": peers, "models": MODELS, "presets": {}}
+    if args.merge and os.path.exists(os.path.join(RESULTS, "throughput.json")):
+        with open(os.path.join(RESULTS, "throughput.json"), encoding="utf-8") as f:
+            results["presets"].update(json.load(f).get("presets", {}))
     for preset in args.presets:
         print(f"[{preset}] micro benchmarks ({args.micro_seconds:.0f} s each)", flush=True)
         r = {"env_only_sps_per_core": env_only(preset, args.micro_seconds, args.envs)}
