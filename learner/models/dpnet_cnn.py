@@ -13,7 +13,7 @@ import torch
 from torch import nn
 
 from learner.models.dpnet_config import CNNConfig
-from learner.models.dpnet_layers import ConvBlock, Gate, ProcessingConv, make_activation, stride_for
+from learner.models.dpnet_layers import ConvBlock, Gate, ProcessingConv, he_init, make_activation, stride_for
 from learner.models.dpnet_stack import DPNetStack, Shape
 from learner.models.edd import LayerRecord
 from learner.models.encoders import ImageInput
@@ -57,7 +57,7 @@ class CNNTrunk(nn.Module):
         for h in cfg.hidden:
             tail += [nn.Linear(flat, h), make_activation(cfg.activation)]
             flat = h
-        self.tail = nn.Sequential(*tail)
+        self.tail = he_init(nn.Sequential(*tail))
         self.out_dim = flat
 
     def forward(self, obs: torch.Tensor, records: list[LayerRecord] | None = None) -> torch.Tensor:

@@ -36,6 +36,25 @@ def last_layer(module: nn.Module) -> nn.Linear | nn.Conv2d:
 
 
 @torch.no_grad()
+def he_init(module: nn.Module) -> nn.Module:
+    """Kaiming-normal (fan-in, ReLU gain) weights and zero biases for every linear/conv layer of ``module``.
+
+    Why: PyTorch's default initialisation shrinks the signal by about sqrt(6) per ReLU layer, so a
+    DPNet-CNN of 6+ convolutions starts with outputs that barely depend on the input (the policy
+    logits' spread across observations was ~4e-4) and its gradients vanish: it did not learn. Used for
+    the backbone path (backbone layers and blocks, encoders, the CNN's MLP tail); processing and gating
+    modules keep PyTorch's default with the paper's initialisation of their last layer (outputs near
+    zero, gates near one / zero), which is what the growth bound assumes.
+    """
+    for m in module.modules():
+        if isinstance(m, (nn.Linear, nn.Conv2d)):
+            nn.init.kaiming_normal_(m.weight, nonlinearity="relu")
+            if m.bias is not None:
+                nn.init.zeros_(m.bias)
+    return module
+
+
+@torch.no_grad()
 def init_last_layer(module: nn.Module, weight_scale: float, bias: float) -> None:
     """Scale the last layer's default-initialised weights by ``weight_scale`` and set its bias."""
     layer = last_layer(module)
@@ -134,7 +153,7 @@ class LinearLayer(nn.Module):
     def __init__(self, in_dim: int, out_dim: int, activation: str) -> None:
         super().__init__()
         self.depth = 1
-        self.linear = nn.Linear(in_dim, out_dim)
+        self.linear = he_init(nn.Linear(in_dim, out_dim))
         self.act = make_activation(activation)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -160,7 +179,7 @@ class ConvBlock(nn.Module):
                      make_activation(activation)]
             if k == 0 and pool is not None:
                 mods.append(nn.MaxPool2d(pool[0], pool[1], padding=pool[0] // 2))
-        self.net = nn.Sequential(*mods)
+        self.net = he_init(nn.Sequential(*mods))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """The block's output feature map."""

@@ -16,7 +16,7 @@ import torch
 from torch import nn
 
 from learner.models.dpnet_config import EncoderConfig
-from learner.models.dpnet_layers import mlp
+from learner.models.dpnet_layers import he_init, mlp
 from learner.models.errors import ModelConfigError
 
 NUM_GLYPHS = 5977  # nle.nethack.MAX_GLYPH + 1
@@ -68,7 +68,7 @@ class SliceEncoders(nn.Module):
             if enc.name in nets or "." in enc.name:
                 raise ModelConfigError(f"model.encoders[{k}].name: {enc.name!r} is repeated or contains '.'")
             widths = [enc.size, *enc.hidden] + ([enc.out] if enc.out is not None else [])
-            nets[enc.name] = mlp(widths, activation, final_activation=True)
+            nets[enc.name] = he_init(mlp(widths, activation, final_activation=True))
             self.slices.append((enc.name, enc.start, enc.size))
             used[enc.start:enc.start + enc.size] = True
         self.nets = nn.ModuleDict(nets)
