@@ -383,6 +383,11 @@ class Controller:
         self._round = {"step": int(at_step), "returns": {x: [] for x in labels}, "success": {x: [] for x in labels}}
         self._last_eval_step = int(at_step)
 
+    @property
+    def eval_round_step(self) -> Optional[int]:
+        """The step of the open evaluation round (it identifies the round's episodes), or None."""
+        return None if self._round is None else int(self._round["step"])
+
     def eval_pending(self) -> bool:
         """Whether an evaluation round is open."""
         return self._round is not None

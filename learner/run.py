@@ -186,15 +186,14 @@ class Run:
             "mode": a.mode, "seed": self.cfg.seed, "smoothness_weight": float(a.smoothness_weight),
         }
         if a.mode == "eval":
-            rnd = self.controller._round  # the open round identifies its episodes
-            out["eval"] = {"round": rnd["step"] if rnd else None, "episodes": ev.episodes, "greedy": bool(a.greedy)}
+            out["eval"] = {"round": self.controller.eval_round_step, "episodes": ev.episodes, "greedy": bool(a.greedy)}
         return out
 
     def record_eval(self, meta: Mapping[str, Any]) -> tuple[bool, bool]:
         """Fold an evaluator's report into the open round: (pending set changed, round closed)."""
         ev = meta.get("eval")
-        rnd = self.controller._round
-        if not isinstance(ev, dict) or rnd is None or ev.get("round") != rnd["step"]:
+        step = self.controller.eval_round_step
+        if not isinstance(ev, dict) or step is None or ev.get("round") != step:
             return False, False
         closed_before = len(self.controller.history)
         changed = False
