@@ -52,8 +52,8 @@ def curriculum_text(state: WatchState) -> str:
         return "curriculum: not reported yet"
     kind = state.tasks[task].type if task in state.tasks else "default"
     text = f"task {pos}{task}" + (f" ({kind})" if kind != "default" else "")
-    cycle = state.value("curriculum/cycle")
-    return text + (f" · cycle {int(cycle)}" if cycle is not None else "")
+    cycle = state.value("curriculum/cycle")  # 0-based in the metrics; people count cycles from 1
+    return text + (f" · cycle {int(cycle) + 1}" if cycle is not None else "")
 
 
 def progress_line(state: WatchState) -> str:

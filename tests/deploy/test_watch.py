@@ -46,7 +46,7 @@ def test_replay_in_plain_mode_prints_a_row_per_record_and_evaluation(tmp_path: P
     progress = [l for l in lines if l.startswith("step ")]
     evals = [l for l in lines if l.startswith("eval step ")]
     assert len(progress) == 12 and len(evals) == len(truth["evaluations"]) == 6
-    assert progress[0].startswith("step 250/3,000 (8.3%) | task 1/3 Room-Random-5x5 (room) · cycle 0 | ETA 0m05s")
+    assert progress[0].startswith("step 250/3,000 (8.3%) | task 1/3 Room-Random-5x5 (room) · cycle 1 | ETA 0m05s")
     assert "| 505 SPS (avg 500) | lag 1.5/4 | actors 2 alive, 1 restarts |" in progress[0]
     assert progress[-1].startswith("step 3,000/3,000 (100.0%) | task 3/3 Room-Dark-5x5 (room)")
     # the evaluation at 1,500: Room-Random-5x5 fell from 0.8 to 0.7 (forgetting), Corridor-R2 rose
@@ -106,7 +106,7 @@ def test_dashboard_on_a_terminal_shows_curriculum_throughput_losses_and_tasks(tm
     finally:
         os.close(fd)
     assert "dpnet watch · synth (synth0001)" in text
-    assert "task 3/3 Room-Dark-5x5 (room) · cycle 0" in text
+    assert "task 3/3 Room-Dark-5x5 (room) · cycle 1" in text
     assert "100.0%  3,000/3,000 steps  ETA 0m00s" in text
     assert re.search(r"policy lag mean/max\s+1\.5 / 4", text) and re.search(r"actor restarts\s+1", text)
     assert re.search(r"total\s+0\.27", text) and re.search(r"grad norm\s+1\.5", text)
