@@ -36,12 +36,19 @@ def _final_return(run_dir: str, label: str) -> Optional[float]:
 
 def probe(path: str, steps: int, out: Optional[str], runs_root: str, actors: Optional[int]) -> str:
     """Train the tasks without a direct reward one by one; write the completed curriculum; return its path."""
-    from curricula.loader import check_tasks, load_config
+    from curricula.loader import check_tasks, load_config, parse_config
 
-    cfg = load_config(path)
-    check_tasks(cfg, path)
     with open(path, encoding="utf-8") as f:
         doc = yaml.safe_load(f)
+    if not isinstance(doc, dict):
+        raise ValueError(f"{path}: expected a curriculum mapping")
+    # a reward-based order needs every direct reward, which is what we are here to measure: validate
+    # the rest of the file with the order set aside
+    check = copy.deepcopy(doc)
+    if isinstance(check.get("curriculum"), dict):
+        check["curriculum"].pop("order", None)
+    cfg = parse_config(yaml.safe_dump(check), path)
+    check_tasks(cfg, path)
     probed = copy.deepcopy(doc)
     for i, task in enumerate(cfg.tasks):
         if task.direct_reward is not None:
