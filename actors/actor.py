@@ -263,7 +263,7 @@ class Actor:
                 trunc_idx.append((t, e))
             for ep in res.episodes:
                 episodes.append({"task": task.asg["task"], "return": ep.episode_return, "length": ep.length,
-                                 "success": ep.success, "mode": task.asg.get("mode", "train")})
+                                 "success": ep.success, "mode": task.asg.get("mode", "train"), **ep.extras})
         obs_shape = task.obs.shape[2:]
         arrays = {
             "obs": task.obs, "actions": actions, "behaviour_logp": logp, "rewards": rewards,

@@ -34,6 +34,7 @@ class BatchedQuadrupedEnvs:
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (OBS_SIZE,), np.float32)
         self._returns = np.zeros(num_envs)
         self._lengths = np.zeros(num_envs, dtype=np.int64)
+        self._terms: dict[str, np.ndarray] = {}
         self._closed = False
 
     def set_smoothness_weight(self, weight: float) -> None:
@@ -45,6 +46,8 @@ class BatchedQuadrupedEnvs:
         obs = self.batch.reset()
         self._returns[:] = 0.0
         self._lengths[:] = 0
+        for v in self._terms.values():
+            v[:] = 0.0
         if out is not None:
             out[...] = obs
             return out
@@ -55,15 +58,23 @@ class BatchedQuadrupedEnvs:
         obs, reward, term, trunc, info = self.batch.step(np.asarray(actions))
         self._returns += reward
         self._lengths += 1
+        for name, value in info.get("reward_terms", {}).items():  # weighted terms, summed per episode
+            acc = self._terms.setdefault(name, np.zeros(self.num_envs))
+            acc += np.asarray(value, dtype=np.float64)
         episodes, final_obs = [], {}
         for i in np.flatnonzero(term | trunc):
+            n = max(1, int(self._lengths[i]))
+            extras = {f"reward/{k}": float(v[i]) / n for k, v in self._terms.items()}
+            extras["progress"] = float(info["max_progress"][i]) if "max_progress" in info else 0.0
             episodes.append(EpisodeRecord(env_index=int(i), episode_return=float(self._returns[i]),
                                           length=int(self._lengths[i]), success=bool(info["success"][i]),
-                                          truncated=bool(trunc[i])))
+                                          truncated=bool(trunc[i]), extras=extras))
             if trunc[i]:
                 final_obs[int(i)] = np.array(info["final_obs"][i], copy=True)
             self._returns[i] = 0.0
             self._lengths[i] = 0
+            for v in self._terms.values():
+                v[i] = 0.0
         if out is not None:
             out[...] = obs
             obs = out

@@ -15,7 +15,7 @@ again by this class, so callers may keep it.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -34,6 +34,9 @@ class EpisodeRecord:
     length: int
     success: bool
     truncated: bool
+    extras: Mapping[str, float] = field(default_factory=dict)
+    """Per-step means of reward components over the episode, e.g. ``{"reward/tracking_lin_vel": 0.4}``
+    (environments that report reward terms: the quadruped)."""
 
 
 @dataclass(frozen=True)

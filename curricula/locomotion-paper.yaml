@@ -82,7 +82,7 @@ model:
   init_log_std: 0.0
 curriculum:
   smoothness:
-    weight: 0.01     # PLACEHOLDER alpha_smooth (per step, not scaled by dt)
+    weight: 1.0e-4   # PLACEHOLDER alpha_smooth (per step, not scaled by dt; see locomotion-quick.yaml for the scale)
     epsilon: 0.0     # Sec. 4: "in the second stage, we removed the smoothness reward" (eq. 6 allows 0 < eps < 1)
   regularizer:       # the settings of the stages with regularize: true
     kind: ewc

@@ -1,10 +1,10 @@
 # Quick locomotion run for a 2-core CPU: flat-ground walking only (the first, atomic stage of
 # locomotion-paper.yaml) with the smoothness reward, a small plain MLP (the Gaussian head is chosen
-# automatically for the Box action space), 2e6 steps.
+# automatically for the Box action space), 6e6 steps.
 #
-# Budget arithmetic: the Go1 batch steps about 5000-7500 env steps/s on one core without a policy; with the
-# policy on 2 actors x 32 envs and the learner sharing 2 cores expect roughly 2000 steps/s, so 2e6 steps take
-# about 15-20 minutes. Evaluation every 5e5 steps (plus start and end), 10 episodes of at most 1000 steps on
+# Budget arithmetic: measured here, 2 actors x 32 robots and the learner on 2 cores run about 9,500 env
+# steps/s (early episodes are short: robots fall), so 6e6 steps take about 11 minutes. Evaluation every 2e6
+# steps (plus start and end), 10 episodes of at most 1000 steps on
 # one actor.
 name: locomotion-quick
 seed: 1
@@ -32,12 +32,16 @@ optimizer:
   lr: 1.0e-3
   eps: 1.0e-8
   grad_clip: 1.0
-model: {arch: mlp, hidden: [128, 128], normalize_obs: true}   # running mean/std of the 921 inputs
+model: {arch: mlp, hidden: [128, 128], normalize_obs: true, init_log_std: -1.0}   # running mean/std of the 921 inputs;
+# initial action std 0.37 (x action_scale 0.25 = 0.09 rad of joint-target noise)
 curriculum:
-  smoothness: {weight: 0.01}   # PLACEHOLDER alpha_smooth, as locomotion-paper.yaml
-  evaluation: {every_steps: 500_000, episodes: 10, actors: 1, greedy: true}
+  # alpha_smooth per policy step. The legged_gym task terms are scaled by dt (tracking_lin_vel: at best
+  # 1.0 x 0.02 = 0.02 per step), while r_smooth sums 12 squared joint-target accelerations per step
+  # (about 10 at the initial noise): 1e-4 keeps the penalty at a few percent of the tracking reward.
+  smoothness: {weight: 1.0e-4}
+  evaluation: {every_steps: 2_000_000, episodes: 10, actors: 1, greedy: true}
   stages:
     - name: walk-flat
-      steps: 2_000_000
+      steps: 6_000_000
       role: atomic
       tasks: [{task: Flat}]

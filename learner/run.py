@@ -56,6 +56,7 @@ class EpisodeStats:
         self.success: dict[tuple[str, str], deque] = defaultdict(lambda: deque(maxlen=window))
         self.lengths: dict[tuple[str, str], deque] = defaultdict(lambda: deque(maxlen=window))
         self.count: dict[tuple[str, str], int] = defaultdict(int)
+        self.extras: dict[tuple[str, str, str], deque] = defaultdict(lambda: deque(maxlen=window))
 
     def add(self, ep: dict[str, Any]) -> None:
         """Record one finished episode ``{"task", "return", "length", "success", "mode"}``."""
@@ -70,6 +71,10 @@ class EpisodeStats:
         self.lengths[key].append(length)
         self.success[key].append(bool(ep.get("success", False)))
         self.count[key] += 1
+        for name, value in ep.items():  # reward components and progress the environment reported
+            if (name.startswith("reward/") or name == "progress") and isinstance(value, (int, float)) \
+                    and np.isfinite(value):
+                self.extras[(key[0], key[1], name)].append(float(value))
 
     def metrics(self, modes: Sequence[str] = ("train",)) -> dict[str, float]:
         """``<mode>/<task>/{return,success,length,episodes}`` for every task seen in ``modes``."""
@@ -81,6 +86,9 @@ class EpisodeStats:
             out[f"{mode}/{task}/success"] = float(np.mean(self.success[(mode, task)]))
             out[f"{mode}/{task}/length"] = float(np.mean(self.lengths[(mode, task)]))
             out[f"{mode}/{task}/episodes"] = self.count[(mode, task)]
+        for (mode, task, name), vals in self.extras.items():
+            if vals and mode in modes:
+                out[f"{mode}/{task}/{name}"] = float(np.mean(vals))
         return out
 
 
