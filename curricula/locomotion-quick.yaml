@@ -23,7 +23,8 @@ learner:
 loss:
   discount: 0.99
   lambda_: 0.95
-  entropy_cost: 0.01
+  entropy_cost: 0.0   # no entropy bonus: raw V-trace advantages here are ~0.01 per step (legged_gym scales
+                      # task rewards by dt) and an 0.01 bonus on a 12-dim Gaussian pushed the std up until robots fell
   baseline_cost: 1.0
   reduction: mean
   policy_loss: ppo-clip
