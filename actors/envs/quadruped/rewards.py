@@ -3,8 +3,10 @@
 Every term is computed per robot; the reward is ``sum_k w_k * dt * term_k`` (legged_gym multiplies its
 scales by the policy ``dt`` = 0.02 s), clipped at zero from below when ``only_positive_rewards`` (legged_gym
 and Extreme Parkour default), plus the progressive-training smoothness reward ``w_smooth * r_smooth`` with
-``r_smooth = -sum_k (a_t - 2 a_{t-1} + a_{t-2})^2`` (``actors.smoothness``), which is added after the clip
-and is *not* scaled by ``dt``, so ``set_smoothness_weight(w)`` is the per-step weight of eq. 5/6. Terms
+``r_smooth = -sum_k (a_t - 2 a_{t-1} + a_{t-2})^2`` (``actors.smoothness``), which joins the sum before the
+clip, like legged_gym's own action_rate penalty, and is *not* scaled by ``dt``, so
+``set_smoothness_weight(w)`` is the per-step weight of eq. 5/6. (Added after the clip, a per-step penalty
+made an early fall the best return: a trained policy learnt to fall within ~12 steps.) Terms
 with weight 0 are skipped. ``info["reward_terms"]`` reports every active term already weighted.
 
 Walking weights: legged_gym's ``LeggedRobotCfg`` plus its A1 rough-terrain overrides (torques -2e-4,
@@ -86,12 +88,11 @@ class RewardComputer:
     def compute(self, x: RewardInputs, r_smooth: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         """Total reward [E] and the weighted terms; ``r_smooth`` [E] is the (<= 0) smoothness reward."""
         terms = {name: w * self.dt * _TERMS[name](self, x) for name, w in self.weights.items()}
+        if self.smoothness_weight != 0.0:
+            terms["smoothness"] = self.smoothness_weight * r_smooth
         total = np.zeros(len(x.yaw)) if not terms else np.sum(list(terms.values()), axis=0)
         if self.only_positive:
             total = np.maximum(total, 0.0)
-        if self.smoothness_weight != 0.0:
-            terms["smoothness"] = self.smoothness_weight * r_smooth
-            total = total + terms["smoothness"]
         return total, terms
 
     # --- terms (unweighted) -------------------------------------------------------------------------
