@@ -9,7 +9,16 @@
 name: locomotion-quick
 seed: 1
 tasks:
-  - {id: dpnet/Go1-Flat-v0, name: Flat, type: walking}
+  - id: dpnet/Go1-Flat-v0
+    name: Flat
+    type: walking
+    # legged_gym's walking weights without the thigh/calf collision term: with the bundled Go1 model
+    # two of its calf capsules touch the ground while the robot stands in its default pose (the term
+    # reads -0.04 per step at rest), which left every clipped step at zero reward and nothing to learn
+    env_kwargs:
+      reward_weights: {tracking_lin_vel: 1.0, tracking_ang_vel: 0.5, lin_vel_z: -2.0, ang_vel_xy: -0.05,
+                       torques: -2.0e-4, dof_acc: -2.5e-7, collision: 0.0, action_rate: -0.01,
+                       feet_air_time: 1.0, dof_pos_limits: -10.0}
 env:
   observation: proprio-scandots
 actors:
