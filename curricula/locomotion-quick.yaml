@@ -42,8 +42,9 @@ optimizer:
   lr: 1.0e-3
   eps: 1.0e-8
   grad_clip: 1.0
-model: {arch: mlp, hidden: [128, 128], normalize_obs: true, init_log_std: -1.0}   # running mean/std of the 921 inputs;
-# initial action std 0.37 (x action_scale 0.25 = 0.09 rad of joint-target noise)
+model: {arch: mlp, hidden: [128, 128], normalize_obs: true, init_log_std: -1.0, mean_limit: 2.0}   # running mean/std of the 921 inputs;
+# initial action std 0.37 (x action_scale 0.25 = 0.09 rad of joint-target noise); the mean is bounded to
+# +-2 (0.5 rad): unbounded, it diverged to |a| of 40-80 and the robots fell in 5 steps
 curriculum:
   # alpha_smooth per policy step. The legged_gym task terms are scaled by dt (tracking_lin_vel: at best
   # 1.0 x 0.02 = 0.02 per step), while r_smooth sums 12 squared joint-target accelerations per step

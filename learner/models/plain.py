@@ -7,7 +7,7 @@ value heads (213,209 parameters with 8 actions).
 Config keys (``model:`` block):
     cnn: embedding_dim, num_embeddings, channels, kernel, stride, padding, pool, hidden, activation,
         shared_trunk, init_log_std
-    mlp: hidden, activation, shared_trunk, init_log_std
+    mlp: hidden, activation, shared_trunk, init_log_std, mean_limit (bound the Gaussian mean with a tanh)
 """
 from __future__ import annotations
 
@@ -87,9 +87,10 @@ class PlainActorCritic(ActorCritic):
     """Actor-critic on one shared trunk, or two trunks of identical architecture (``shared_trunk: false``)."""
 
     def __init__(self, make_trunk: Any, feature_dim: int, head: str, num_actions: int,
-                 shared_trunk: bool, init_log_std: float) -> None:
+                 shared_trunk: bool, init_log_std: float, mean_limit: Any = None) -> None:
         super().__init__()
         self.head, self.num_actions = head, num_actions
+        self.mean_limit = None if mean_limit is None else float(mean_limit)
         self.actor_trunk = make_trunk()
         self.critic_trunk = None if shared_trunk else make_trunk()
         self.policy_head = nn.Linear(feature_dim, num_actions)
@@ -99,8 +100,10 @@ class PlainActorCritic(ActorCritic):
     def forward(self, obs: torch.Tensor, record: bool = False) -> ModelOutput:
         feat = self.actor_trunk(obs)
         vfeat = feat if self.critic_trunk is None else self.critic_trunk(obs)
-        return ModelOutput(policy=self.policy_head(feat), value=self.value_head(vfeat).squeeze(-1),
-                           log_std=self.log_std)
+        policy = self.policy_head(feat)
+        if self.mean_limit is not None:  # Gaussian mean bounded to [-limit, limit] (the samples are not)
+            policy = self.mean_limit * torch.tanh(policy / self.mean_limit)
+        return ModelOutput(policy=policy, value=self.value_head(vfeat).squeeze(-1), log_std=self.log_std)
 
 
 def build_cnn(params: Mapping[str, Any], obs_space: gym.spaces.Box, action_space: gym.Space) -> ActorCritic:
@@ -136,7 +139,10 @@ def build_cnn(params: Mapping[str, Any], obs_space: gym.spaces.Box, action_space
 
 def build_mlp(params: Mapping[str, Any], obs_space: gym.spaces.Box, action_space: gym.Space) -> ActorCritic:
     """A plain MLP on a flat observation vector."""
-    p = take(params, {"hidden": [256, 256], "activation": "elu", "shared_trunk": False, "init_log_std": 0.0}, "mlp")
+    p = take(params, {"hidden": [256, 256], "activation": "elu", "shared_trunk": False, "init_log_std": 0.0,
+                      "mean_limit": None}, "mlp")
+    if p["mean_limit"] is not None and (head_size(action_space)[0] != "gaussian" or float(p["mean_limit"]) <= 0):
+        raise ModelConfigError("model.mean_limit: a positive number, for a Gaussian head only")
     act = activation(p["activation"])
     head, n = head_size(action_space)
     in_dim = int(np.prod(obs_space.shape))
@@ -150,4 +156,5 @@ def build_mlp(params: Mapping[str, Any], obs_space: gym.spaces.Box, action_space
         return _Trunk(InputAdapter(obs_space, 0), nn.Sequential(*layers))
 
     feature_dim = int(p["hidden"][-1]) if p["hidden"] else in_dim
-    return PlainActorCritic(make_trunk, feature_dim, head, n, bool(p["shared_trunk"]), float(p["init_log_std"]))
+    return PlainActorCritic(make_trunk, feature_dim, head, n, bool(p["shared_trunk"]), float(p["init_log_std"]),
+                            p["mean_limit"])

@@ -347,5 +347,6 @@ def test_locomotion_paper_file_stages_shares_and_growth() -> None:
 
 def test_locomotion_quick_file() -> None:
     cfg = _load("locomotion-quick.yaml")
-    assert cfg.model == {"arch": "mlp", "hidden": [128, 128], "normalize_obs": True, "init_log_std": -1.0}
+    assert cfg.model == {"arch": "mlp", "hidden": [128, 128], "normalize_obs": True, "init_log_std": -1.0,
+                         "mean_limit": 2.0}
     assert [t.id for t in cfg.tasks] == ["dpnet/Go1-Flat-v0"] and cfg.total_steps == 6_000_000
