@@ -17,7 +17,6 @@ import logging
 import os
 import signal
 import sys
-import time
 from typing import Optional, Sequence
 
 DEFAULT_CONFIG = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "curricula",

@@ -57,7 +57,6 @@ class TrajectoryReceiver(threading.Thread):
         self.columns: Optional[ColumnQueue] = None
         self._run_id: Optional[str] = None
         self._stop_evt = threading.Event()
-        self.env_steps_received = 0
         self._last_warn = 0.0
 
     def stop(self) -> None:
@@ -119,7 +118,6 @@ class TrajectoryReceiver(threading.Thread):
         if version - msg.policy_version > max_lag:
             self.acc.fate(msg.sender, msg.incarnation, "dropped_lag")
             return
-        self.env_steps_received += spec.unroll_length * num_cols
         self.columns.add(msg, num_cols)
         while self.columns.ready():
             batch, used = self.columns.pop_batch()

@@ -17,7 +17,7 @@ import numpy as np
 import torch
 
 from actors.tasks import TaskSpecLite, describe_task_set
-from curricula.controller import Assignment, Controller, EvalDue, StageStart, TaskBoundary
+from curricula.controller import Assignment, Controller, StageStart, TaskBoundary
 from curricula.schema import RunConfig
 from learner.batching import Batch, UnrollSpec
 from learner.checkpoints import CheckpointError, save_atomic

@@ -74,6 +74,7 @@ class LearnerService:
         self.run: Optional[Run] = None
         self.sinks: Optional[MultiSink] = None
         self._stop = threading.Event()
+        self._actors_shut_down = False
         self.control = ControlServer(self.ctx, self.endpoints.control, self._handle_request, self._assignment,
                                      lambda: self.gate.version, liveness_s=5 * heartbeat_s)
         self.receiver = TrajectoryReceiver(self.ctx, self.endpoints.trajectories, self.gate, self.acc,
@@ -366,9 +367,9 @@ class LearnerService:
 
     def _shutdown_actors(self, wait_s: float = 5.0) -> None:
         """Tell every actor to exit (PUB and control), then wait for their GOODBYEs."""
-        if getattr(self, "_shut", False):
+        if self._actors_shut_down:
             return
-        self._shut = True
+        self._actors_shut_down = True
         expected = set(self.control.alive_names())
         try:
             send(self.params_pub, Message(Kind.SHUTDOWN, sender="learner"))

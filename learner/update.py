@@ -47,7 +47,6 @@ def compute_loss(model: ActorCritic, batch: Batch, cfg: LossConfig, reward_clip:
                  out: Optional[ModelOutput] = None) -> tuple[LossTerms, ModelOutput]:
     """The IMPALA loss of ``batch`` under ``model`` (see the module docstring for conventions)."""
     T1, B = batch.obs.shape[:2]
-    T = T1 - 1
     out = out if out is not None else forward_batch(model, batch)
     values_all = out.value.reshape(T1, B)
     policy = out.policy.reshape(T1, B, -1)[:-1]
