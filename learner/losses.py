@@ -53,6 +53,10 @@ class LossConfig:
     """"vtrace" (IMPALA's policy gradient) or "ppo-clip" (clipped surrogate on the V-trace advantages)."""
     ppo_clip: float = 0.2
     """In (0, 1). PPO's epsilon: the ratio is clipped to [1 - ppo_clip, 1 + ppo_clip]. Only for "ppo-clip"."""
+    normalize_advantages: bool = False
+    """Standardise the pg advantages over the batch (``(A - mean) / (std + 1e-8)``) before the policy loss,
+    as PPO implementations do per minibatch (rsl_rl, CleanRL). Makes the policy step independent of the
+    reward scale (legged_gym's rewards are ~0.01 per step); the value targets are unchanged."""
 
     def __post_init__(self) -> None:
         if not _is_real(self.discount) or not 0.0 <= self.discount <= 1.0:
@@ -73,6 +77,8 @@ class LossConfig:
             raise ValueError(f"policy_loss: expected one of {list(_POLICY_LOSSES)}, got {self.policy_loss!r}")
         if not _is_real(self.ppo_clip) or not 0.0 < self.ppo_clip < 1.0:
             raise ValueError(f"ppo_clip: expected a number in (0, 1), got {self.ppo_clip!r}")
+        if not isinstance(self.normalize_advantages, bool):
+            raise ValueError(f"normalize_advantages: expected true or false, got {self.normalize_advantages!r}")
 
 
 class LossTerms(NamedTuple):
@@ -83,7 +89,8 @@ class LossTerms(NamedTuple):
     the entropy *loss*, i.e. minus the reduced policy entropy. The rest are
     detached diagnostics: ``rho_mean`` (mean importance weight), ``rho_clip_fraction`` (fraction of rhos
     above ``clip_rho_threshold``, 0 when it is None), ``vs_mean`` and ``advantage_mean`` (of the V-trace pg
-    advantages).
+    advantages), ``approx_kl`` (an unbiased estimate of KL(behaviour || learner) over the batch from the
+    sampled actions, ``mean((rho - 1) - log rho)``, Schulman's "k3"; it is >= 0 per sample).
     """
 
     total: torch.Tensor
@@ -94,6 +101,7 @@ class LossTerms(NamedTuple):
     rho_clip_fraction: torch.Tensor
     vs_mean: torch.Tensor
     advantage_mean: torch.Tensor
+    approx_kl: torch.Tensor
 
 
 def _reduce(x: torch.Tensor, reduction: str) -> torch.Tensor:
@@ -125,7 +133,7 @@ def impala_loss(
     ``policy_loss="ppo-clip"`` uses ``-min(ratio * A, clip(ratio, 1 - eps, 1 + eps) * A)`` with
     ``ratio = exp(target_log_probs - behaviour_log_probs)`` and ``A`` the V-trace pg advantages, which already
     carry ``min(clip_pg_rho_threshold, rho)``; this is Sample Factory's APPO recipe (off-policy samples are
-    weighted by both factors).
+    weighted by both factors). ``normalize_advantages`` standardises ``A`` over the batch first.
     """
     shape = target_log_probs.shape
     for name, tensor in (
@@ -153,6 +161,9 @@ def impala_loss(
         lambda_=cfg.lambda_,
     )
     advantages = vtrace.pg_advantages
+    if cfg.normalize_advantages:
+        # population std (correction=0): defined for a batch of one step too
+        advantages = (advantages - advantages.mean()) / (advantages.std(correction=0) + 1e-8)
 
     if cfg.policy_loss == "vtrace":
         pg_per_step = -target_log_probs * advantages
@@ -180,7 +191,8 @@ def impala_loss(
             rho_mean=rhos.mean(),
             rho_clip_fraction=clip_fraction,
             vs_mean=vtrace.vs.mean(),
-            advantage_mean=advantages.mean(),
+            advantage_mean=vtrace.pg_advantages.mean(),
+            approx_kl=(torch.expm1(log_rhos) - log_rhos).mean(),
         )
 
 

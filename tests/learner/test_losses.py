@@ -54,7 +54,9 @@ def test_hand_computed_sum_reduction() -> None:
     assert terms.rho_clip_fraction.item() == pytest.approx(0.5)  # only rho = 2 exceeds 1
     assert terms.vs_mean.item() == pytest.approx(3.0)  # (2 + 4) / 2
     assert terms.advantage_mean.item() == pytest.approx(1.5)  # (1 + 2) / 2
-    for name in ("rho_mean", "rho_clip_fraction", "vs_mean", "advantage_mean"):
+    # k3: ((0.5 - 1) - log 0.5 + (2 - 1) - log 2) / 2 = (-0.5 + 0.693147 + 1 - 0.693147) / 2 = 0.25
+    assert terms.approx_kl.item() == pytest.approx(0.25, abs=1e-12)
+    for name in ("rho_mean", "rho_clip_fraction", "vs_mean", "advantage_mean", "approx_kl"):
         assert not getattr(terms, name).requires_grad
 
 
@@ -127,6 +129,34 @@ def test_vtrace_policy_loss_differs_from_ppo_on_the_same_batch() -> None:
     )
 
 
+def test_normalized_advantages_vtrace_and_ppo() -> None:
+    """ppo_case's A = [1, 1, 0.5, -0.5, -0.9]: mean 0.22, population std sqrt(0.5336) = 0.730479...
+
+    With normalisation the policy gradient of the vtrace loss is -(A - mean) / std per step; the ppo-clip
+    loss uses the normalised A in both branches (column 3's A_n < 0 and ratio 0.5 < 0.8: clipped, no grad;
+    column 2's A_n > 0 and ratio 0.5: inside min(), grad -0.5 * A_n); the diagnostics stay unnormalised.
+    """
+    a = torch.tensor([1.0, 1.0, 0.5, -0.5, -0.9], dtype=D)
+    a_n = (a - a.mean()) / math.sqrt(((a - a.mean()) ** 2).mean().item())
+    inputs = ppo_case()
+    terms = impala_loss(**inputs, cfg=LossConfig(normalize_advantages=True))
+    terms.pg.backward()
+    torch.testing.assert_close(inputs["target_log_probs"].grad, -a_n.reshape(1, 5), rtol=0, atol=1e-7)
+    assert terms.advantage_mean.item() == pytest.approx(0.22)
+    assert terms.baseline.item() == pytest.approx(impala_loss(**ppo_case(), cfg=LossConfig()).baseline.item())
+
+    inputs = ppo_case()
+    terms = impala_loss(**inputs, cfg=LossConfig(policy_loss="ppo-clip", normalize_advantages=True))
+    terms.pg.backward()
+    ratio = torch.tensor([1.1, 2.0, 0.5, 0.5, 0.9], dtype=D)
+    clipped = ratio.clamp(0.8, 1.2)
+    expected = torch.where(ratio * a_n <= clipped * a_n, ratio * a_n, torch.zeros_like(a_n))
+    loss = -torch.minimum(ratio * a_n, clipped * a_n).sum()
+    assert terms.pg.item() == pytest.approx(loss.item(), abs=1e-7)
+    torch.testing.assert_close(inputs["target_log_probs"].grad, -expected.reshape(1, 5), rtol=0, atol=1e-7)
+    assert expected[3] == 0 and expected[1] == 0 and expected[2] != 0
+
+
 def test_gradients_flow_to_logits_and_values_and_masked_actions_get_none() -> None:
     T, B, A = 4, 3, 5
     g = torch.Generator().manual_seed(0)
@@ -196,6 +226,7 @@ def test_masked_entropy_bonus_ignores_illegal_actions() -> None:
         ("policy_loss", "ppo"),
         ("ppo_clip", 1.0),
         ("discount", True),
+        ("normalize_advantages", 1),
     ],
 )
 def test_bad_config_values_name_the_field(field: str, value: object) -> None:
