@@ -114,7 +114,11 @@ class OptimizerConfig:
     betas: tuple[float, ...] = _f((0.9, 0.999), "Adam betas")
     weight_decay: float = _f(0.0, "weight decay", min=0.0)
     grad_clip: Optional[float] = _f(40.0, "clip the global gradient norm (null: no clipping)", min=0.0)
-    lr_schedule: Literal["constant", "linear"] = _f("constant", "constant, or linear decay to 0 over the budget")
+    lr_schedule: Literal["constant", "linear", "adaptive-kl"] = _f(
+        "constant", "constant; linear decay to 0 over the budget; or adaptive-kl (rsl_rl's PPO schedule: after "
+        "each update the lr is divided by 1.5 when the batch's approximate KL exceeds 2 x desired_kl and "
+        "multiplied by 1.5 below desired_kl / 2, kept in [1e-5, 1e-2]; a stage start resets it to the stage lr)")
+    desired_kl: float = _f(0.01, "adaptive-kl: the target KL(behaviour || learner) per update", min=1e-6)
 
 
 # -- curriculum ------------------------------------------------------------------------------------

@@ -24,7 +24,7 @@ from learner.checkpoints import CheckpointError, save_atomic
 from learner.continual import ContinualLearning
 from learner.depth_stats import DepthStats
 from learner.models import build_model
-from learner.update import UpdateResult, apply_update, make_optimizer
+from learner.update import UpdateResult, adapt_lr_to_kl, apply_update, make_optimizer
 from protocol.messages import Kind, Message
 
 log = logging.getLogger(__name__)
@@ -281,6 +281,9 @@ class Run:
             frac = max(0.0, 1.0 - self.env_steps / self.controller.total_steps)
             for g in self.optimizer.param_groups:
                 g["lr"] = self.controller.stage_settings(self.env_steps).lr * frac
+        elif self.cfg.optimizer.lr_schedule == "adaptive-kl":
+            adapt_lr_to_kl(self.optimizer, res.terms["approx_kl"], self.cfg.optimizer.desired_kl)
+        self.last_terms["lr"] = float(self.optimizer.param_groups[0]["lr"])
         return res, self.controller.advance(before, self.env_steps)
 
     def parameters_message(self) -> Message:

@@ -88,7 +88,12 @@ def apply_update(model: ActorCritic, optimizer: torch.optim.Optimizer, batch: Ba
     total = terms.total
     report = {"pg": terms.pg.item(), "baseline": terms.baseline.item(), "entropy": terms.entropy.item(),
               "rho_mean": terms.rho_mean.item(), "rho_clip_fraction": terms.rho_clip_fraction.item(),
-              "vs_mean": terms.vs_mean.item(), "advantage_mean": terms.advantage_mean.item()}
+              "vs_mean": terms.vs_mean.item(), "advantage_mean": terms.advantage_mean.item(),
+              "approx_kl": terms.approx_kl.item()}
+    if out.log_std is not None:  # Gaussian head: how far the means and the noise have moved
+        with torch.no_grad():
+            report["policy_mean_abs"] = out.policy.abs().mean().item()
+            report["policy_std"] = out.log_std.exp().mean().item()
     for fn in extra_losses:
         name, value = fn(model)
         total = total + value
@@ -103,6 +108,21 @@ def apply_update(model: ActorCritic, optimizer: torch.optim.Optimizer, batch: Ba
     optimizer.step()
     report["total"] = float(total.detach())
     return UpdateResult(terms=report, grad_norm=float(norm), output=out if record else None)
+
+
+def adapt_lr_to_kl(optimizer: torch.optim.Optimizer, kl: float, desired_kl: float,
+                   bounds: tuple[float, float] = (1e-5, 1e-2)) -> float:
+    """rsl_rl's adaptive PPO schedule: lr / 1.5 when ``kl > 2 desired_kl``, lr x 1.5 when ``kl < desired_kl / 2``.
+
+    Applied to every parameter group and kept within ``bounds``; returns the first group's new lr. A NaN
+    ``kl`` leaves the lr unchanged.
+    """
+    for g in optimizer.param_groups:
+        if kl > 2.0 * desired_kl:
+            g["lr"] = max(g["lr"] / 1.5, bounds[0])
+        elif kl < 0.5 * desired_kl:
+            g["lr"] = min(g["lr"] * 1.5, bounds[1])
+    return float(optimizer.param_groups[0]["lr"])
 
 
 def make_optimizer(model: nn.Module, name: str, lr: float, eps: float, alpha: float, momentum: float,

@@ -93,3 +93,20 @@ def test_gaussian_head_update_runs_and_moves_log_std() -> None:
 def test_unknown_optimizer_is_rejected() -> None:
     with pytest.raises(ValueError, match="optimizer.name"):
         make_optimizer(_model(), "adagrad", 1e-3, 1e-8, 0.9, 0.0, (0.9, 0.999), 0.0)
+
+
+def test_adaptive_kl_schedule_steps_and_bounds() -> None:
+    from learner.update import adapt_lr_to_kl
+
+    w = torch.nn.Parameter(torch.zeros(2))
+    opt = torch.optim.Adam([w], lr=1e-3)
+    assert adapt_lr_to_kl(opt, kl=0.03, desired_kl=0.01) == pytest.approx(1e-3 / 1.5)  # > 2 x target
+    assert adapt_lr_to_kl(opt, kl=0.015, desired_kl=0.01) == pytest.approx(1e-3 / 1.5)  # in the band
+    assert adapt_lr_to_kl(opt, kl=0.004, desired_kl=0.01) == pytest.approx(1e-3)  # < target / 2
+    assert adapt_lr_to_kl(opt, kl=float("nan"), desired_kl=0.01) == pytest.approx(1e-3)
+    for _ in range(40):
+        adapt_lr_to_kl(opt, kl=1.0, desired_kl=0.01)
+    assert opt.param_groups[0]["lr"] == 1e-5
+    for _ in range(40):
+        adapt_lr_to_kl(opt, kl=0.0, desired_kl=0.01)
+    assert opt.param_groups[0]["lr"] == 1e-2
