@@ -46,3 +46,38 @@ class ActorCritic(nn.Module):
 
     def forward(self, obs: torch.Tensor, record: bool = False) -> ModelOutput:  # pragma: no cover
         raise NotImplementedError
+
+
+def default_head_gain(head: str) -> float | None:
+    """The default ``policy_head_gain``: 0.01 for a Gaussian head, ``None`` (PyTorch's init) otherwise.
+
+    A small Gaussian mean head makes the initial policy "hold the default pose plus exploration noise"
+    (CleanRL's and rsl_rl-style PPO practice); with PyTorch's default init the initial means of a
+    128-unit MLP reach several tenths and the Go1 robots bounced and fell within ~200 steps, so nearly
+    every clipped step earned zero reward.
+    """
+    return 0.01 if head == "gaussian" else None
+
+
+def default_value_gain(head: str) -> float | None:
+    """The default ``value_head_gain``: 0 (a constant critic at init) for a Gaussian head, else ``None``.
+
+    A random critic is a random function of the next observation, which for joint-position control holds
+    the joints the action just moved: ``A_t = r_t + gamma V(x_{t+1}) - V(x_t)`` then correlates with the
+    action noise in a fixed direction, and the actor followed it (the Go1 means drifted to |a| ~1 in 30
+    updates, the robots fell). A zero value head removes that bias until the critic has learnt something.
+    """
+    return 0.0 if head == "gaussian" else None
+
+
+def init_policy_head(layer: nn.Linear, gain: float | None) -> None:
+    """Orthogonal weights with ``gain`` (zeros for 0) and zero bias; ``gain=None`` keeps PyTorch's init."""
+    if gain is None:
+        return
+    with torch.no_grad():
+        if gain == 0:
+            layer.weight.zero_()
+        else:
+            nn.init.orthogonal_(layer.weight, gain=float(gain))
+        layer.bias.zero_()
+

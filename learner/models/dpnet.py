@@ -42,7 +42,8 @@ def build_dpnet_mlp(params: Mapping[str, Any], obs_space: gym.spaces.Box,
     head_for(action_space)
     obs_dim = int(np.prod(box.shape))
     return DPNetActorCritic(lambda: MLPTrunk(cfg, obs_dim), cfg.shared_trunk, cfg.init_log_std,
-                            {"arch": "dpnet-mlp", **params}, box, action_space)
+                            {"arch": "dpnet-mlp", **params}, box, action_space, cfg.policy_head_gain,
+                            cfg.value_head_gain)
 
 
 def build_dpnet_cnn(params: Mapping[str, Any], obs_space: gym.spaces.Box,
@@ -52,4 +53,5 @@ def build_dpnet_cnn(params: Mapping[str, Any], obs_space: gym.spaces.Box,
     box = _box(obs_space)
     head_for(action_space)
     return DPNetActorCritic(lambda: CNNTrunk(cfg, box), cfg.shared_trunk, cfg.init_log_std,
-                            {"arch": "dpnet-cnn", **params}, box, action_space)
+                            {"arch": "dpnet-cnn", **params}, box, action_space, cfg.policy_head_gain,
+                            cfg.value_head_gain)

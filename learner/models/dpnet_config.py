@@ -24,6 +24,9 @@ Keys shared by both architectures (defaults in brackets):
     activation ['relu']        relu, elu, tanh or silu, used in every hidden layer.
     shared_trunk [false]       one trunk with policy and value heads instead of two identical networks.
     init_log_std [0.0]         initial state-independent log-std of a Gaussian head.
+    policy_head_gain [default] orthogonal init gain of the policy head (zero bias); null: PyTorch's
+                               init; default: 0.01 for a Gaussian head, PyTorch's init for a categorical.
+    value_head_gain [default]  the same for the value head; default: 0 (zeros) for a Gaussian head.
 
 dpnet-mlp only:
     hidden [[256, 256]]        widths of the branched policy-block layers F_1..F_L.
@@ -251,6 +254,8 @@ class MLPConfig:
     activation: str
     shared_trunk: bool
     init_log_std: float
+    policy_head_gain: float | str | None
+    value_head_gain: float | str | None
     branches: BranchConfig
 
 
@@ -268,6 +273,8 @@ class CNNConfig:
     activation: str
     shared_trunk: bool
     init_log_std: float
+    policy_head_gain: float | str | None
+    value_head_gain: float | str | None
     branches: BranchConfig
 
 
@@ -276,7 +283,19 @@ def _common(reader: KeyReader) -> dict[str, Any]:
         "activation": reader.choice("activation", "relu", ACTIVATIONS),
         "shared_trunk": reader.boolean("shared_trunk", False),
         "init_log_std": reader.number("init_log_std", 0.0, math.isfinite, "a finite number"),
+        "policy_head_gain": _head_gain(reader, "policy_head_gain"),
+        "value_head_gain": _head_gain(reader, "value_head_gain"),
     }
+
+
+def _head_gain(reader: KeyReader, key: str) -> float | str | None:
+    """A head's init gain: a number >= 0, null (PyTorch's init) or "default" (by head, see base)."""
+    value = reader.raw(key, "default")
+    if value == "default" or value is None:
+        return value
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not value >= 0:
+        raise ModelConfigError(f"{reader.key(key)}: expected a number >= 0 or null, got {value!r}")
+    return float(value)
 
 
 def parse_mlp(params: Mapping[str, Any]) -> MLPConfig:

@@ -6,8 +6,13 @@ value heads (213,209 parameters with 8 actions).
 
 Config keys (``model:`` block):
     cnn: embedding_dim, num_embeddings, channels, kernel, stride, padding, pool, hidden, activation,
-        shared_trunk, init_log_std
-    mlp: hidden, activation, shared_trunk, init_log_std, mean_limit (bound the Gaussian mean with a tanh)
+        shared_trunk, init_log_std, policy_head_gain, value_head_gain
+    mlp: hidden, activation, shared_trunk, init_log_std, policy_head_gain, value_head_gain, mean_limit (bound the Gaussian
+        mean with a tanh)
+
+``policy_head_gain`` / ``value_head_gain``: orthogonal init of the policy / value head with this gain
+(0: zeros) and zero bias, or null for PyTorch's default; the defaults are 0.01 / 0 for a Gaussian head
+and null / null for a categorical one (``learner.models.base.default_head_gain``, ``default_value_gain``).
 """
 from __future__ import annotations
 
@@ -18,7 +23,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from learner.models.base import ActorCritic, ModelOutput
+from learner.models.base import ActorCritic, ModelOutput, default_head_gain, default_value_gain, init_policy_head
 from learner.models.errors import ModelConfigError
 
 NUM_GLYPHS = 5977  # nle.nethack.MAX_GLYPH + 1
@@ -47,6 +52,15 @@ def head_size(action_space: gym.Space) -> tuple[str, int]:
     if isinstance(action_space, gym.spaces.Box) and len(action_space.shape) == 1:
         return "gaussian", int(action_space.shape[0])
     raise ModelConfigError(f"model: unsupported action space {action_space}")
+
+
+def _head_gain(value: Any, key: str = "policy_head_gain") -> Any:
+    """Validate ``model.policy_head_gain`` / ``value_head_gain``: "default", null, or a number >= 0."""
+    if value == "default" or value is None:
+        return value
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not value >= 0:
+        raise ModelConfigError(f"model.{key}: expected a number >= 0 or null, got {value!r}")
+    return float(value)
 
 
 class InputAdapter(nn.Module):
@@ -87,7 +101,8 @@ class PlainActorCritic(ActorCritic):
     """Actor-critic on one shared trunk, or two trunks of identical architecture (``shared_trunk: false``)."""
 
     def __init__(self, make_trunk: Any, feature_dim: int, head: str, num_actions: int,
-                 shared_trunk: bool, init_log_std: float, mean_limit: Any = None) -> None:
+                 shared_trunk: bool, init_log_std: float, mean_limit: Any = None,
+                 policy_head_gain: Any = "default", value_head_gain: Any = "default") -> None:
         super().__init__()
         self.head, self.num_actions = head, num_actions
         self.mean_limit = None if mean_limit is None else float(mean_limit)
@@ -95,6 +110,8 @@ class PlainActorCritic(ActorCritic):
         self.critic_trunk = None if shared_trunk else make_trunk()
         self.policy_head = nn.Linear(feature_dim, num_actions)
         self.value_head = nn.Linear(feature_dim, 1)
+        init_policy_head(self.policy_head, default_head_gain(head) if policy_head_gain == "default" else policy_head_gain)
+        init_policy_head(self.value_head, default_value_gain(head) if value_head_gain == "default" else value_head_gain)
         self.log_std = nn.Parameter(torch.full((num_actions,), float(init_log_std))) if head == "gaussian" else None
 
     def forward(self, obs: torch.Tensor, record: bool = False) -> ModelOutput:
@@ -110,7 +127,8 @@ def build_cnn(params: Mapping[str, Any], obs_space: gym.spaces.Box, action_space
     """The plain CNN (defaults: the peers' 213k-parameter glyph model)."""
     p = take(params, {"embedding_dim": 16, "num_embeddings": NUM_GLYPHS, "channels": [32, 32], "kernel": 3,
                       "stride": 1, "padding": 0, "pool": None, "hidden": [128], "activation": "elu",
-                      "shared_trunk": True, "init_log_std": 0.0}, "cnn")
+                      "shared_trunk": True, "init_log_std": 0.0, "policy_head_gain": "default",
+                      "value_head_gain": "default"}, "cnn")
     act = activation(p["activation"])
     head, n = head_size(action_space)
 
@@ -134,13 +152,15 @@ def build_cnn(params: Mapping[str, Any], obs_space: gym.spaces.Box, action_space
         return trunk
 
     feature_dim = make_trunk().out_dim
-    return PlainActorCritic(make_trunk, feature_dim, head, n, bool(p["shared_trunk"]), float(p["init_log_std"]))
+    return PlainActorCritic(make_trunk, feature_dim, head, n, bool(p["shared_trunk"]), float(p["init_log_std"]),
+                            policy_head_gain=_head_gain(p["policy_head_gain"]),
+                            value_head_gain=_head_gain(p["value_head_gain"], "value_head_gain"))
 
 
 def build_mlp(params: Mapping[str, Any], obs_space: gym.spaces.Box, action_space: gym.Space) -> ActorCritic:
     """A plain MLP on a flat observation vector."""
     p = take(params, {"hidden": [256, 256], "activation": "elu", "shared_trunk": False, "init_log_std": 0.0,
-                      "mean_limit": None}, "mlp")
+                      "mean_limit": None, "policy_head_gain": "default", "value_head_gain": "default"}, "mlp")
     if p["mean_limit"] is not None and (head_size(action_space)[0] != "gaussian" or float(p["mean_limit"]) <= 0):
         raise ModelConfigError("model.mean_limit: a positive number, for a Gaussian head only")
     act = activation(p["activation"])
@@ -157,4 +177,5 @@ def build_mlp(params: Mapping[str, Any], obs_space: gym.spaces.Box, action_space
 
     feature_dim = int(p["hidden"][-1]) if p["hidden"] else in_dim
     return PlainActorCritic(make_trunk, feature_dim, head, n, bool(p["shared_trunk"]), float(p["init_log_std"]),
-                            p["mean_limit"])
+                            p["mean_limit"], _head_gain(p["policy_head_gain"]),
+                            _head_gain(p["value_head_gain"], "value_head_gain"))
