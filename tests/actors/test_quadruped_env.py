@@ -215,6 +215,18 @@ def test_episode_rules_fall_success_timeout() -> None:
     assert truncated.any() and not np.any(terminated & truncated)
 
 
+def test_walking_tile_edge_truncates() -> None:
+    """On a walking tile the edge ends the episode as a truncation (bootstrapped), not a terminal state."""
+    batch = QuadrupedBatch("flat", 2, 5.0, seed=0)
+    qpos = batch.physics.qpos.copy()
+    qpos[1, 0] += 4.5  # more than half a tile (4 m) from the spawn point
+    batch.physics.set_state(np.arange(2), qpos, np.zeros((2, batch.scene.model.nv)))
+    _, _, terminated, truncated, info = batch.step(np.zeros((2, 12)))
+    assert info["success"].tolist() == [False, True]
+    assert truncated.tolist() == [False, True] and not terminated.any()
+    assert info["final_obs"].shape[0] == 2
+
+
 def test_env_apis_and_registration() -> None:
     from actors.envs import make_env
 
@@ -244,3 +256,18 @@ def test_env_apis_and_registration() -> None:
 
     register_envs()  # idempotent
     assert "dpnet/Go1-Hurdle-v0" in gym.registry
+
+
+def test_termination_term_is_added_after_the_clip_on_falls_only() -> None:
+    """With every other term 0 the clipped sum is 0; a fall then pays exactly termination * dt."""
+    cfg = QuadrupedConfig(reward_weights={"termination": -50.0, "lin_vel_z": -2.0})
+    batch = QuadrupedBatch("flat", 2, 5.0, seed=0, config=cfg, autoreset=False)
+    qpos = batch.physics.qpos.copy()
+    qpos[1, 3:7] = [np.cos(0.8), np.sin(0.8), 0.0, 0.0]  # rolled by 1.6 rad: fallen
+    batch.physics.set_state(np.arange(2), qpos, np.zeros((2, batch.scene.model.nv)))
+    _, reward, terminated, _, info = batch.step(np.zeros((2, 12)))
+    assert info["fell"].tolist() == [False, True] and terminated.tolist() == [False, True]
+    np.testing.assert_allclose(info["reward_terms"]["termination"], [0.0, -50.0 * batch.dt])
+    assert reward[0] >= 0.0  # the clip applies to the other terms
+    clipped = max(0.0, float(info["reward_terms"]["lin_vel_z"][1]))
+    assert reward[1] == pytest.approx(clipped - 50.0 * batch.dt, rel=1e-5)

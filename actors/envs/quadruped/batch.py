@@ -275,9 +275,15 @@ class QuadrupedBatch:
         fell = (s.trunk_contact | (s.pos[:, 2] - terrain_z < cfg.min_base_height)
                 | (np.abs(s.roll) > tilt) | (np.abs(s.pitch) > tilt)
                 | (np.isfinite(rim) & (s.pos[:, 2] < np.nan_to_num(rim) - cfg.pit_fall_depth)))
+        penalty = self.rewards.termination(fell)
+        if penalty is not None:
+            reward = reward + penalty
+            terms["termination"] = penalty
         success = (progress >= 1.0) & ~fell
-        terminated = fell | success
-        truncated = (self.episode_step >= self.max_episode_steps) & ~terminated
+        # parkour: the finish line ends the task (terminal); walking: the tile edge only ends the episode
+        # (velocity tracking would go on), so it is a truncation and the learner bootstraps there
+        terminated = fell | (success if self.parkour else False)
+        truncated = ((self.episode_step >= self.max_episode_steps) | success) & ~terminated
         if not self.parkour:
             due = self.episode_step % max(int(round(cfg.commands.resample_s / self.dt)), 1) == 0
             if due.any():

@@ -6,7 +6,9 @@ Episode rules:
   ["base"]``), the base closer than ``min_base_height`` to the terrain under it, roll or pitch beyond
   ``max_tilt`` (1.0 rad walking; 1.5 rad parkour as Extreme Parkour's cutoffs), or the base more than
   ``pit_fall_depth`` (0.25 m, Extreme Parkour's height cutoff) below the rim of a gap it is over;
-- success (terminated, ``info["success"]``): progress reaches 1. Progress is, on parkour tiles,
+- success (``info["success"]``): progress reaches 1 -- terminated on parkour tiles (the finish line), truncated
+  on walking tiles (the tile edge ends the episode but not the velocity-tracking task, so the learner
+  bootstraps there; terminating made walking away worth less than standing still). Progress is, on parkour tiles,
   ``(x - x_spawn) / (x_finish - x_spawn)``; on walking tiles the distance from the spawn point divided by
   half the tile length (4 m), legged_gym's "walked far enough" test for its terrain curriculum.
 """

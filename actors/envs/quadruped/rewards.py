@@ -7,7 +7,8 @@ and Extreme Parkour default), plus the progressive-training smoothness reward ``
 clip, like legged_gym's own action_rate penalty, and is *not* scaled by ``dt``, so
 ``set_smoothness_weight(w)`` is the per-step weight of eq. 5/6. (Added after the clip, a per-step penalty
 made an early fall the best return: a trained policy learnt to fall within ~12 steps.) Terms
-with weight 0 are skipped. ``info["reward_terms"]`` reports every active term already weighted.
+with weight 0 are skipped. ``info["reward_terms"]`` reports every active term already weighted. The
+``termination`` term (legged_gym's, 0 by default) is ``w * dt`` on a fall, added after the clip.
 
 Walking weights: legged_gym's ``LeggedRobotCfg`` plus its A1 rough-terrain overrides (torques -2e-4,
 dof_pos_limits -10, soft limit 0.9), tracking sigma 0.25. Parkour weights: Extreme Parkour's
@@ -69,7 +70,7 @@ class RewardComputer:
         only_positive_rewards: bool = True,
     ) -> None:
         """Check the term names and allocate the per-robot state."""
-        unknown = set(weights) - set(_TERMS)
+        unknown = set(weights) - set(_TERMS) - {"termination"}
         if unknown:
             raise ValueError(f"unknown reward terms {sorted(unknown)}; known: {sorted(_TERMS)}")
         self.weights = {k: float(v) for k, v in weights.items() if v != 0.0}
@@ -87,13 +88,21 @@ class RewardComputer:
 
     def compute(self, x: RewardInputs, r_smooth: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         """Total reward [E] and the weighted terms; ``r_smooth`` [E] is the (<= 0) smoothness reward."""
-        terms = {name: w * self.dt * _TERMS[name](self, x) for name, w in self.weights.items()}
+        terms = {name: w * self.dt * _TERMS[name](self, x) for name, w in self.weights.items()
+                 if name != "termination"}
         if self.smoothness_weight != 0.0:
             terms["smoothness"] = self.smoothness_weight * r_smooth
         total = np.zeros(len(x.yaw)) if not terms else np.sum(list(terms.values()), axis=0)
         if self.only_positive:
             total = np.maximum(total, 0.0)
         return total, terms
+
+    def termination(self, fell: np.ndarray) -> np.ndarray | None:
+        """legged_gym's ``termination`` term, ``w * dt`` on steps that end in a fall, added *after* the zero
+        clip (as legged_gym does) so that a fall costs something even when the clip zeroes the step;
+        ``None`` when the weight is 0 or absent."""
+        w = self.weights.get("termination", 0.0)
+        return None if w == 0.0 else w * self.dt * fell.astype(np.float64)
 
     # --- terms (unweighted) -------------------------------------------------------------------------
     def _tracking_lin_vel(self, x: RewardInputs) -> np.ndarray:
