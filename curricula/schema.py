@@ -119,6 +119,8 @@ class OptimizerConfig:
         "each update the lr is divided by 1.5 when the batch's approximate KL exceeds 2 x desired_kl and "
         "multiplied by 1.5 below desired_kl / 2, kept in [1e-5, 1e-2]; a stage start resets it to the stage lr)")
     desired_kl: float = _f(0.01, "adaptive-kl: the target KL(behaviour || learner) per update", min=1e-6)
+    critic_lr_scale: float = _f(1.0, "the critic's lr (separate critic trunk and value head) is lr x this; "
+                                     "> 1 lets the value function keep ahead of the policy", min=1e-6)
 
 
 # -- curriculum ------------------------------------------------------------------------------------

@@ -24,7 +24,7 @@ from learner.checkpoints import CheckpointError, save_atomic
 from learner.continual import ContinualLearning
 from learner.depth_stats import DepthStats
 from learner.models import build_model
-from learner.update import UpdateResult, adapt_lr_to_kl, apply_update, make_optimizer
+from learner.update import UpdateResult, adapt_lr_to_kl, apply_update, make_optimizer, set_base_lr
 from protocol.messages import Kind, Message
 
 log = logging.getLogger(__name__)
@@ -131,7 +131,8 @@ class Run:
 
     def _make_optimizer(self) -> torch.optim.Optimizer:
         o = self.cfg.optimizer
-        return make_optimizer(self.model, o.name, o.lr, o.eps, o.alpha, o.momentum, o.betas, o.weight_decay)
+        return make_optimizer(self.model, o.name, o.lr, o.eps, o.alpha, o.momentum, o.betas, o.weight_decay,
+                              o.critic_lr_scale)
 
     # -- curriculum --------------------------------------------------------------------------------
     @property
@@ -235,7 +236,7 @@ class Run:
     def _apply_settings(self, settings: Any) -> None:
         for g in self.optimizer.param_groups:
             g["weight_decay"] = settings.weight_decay
-            g["lr"] = settings.lr
+        set_base_lr(self.optimizer, settings.lr)
 
     def _grow(self, at_step: int) -> None:
         from learner.models.growth import grow_dpnet
@@ -279,8 +280,7 @@ class Run:
             self.last_terms["ewc"] = 0.0
         if self.cfg.optimizer.lr_schedule == "linear":
             frac = max(0.0, 1.0 - self.env_steps / self.controller.total_steps)
-            for g in self.optimizer.param_groups:
-                g["lr"] = self.controller.stage_settings(self.env_steps).lr * frac
+            set_base_lr(self.optimizer, self.controller.stage_settings(self.env_steps).lr * frac)
         elif self.cfg.optimizer.lr_schedule == "adaptive-kl":
             adapt_lr_to_kl(self.optimizer, res.terms["approx_kl"], self.cfg.optimizer.desired_kl)
         self.last_terms["lr"] = float(self.optimizer.param_groups[0]["lr"])

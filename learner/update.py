@@ -8,7 +8,7 @@ and the discount there is zeroed -- exactly the V-trace target with a bootstrap 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable, Optional
+from typing import Any, Callable, Optional
 
 import torch
 from torch import nn
@@ -125,10 +125,32 @@ def adapt_lr_to_kl(optimizer: torch.optim.Optimizer, kl: float, desired_kl: floa
     return float(optimizer.param_groups[0]["lr"])
 
 
+def is_critic_parameter(name: str) -> bool:
+    """Whether a parameter (by ``named_parameters`` name) belongs to the critic only: a separate critic
+    trunk or the value head. Shared trunks count as the actor's."""
+    return "critic_trunk." in name or "value_head." in name
+
+
+def set_base_lr(optimizer: torch.optim.Optimizer, lr: float) -> None:
+    """Set every group's lr to ``lr`` times its ``lr_scale`` (1 for the actor, ``critic_lr_scale`` for the critic)."""
+    for g in optimizer.param_groups:
+        g["lr"] = lr * g.get("lr_scale", 1.0)
+
+
 def make_optimizer(model: nn.Module, name: str, lr: float, eps: float, alpha: float, momentum: float,
-                   betas: tuple[float, ...], weight_decay: float) -> torch.optim.Optimizer:
-    """The optimiser the config names."""
-    params = [p for p in model.parameters() if p.requires_grad]
+                   betas: tuple[float, ...], weight_decay: float,
+                   critic_lr_scale: float = 1.0) -> torch.optim.Optimizer:
+    """The optimiser the config names; with ``critic_lr_scale != 1`` the critic's parameters form a second
+    group whose lr is ``lr * critic_lr_scale`` (schedules keep the ratio)."""
+    named = [(n, p) for n, p in model.named_parameters() if p.requires_grad]
+    if critic_lr_scale == 1.0:
+        params: Any = [p for _, p in named]
+    else:
+        actor = [p for n, p in named if not is_critic_parameter(n)]
+        critic = [p for n, p in named if is_critic_parameter(n)]
+        params = [g for g in ({"params": actor, "lr": lr, "lr_scale": 1.0},
+                              {"params": critic, "lr": lr * critic_lr_scale, "lr_scale": critic_lr_scale})
+                  if g["params"]]
     if name == "rmsprop":
         return torch.optim.RMSprop(params, lr=lr, alpha=alpha, eps=eps, momentum=momentum, weight_decay=weight_decay)
     if name == "adam":

@@ -110,3 +110,22 @@ def test_adaptive_kl_schedule_steps_and_bounds() -> None:
     for _ in range(40):
         adapt_lr_to_kl(opt, kl=0.0, desired_kl=0.01)
     assert opt.param_groups[0]["lr"] == 1e-2
+
+
+def test_critic_lr_scale_makes_two_groups_that_schedules_keep_in_ratio() -> None:
+    from learner.update import adapt_lr_to_kl, is_critic_parameter, set_base_lr
+
+    model = build_model({"arch": "mlp", "hidden": [8]}, gym.spaces.Box(-1, 1, (3,), np.float32),
+                        gym.spaces.Box(-1, 1, (2,), np.float32))
+    opt = make_optimizer(model, "adam", 1e-4, 1e-8, 0.99, 0.0, (0.9, 0.999), 0.0, critic_lr_scale=10.0)
+    actor, critic = opt.param_groups
+    names = {id(p): n for n, p in model.named_parameters()}
+    assert all(is_critic_parameter(names[id(p)]) for p in critic["params"])
+    assert not any(is_critic_parameter(names[id(p)]) for p in actor["params"])
+    assert len(actor["params"]) + len(critic["params"]) == len(list(model.parameters()))
+    assert (actor["lr"], critic["lr"]) == (1e-4, pytest.approx(1e-3))
+    set_base_lr(opt, 2e-4)
+    assert (actor["lr"], critic["lr"]) == (2e-4, pytest.approx(2e-3))
+    adapt_lr_to_kl(opt, kl=1.0, desired_kl=0.01)
+    assert critic["lr"] / actor["lr"] == pytest.approx(10.0)
+    assert len(make_optimizer(model, "adam", 1e-4, 1e-8, 0.99, 0.0, (0.9, 0.999), 0.0).param_groups) == 1
