@@ -63,9 +63,9 @@ def default_value_gain(head: str) -> float | None:
     """The default ``value_head_gain``: 0 (a constant critic at init) for a Gaussian head, else ``None``.
 
     A random critic is a random function of the next observation, which for joint-position control holds
-    the joints the action just moved: ``A_t = r_t + gamma V(x_{t+1}) - V(x_t)`` then correlates with the
-    action noise in a fixed direction, and the actor followed it (the Go1 means drifted to |a| ~1 in 30
-    updates, the robots fell). A zero value head removes that bias until the critic has learnt something.
+    the joints the action just moved, so ``A_t = r_t + gamma V(x_{t+1}) - V(x_t)`` correlates with the
+    action noise in a fixed direction until the critic has learnt something. A zero value head removes
+    that bias at the start (CleanRL-style small-output init for the critic).
     """
     return 0.0 if head == "gaussian" else None
 

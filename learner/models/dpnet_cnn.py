@@ -13,7 +13,8 @@ import torch
 from torch import nn
 
 from learner.models.dpnet_config import CNNConfig
-from learner.models.dpnet_layers import ConvBlock, Gate, ProcessingConv, he_init, make_activation, stride_for
+from learner.models.dpnet_layers import (ConvBlock, Gate, ProcessingConv, default_init, he_init, make_activation,
+                                         stride_for)
 from learner.models.dpnet_stack import DPNetStack, Shape
 from learner.models.edd import LayerRecord
 from learner.models.encoders import ImageInput
@@ -59,6 +60,9 @@ class CNNTrunk(nn.Module):
             flat = h
         self.tail = he_init(nn.Sequential(*tail))
         self.out_dim = flat
+        if b.init.backbone == "default":
+            default_init(self.stack.backbone)
+            default_init(self.tail)
 
     def forward(self, obs: torch.Tensor, records: list[LayerRecord] | None = None) -> torch.Tensor:
         """Trunk feature for ``obs``; fills ``records`` with the stack's per-layer records if given."""

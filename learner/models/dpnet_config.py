@@ -21,6 +21,9 @@ Keys shared by both architectures (defaults in brackets):
     init.gate_scale [0.01]     the same for the last layer of every gate, so gates start near their bias.
     init.backbone_gate [0.99]  initial output of backbone gates (the last bias is its logit).
     init.branch_gate [0.01]    initial output of branch gates.
+    init.backbone ['kaiming']  the backbone path's weights (backbone layers, encoders, the CNN's MLP tail):
+                               'kaiming' (He normal, zero bias: keeps the signal through 6+ layers) or
+                               'default' (PyTorch's init, as the plain baselines use).
     activation ['relu']        relu, elu, tanh or silu, used in every hidden layer.
     shared_trunk [false]       one trunk with policy and value heads instead of two identical networks.
     init_log_std [0.0]         initial state-independent log-std of a Gaussian head.
@@ -62,6 +65,7 @@ class InitConfig:
     gate_scale: float = 0.01
     backbone_gate: float = 0.99
     branch_gate: float = 0.01
+    backbone: str = "kaiming"
 
 
 @dataclass(frozen=True)
@@ -176,6 +180,7 @@ def read_init(value: Any, path: str) -> InitConfig:
         gate_scale=reader.number("gate_scale", d.gate_scale, *positive),
         backbone_gate=reader.number("backbone_gate", d.backbone_gate, *unit),
         branch_gate=reader.number("branch_gate", d.branch_gate, *unit),
+        backbone=reader.choice("backbone", d.backbone, ("kaiming", "default")),
     )
     reader.finish()
     return out

@@ -36,6 +36,14 @@ def last_layer(module: nn.Module) -> nn.Linear | nn.Conv2d:
 
 
 @torch.no_grad()
+def default_init(module: nn.Module) -> nn.Module:
+    """PyTorch's default initialisation (``reset_parameters``) for every linear/conv layer of ``module``."""
+    for m in module.modules():
+        if isinstance(m, (nn.Linear, nn.Conv2d)):
+            m.reset_parameters()
+    return module
+
+
 def he_init(module: nn.Module) -> nn.Module:
     """Kaiming-normal (fan-in, ReLU gain) weights and zero biases for every linear/conv layer of ``module``.
 

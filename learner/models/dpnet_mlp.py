@@ -10,7 +10,7 @@ import torch
 from torch import nn
 
 from learner.models.dpnet_config import MLPConfig
-from learner.models.dpnet_layers import Gate, LinearLayer, ProcessingMLP
+from learner.models.dpnet_layers import Gate, LinearLayer, ProcessingMLP, default_init
 from learner.models.dpnet_stack import DPNetStack, Shape
 from learner.models.edd import LayerRecord
 from learner.models.encoders import SliceEncoders
@@ -37,6 +37,9 @@ class MLPTrunk(nn.Module):
 
         self.stack = DPNetStack(shapes, backbone, b, make_proc, make_gate)
         self.out_dim = widths[-1]
+        if b.init.backbone == "default":
+            default_init(self.stack.backbone)
+            default_init(self.encoders)
 
     def forward(self, obs: torch.Tensor, records: list[LayerRecord] | None = None) -> torch.Tensor:
         """Trunk feature for ``obs``; fills ``records`` with the stack's per-layer records if given."""

@@ -71,3 +71,30 @@ def test_gaussian_head_log_std_parameter() -> None:
     assert out.policy.shape == (3, 6) and out.value.shape == (3,)
     assert isinstance(model.log_std, torch.nn.Parameter) and out.log_std is model.log_std
     torch.testing.assert_close(out.log_std.detach(), torch.full((6,), -0.5))
+
+
+@pytest.mark.parametrize("arch, obs_space", [
+    ("dpnet-cnn", gym.spaces.Box(0, 255, (3, 12, 12), np.uint8)),
+    ("dpnet-mlp", gym.spaces.Box(-1, 1, (64,), np.float32)),
+])
+def test_backbone_init_kaiming_or_pytorch_default(arch, obs_space) -> None:
+    """Kaiming normal has std sqrt(2 / fan_in) and zero bias; PyTorch's default is U(+-1/sqrt(fan_in))
+    (std 1/sqrt(3 fan_in)) with a non-zero bias; branches and gates are initialised alike in both."""
+    cfg = {"arch": arch, "span": 1}
+    if arch == "dpnet-cnn":
+        cfg.update(channels=[64, 64], block_convs=1, hidden=[64])
+    else:
+        cfg.update(hidden=[256, 256])
+    stds = {}
+    for mode in ("kaiming", "default"):
+        torch.manual_seed(0)
+        model = build_model({**cfg, "init": {"backbone": mode}}, obs_space, gym.spaces.Discrete(4))
+        layer = model.actor_trunk.stack.backbone[1]
+        weight = next(p for n, p in layer.named_parameters() if n.endswith("weight"))
+        bias = next(p for n, p in layer.named_parameters() if n.endswith("bias"))
+        fan_in = weight[0].numel()
+        stds[mode] = (weight.std().item() * np.sqrt(fan_in), bool(torch.count_nonzero(bias)))
+    assert stds["kaiming"][0] == pytest.approx(np.sqrt(2), rel=0.1) and not stds["kaiming"][1]
+    assert stds["default"][0] == pytest.approx(1 / np.sqrt(3), rel=0.1) and stds["default"][1]
+    with pytest.raises(Exception, match="backbone"):
+        build_model({**cfg, "init": {"backbone": "xavier"}}, obs_space, gym.spaces.Discrete(4))
