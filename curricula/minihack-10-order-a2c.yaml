@@ -43,23 +43,24 @@ optimizer:
   eps: 0.01
   grad_clip: 40
 # Compact DPNet-CNN, copied from curricula/models/minihack-quick-glyph.yaml (YAML has no include; keep
-# the two in step): 9x9 glyph ids embedded to 8 channels, three 16-channel CNN blocks with span-2 branches
-# and full gating, MLP 128.
+# the two in step): 9x9 glyph ids embedded to 16 channels, two 32-channel CNN blocks (3/2 max-pool in
+# the first) with span-1 branches and full gating, MLP 128, ELU, shared trunk, PyTorch-default backbone init.
 model:
   arch: dpnet-cnn
-  embedding_dim: 8
-  channels: [16, 16, 16]
-  block_convs: 2
+  embedding_dim: 16
+  channels: [32, 32]
+  block_convs: 1
   kernel: 3
   pool: [3, 2]
   hidden: [128]
-  activation: relu
+  activation: elu
   gating: full
-  span: 2
+  span: 1
   proc_layers: 2
   gate_layers: 2
   gate_hidden: 16
-  shared_trunk: false
+  shared_trunk: true
+  init: {backbone: default}
 curriculum:
   # Fig. 6b; our reconstruction gives ids 1, 6, 7, 4, 3, 2, 5, 10, 9, 8 (the paper: ..., 8, 9, 10; see
   # curricula/ordering.py for why only its type pattern can be reproduced)
