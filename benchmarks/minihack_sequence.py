@@ -75,6 +75,7 @@ def main() -> None:
     p.add_argument("--variants", nargs="+", default=["naive", "ewc", "dpnet"], choices=["naive", "ewc", "dpnet"])
     p.add_argument("--random-episodes", type=int, default=30)
     p.add_argument("--max-seconds", type=float, default=3600)
+    p.add_argument("--out", default="minihack_sequence", help="results file name under benchmarks/results")
     args = p.parse_args()
     with open(QUICK, encoding="utf-8") as f:
         base = yaml.safe_load(f)
@@ -103,7 +104,7 @@ def main() -> None:
                                 "mean_forgetting": results.get("mean_forgetting")})
             print(f"  R_final {results.get('R_final')}, mean forgetting {results.get('mean_forgetting')}, "
                   f"{res['wall_s']:.0f} s", flush=True)
-            save_results("minihack_sequence", out)
+            save_results(args.out, out)
     from curricula.results import TABLE_S3, TABLE_S3_R_FINAL
 
     names = [r["task"] for r in out["runs"][0]["tasks"]] if out["runs"] else list(rand)
@@ -125,7 +126,7 @@ def main() -> None:
           for v in args.variants]
     print(f"| R_final | {np.mean(list(rand.values())):+.3f} | " + " | ".join(f"{x:+.3f}" for x in rf) +
           f" | {TABLE_S3_R_FINAL.get('EWC', ('-',))[0]} | {TABLE_S3_R_FINAL.get('Ours', ('-',))[0]} |")
-    print(f"written to {save_results('minihack_sequence', out)}")
+    print(f"written to {save_results(args.out, out)}")
 
 
 if __name__ == "__main__":
