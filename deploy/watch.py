@@ -163,9 +163,9 @@ class SocketSource:
                 yield ("idle", None)
 
     def close(self) -> None:
-        """Close the sockets."""
-        self.sub.close(0)
-        self.ctx.term()
+        """Close every socket of the context without lingering (a Ctrl-C in the middle of a STATUS request
+        can leave its socket open, and a plain ``term()`` would then wait for it forever)."""
+        self.ctx.destroy(linger=0)
 
 
 def _apply(state: WatchState, kind: str, payload: Any, out: Optional[TextIO]) -> None:

@@ -153,8 +153,9 @@ def request(endpoint: str, msg: Message, timeout_s: float = 10.0, ctx: Optional[
     """
     own = ctx is None
     ctx = ctx or zmq.Context()
-    sock = make_socket(ctx, zmq.DEALER, endpoint, bind=False)
+    sock = None
     try:
+        sock = make_socket(ctx, zmq.DEALER, endpoint, bind=False)
         if not msg.sender:
             msg.sender = f"cli-{uuid.uuid4().hex[:8]}"
         send(sock, msg)
@@ -163,6 +164,7 @@ def request(endpoint: str, msg: Message, timeout_s: float = 10.0, ctx: Optional[
                                  "(is `dpnet learner` running there, and is the address right?)")
         return recv(sock)
     finally:
-        sock.close(0)
+        if sock is not None:
+            sock.close(0)
         if own:
-            ctx.term()
+            ctx.destroy(linger=0)
