@@ -15,7 +15,9 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import signal
 import sys
+import threading
 import time
 from typing import Any, Iterator, Optional, Sequence, TextIO
 
@@ -105,6 +107,7 @@ class RunDirSource:
                 yield ("end", None)
                 return
             time.sleep(poll_s)
+            yield ("idle", None)  # lets the caller react (Ctrl-C, a deadline) while nothing new arrives
 
     def close(self) -> None:
         """Nothing to release."""
@@ -192,6 +195,13 @@ def _apply(state: WatchState, kind: str, payload: Any, out: Optional[TextIO]) ->
             print(f"watch: {payload}", file=out, flush=True)
 
 
+def _on_sigint(flag: threading.Event) -> Any:
+    """Make SIGINT set ``flag`` (main thread only); returns the previous handler, or None if not installed."""
+    if threading.current_thread() is not threading.main_thread():
+        return None
+    return signal.signal(signal.SIGINT, lambda _sig, _frame: flag.set())
+
+
 def watch(target: str, out: Optional[TextIO] = None, plain: Optional[bool] = None, follow: bool = False,
           duration_s: Optional[float] = None, max_records: Optional[int] = None, status_every_s: float = 5.0,
           refresh_hz: float = 4.0) -> int:
@@ -221,6 +231,10 @@ def watch(target: str, out: Optional[TextIO] = None, plain: Optional[bool] = Non
     deadline = time.monotonic() + duration_s if duration_s else None
     console = Console(file=out)
     live = None if plain else Live(dashboard(state), console=console, refresh_per_second=refresh_hz)
+    # Ctrl-C sets a flag that the loop reads between events (every poll, <= 0.25 s) rather than raising
+    # KeyboardInterrupt wherever the main thread happens to be (inside rich's renderer or a zmq call)
+    interrupted = threading.Event()
+    previous = _on_sigint(interrupted)
     try:
         source.prime(state)
         if plain:
@@ -228,6 +242,8 @@ def watch(target: str, out: Optional[TextIO] = None, plain: Optional[bool] = Non
         elif live is not None:
             live.start()
         for kind, payload in source.events(state):
+            if interrupted.is_set():
+                break
             if kind == "end":
                 break
             _apply(state, kind, payload, out if plain else None)
@@ -236,12 +252,16 @@ def watch(target: str, out: Optional[TextIO] = None, plain: Optional[bool] = Non
             if (max_records and state.records >= max_records) or (deadline and time.monotonic() >= deadline):
                 break
     except KeyboardInterrupt:
-        state.state_text = "stopped (Ctrl-C)"
+        interrupted.set()
     finally:
+        if interrupted.is_set():
+            state.state_text = "stopped (Ctrl-C)"
         source.close()
         if live is not None:
             live.update(dashboard(state))
             live.stop()
+        if previous is not None:
+            signal.signal(signal.SIGINT, previous)
     if plain:
         for line in task_table_lines(state):
             print(line, file=out)

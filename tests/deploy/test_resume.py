@@ -26,9 +26,9 @@ learner: {batch_size: 8, log_every_s: 1, checkpoint_every_s: 2}
 model: {arch: cnn, channels: [4], hidden: [16]}
 curriculum:
   order: explicit
-  steps_per_task: 4000
+  steps_per_task: 6000
   regularizer: {kind: ewc, lambda_: 10, fisher_samples: 32, min_task_steps: 0}
-  evaluation: {episodes: 2, every_steps: 4000, actors: 1}
+  evaluation: {episodes: 2, every_steps: 6000, actors: 1}
 """
 
 
@@ -51,7 +51,7 @@ def _final_state(run_dir: Path) -> dict:
     results = json.loads((run_dir / "results.json").read_text())
     return {
         "state": summary["state"],
-        "done": ckpt["env_steps"] >= 8000,
+        "done": ckpt["env_steps"] >= 12000,
         "eval_steps": [e["step"] for e in evals],
         "snapshots": [s["task"] for s in ckpt["continual"]["snapshots_taken"]],
         "history_steps": [h["step"] for h in ckpt["controller"]["history"]],
@@ -69,14 +69,16 @@ def test_stop_and_resume_matches_a_straight_run(tmp_path: Path) -> None:
 
     p = _run(str(cfg), "--run-dir", str(resumed))
     deadline = time.monotonic() + 200
-    while _max_step(resumed) < 4500:  # past the first task boundary (EWC snapshot, evaluation due)
+    # past the first task boundary (EWC snapshot, evaluation due), with 5,500 steps of headroom before the
+    # end: metrics come every second and a fast machine runs a few thousand steps in that time
+    while _max_step(resumed) < 6500:
         assert time.monotonic() < deadline and p.poll() is None, "the run did not get past its first task"
         time.sleep(0.3)
     p.send_signal(signal.SIGINT)
     out1, _ = p.communicate(timeout=60)
     assert p.returncode == 0, out1[-2000:]
     stopped = json.loads((resumed / "summary.json").read_text())
-    assert stopped["state"] == "stopped" and 4000 < stopped["env_steps"] < 8000
+    assert stopped["state"] == "stopped" and 6000 < stopped["env_steps"] < 12000
 
     p = _run("--resume", str(resumed))
     out2, _ = p.communicate(timeout=300)
@@ -87,7 +89,7 @@ def test_stop_and_resume_matches_a_straight_run(tmp_path: Path) -> None:
     assert a["state"] == b["state"] == "finished" and a["done"] and b["done"]
     # one EWC snapshot, at the boundary between the tasks (none is needed after the last task)
     assert a["snapshots"] == b["snapshots"] == ["Room-Random-5x5"]
-    assert a["eval_steps"] == b["eval_steps"] == a["history_steps"] == [0, 4000, 8000]
+    assert a["eval_steps"] == b["eval_steps"] == a["history_steps"] == [0, 6000, 12000]
     assert a["tasks"] == b["tasks"] == ["Room-Dark-5x5", "Room-Random-5x5"]
 
 

@@ -34,7 +34,7 @@ from tests.learner.test_metrics_roundtrip import real_run_dir  # noqa: F401  (se
 ANSI = re.compile(r"\x1b\[[0-9;?]*[A-Za-z]|\x1b\][^\x07]*\x07|\r")
 # the live dashboard's row of a task evaluated at least twice: train —, eval +0.xxx, change -0.020
 LIVE_ROW = re.compile(r"Room-Random-5x5\s*│\s*room\s*│\s*—\s*│\s*\+0\.\d+\s*│\s*-0\.020")
-ENV = {**os.environ, "COLUMNS": "150", "LINES": "60", "TERM": "xterm-256color"}
+ENV = {**os.environ, "COLUMNS": "150", "LINES": "60", "TERM": "xterm-256color", "PYTHONFAULTHANDLER": "1"}
 
 
 def test_replay_in_plain_mode_prints_a_row_per_record_and_evaluation(tmp_path: Path) -> None:
@@ -195,7 +195,12 @@ def test_live_dashboard_on_a_terminal_exits_cleanly_on_ctrl_c(tmp_path: Path) ->
             text = _read_pty(fd, proc, lambda t: LIVE_ROW.search(t) is not None, timeout=30)
             proc.send_signal(signal.SIGINT)
             text += _read_pty(fd, proc, lambda t: False, timeout=10)
-            code: Optional[int] = proc.wait(timeout=10)
+            try:
+                code: Optional[int] = proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:  # show where it hangs: faulthandler dumps every thread on SIGABRT
+                proc.send_signal(signal.SIGABRT)
+                text += _read_pty(fd, proc, lambda t: False, timeout=5)
+                code = None
         finally:
             if proc.poll() is None:
                 proc.kill()
