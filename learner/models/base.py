@@ -70,6 +70,27 @@ def default_value_gain(head: str) -> float | None:
     return 0.0 if head == "gaussian" else None
 
 
+def check_head_gain(value: Any, key: str) -> float | str | None:
+    """Validate a ``policy_head_gain`` / ``value_head_gain`` value: "default", null, or a number >= 0.
+
+    ``key`` is the key path used in the error message.
+    """
+    from learner.models.errors import ModelConfigError
+
+    if value == "default" or value is None:
+        return value
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not value >= 0:
+        raise ModelConfigError(f"{key}: expected a number >= 0 or null, got {value!r}")
+    return float(value)
+
+
+def init_heads(policy_head: nn.Linear, value_head: nn.Linear, head: str, policy_gain: float | str | None,
+               value_gain: float | str | None) -> None:
+    """Initialise both heads with their gains ("default": by head, see the two ``default_*`` functions)."""
+    init_policy_head(policy_head, default_head_gain(head) if policy_gain == "default" else policy_gain)  # type: ignore[arg-type]
+    init_policy_head(value_head, default_value_gain(head) if value_gain == "default" else value_gain)  # type: ignore[arg-type]
+
+
 def init_policy_head(layer: nn.Linear, gain: float | None) -> None:
     """Orthogonal weights with ``gain`` (zeros for 0) and zero bias; ``gain=None`` keeps PyTorch's init."""
     if gain is None:

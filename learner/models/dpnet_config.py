@@ -51,6 +51,7 @@ import math
 from dataclasses import dataclass
 from typing import Any, Callable, Mapping, Sequence
 
+from learner.models.base import check_head_gain
 from learner.models.errors import ModelConfigError
 
 GATINGS = ("full", "light")
@@ -294,13 +295,8 @@ def _common(reader: KeyReader) -> dict[str, Any]:
 
 
 def _head_gain(reader: KeyReader, key: str) -> float | str | None:
-    """A head's init gain: a number >= 0, null (PyTorch's init) or "default" (by head, see base)."""
-    value = reader.raw(key, "default")
-    if value == "default" or value is None:
-        return value
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not value >= 0:
-        raise ModelConfigError(f"{reader.key(key)}: expected a number >= 0 or null, got {value!r}")
-    return float(value)
+    """A head's init gain (see ``learner.models.base.check_head_gain``)."""
+    return check_head_gain(reader.raw(key, "default"), reader.key(key))
 
 
 def parse_mlp(params: Mapping[str, Any]) -> MLPConfig:

@@ -17,7 +17,7 @@ import gymnasium as gym
 import torch
 from torch import nn
 
-from learner.models.base import ActorCritic, ModelOutput, default_head_gain, default_value_gain, init_policy_head
+from learner.models.base import ActorCritic, ModelOutput, init_heads
 from learner.models.edd import RECORD_KEY, LayerRecord
 from learner.models.errors import ModelConfigError
 
@@ -53,10 +53,7 @@ class DPNetActorCritic(ActorCritic):
         feat = int(self.actor_trunk.out_dim)
         self.policy_head = nn.Linear(feat, self.num_actions)
         self.value_head = nn.Linear(feat, 1)
-        init_policy_head(self.policy_head,
-                         default_head_gain(self.head) if policy_head_gain == "default" else policy_head_gain)
-        init_policy_head(self.value_head,
-                         default_value_gain(self.head) if value_head_gain == "default" else value_head_gain)
+        init_heads(self.policy_head, self.value_head, self.head, policy_head_gain, value_head_gain)
         self.log_std = (nn.Parameter(torch.full((self.num_actions,), float(init_log_std)))
                         if self.head == "gaussian" else None)
 

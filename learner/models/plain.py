@@ -7,8 +7,8 @@ value heads (213,209 parameters with 8 actions).
 Config keys (``model:`` block):
     cnn: embedding_dim, num_embeddings, channels, kernel, stride, padding, pool, hidden, activation,
         shared_trunk, init_log_std, policy_head_gain, value_head_gain
-    mlp: hidden, activation, shared_trunk, init_log_std, policy_head_gain, value_head_gain, mean_limit (bound the Gaussian
-        mean with a tanh)
+    mlp: hidden, activation, shared_trunk, init_log_std, policy_head_gain, value_head_gain, mean_limit
+        (bound the Gaussian mean with a tanh)
 
 ``policy_head_gain`` / ``value_head_gain``: orthogonal init of the policy / value head with this gain
 (0: zeros) and zero bias, or null for PyTorch's default; the defaults are 0.01 / 0 for a Gaussian head
@@ -23,7 +23,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from learner.models.base import ActorCritic, ModelOutput, default_head_gain, default_value_gain, init_policy_head
+from learner.models.base import ActorCritic, ModelOutput, check_head_gain, init_heads
 from learner.models.errors import ModelConfigError
 
 NUM_GLYPHS = 5977  # nle.nethack.MAX_GLYPH + 1
@@ -52,15 +52,6 @@ def head_size(action_space: gym.Space) -> tuple[str, int]:
     if isinstance(action_space, gym.spaces.Box) and len(action_space.shape) == 1:
         return "gaussian", int(action_space.shape[0])
     raise ModelConfigError(f"model: unsupported action space {action_space}")
-
-
-def _head_gain(value: Any, key: str = "policy_head_gain") -> Any:
-    """Validate ``model.policy_head_gain`` / ``value_head_gain``: "default", null, or a number >= 0."""
-    if value == "default" or value is None:
-        return value
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not value >= 0:
-        raise ModelConfigError(f"model.{key}: expected a number >= 0 or null, got {value!r}")
-    return float(value)
 
 
 class InputAdapter(nn.Module):
@@ -110,8 +101,7 @@ class PlainActorCritic(ActorCritic):
         self.critic_trunk = None if shared_trunk else make_trunk()
         self.policy_head = nn.Linear(feature_dim, num_actions)
         self.value_head = nn.Linear(feature_dim, 1)
-        init_policy_head(self.policy_head, default_head_gain(head) if policy_head_gain == "default" else policy_head_gain)
-        init_policy_head(self.value_head, default_value_gain(head) if value_head_gain == "default" else value_head_gain)
+        init_heads(self.policy_head, self.value_head, head, policy_head_gain, value_head_gain)
         self.log_std = nn.Parameter(torch.full((num_actions,), float(init_log_std))) if head == "gaussian" else None
 
     def forward(self, obs: torch.Tensor, record: bool = False) -> ModelOutput:
@@ -153,8 +143,8 @@ def build_cnn(params: Mapping[str, Any], obs_space: gym.spaces.Box, action_space
 
     feature_dim = make_trunk().out_dim
     return PlainActorCritic(make_trunk, feature_dim, head, n, bool(p["shared_trunk"]), float(p["init_log_std"]),
-                            policy_head_gain=_head_gain(p["policy_head_gain"]),
-                            value_head_gain=_head_gain(p["value_head_gain"], "value_head_gain"))
+                            policy_head_gain=check_head_gain(p["policy_head_gain"], "model.policy_head_gain"),
+                            value_head_gain=check_head_gain(p["value_head_gain"], "model.value_head_gain"))
 
 
 def build_mlp(params: Mapping[str, Any], obs_space: gym.spaces.Box, action_space: gym.Space) -> ActorCritic:
@@ -177,5 +167,5 @@ def build_mlp(params: Mapping[str, Any], obs_space: gym.spaces.Box, action_space
 
     feature_dim = int(p["hidden"][-1]) if p["hidden"] else in_dim
     return PlainActorCritic(make_trunk, feature_dim, head, n, bool(p["shared_trunk"]), float(p["init_log_std"]),
-                            p["mean_limit"], _head_gain(p["policy_head_gain"]),
-                            _head_gain(p["value_head_gain"], "value_head_gain"))
+                            p["mean_limit"], check_head_gain(p["policy_head_gain"], "model.policy_head_gain"),
+                            check_head_gain(p["value_head_gain"], "model.value_head_gain"))
