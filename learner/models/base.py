@@ -87,8 +87,10 @@ def check_head_gain(value: Any, key: str) -> float | str | None:
 def init_heads(policy_head: nn.Linear, value_head: nn.Linear, head: str, policy_gain: float | str | None,
                value_gain: float | str | None) -> None:
     """Initialise both heads with their gains ("default": by head, see the two ``default_*`` functions)."""
-    init_policy_head(policy_head, default_head_gain(head) if policy_gain == "default" else policy_gain)  # type: ignore[arg-type]
-    init_policy_head(value_head, default_value_gain(head) if value_gain == "default" else value_gain)  # type: ignore[arg-type]
+    p_gain = default_head_gain(head) if policy_gain == "default" else policy_gain
+    v_gain = default_value_gain(head) if value_gain == "default" else value_gain
+    init_policy_head(policy_head, p_gain)  # type: ignore[arg-type]
+    init_policy_head(value_head, v_gain)  # type: ignore[arg-type]
 
 
 def init_policy_head(layer: nn.Linear, gain: float | None) -> None:
