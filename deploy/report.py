@@ -193,10 +193,9 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """``python -m deploy.report RUN_DIR ...``."""
-    parser = argparse.ArgumentParser(prog="dpnet")
-    add_parser(parser.add_subparsers(dest="command", required=True))
-    args = parser.parse_args(["report", *(sys.argv[1:] if argv is None else argv)])
-    return int(args.fn(args))
+    from deploy.subcommand import run_subcommand
+
+    return run_subcommand("report", add_parser, argv)
 
 
 if __name__ == "__main__":
