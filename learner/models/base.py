@@ -52,9 +52,8 @@ def default_head_gain(head: str) -> float | None:
     """The default ``policy_head_gain``: 0.01 for a Gaussian head, ``None`` (PyTorch's init) otherwise.
 
     A small Gaussian mean head makes the initial policy "hold the default pose plus exploration noise"
-    (CleanRL's and rsl_rl-style PPO practice); with PyTorch's default init the initial means of a
-    128-unit MLP reach several tenths and the Go1 robots bounced and fell within ~200 steps, so nearly
-    every clipped step earned zero reward.
+    (CleanRL's practice for continuous PPO). Measured on Go1 start observations with locomotion-quick's
+    128x128 MLP: mean |a| 0.06 (max 0.14) with PyTorch's init, 5e-4 (max 2e-3) with gain 0.01.
     """
     return 0.01 if head == "gaussian" else None
 
