@@ -23,7 +23,6 @@ class BatchedQuadrupedEnvs:
                  seed: Optional[int] = None, max_episode_steps: Optional[int] = None) -> None:
         from actors.envs.quadruped import ENV_IDS, QuadrupedBatch
         from actors.envs.quadruped.env import split_env_kwargs
-        from actors.envs.quadruped.observations import OBS_SIZE
 
         if env_id not in ENV_IDS:
             raise ValueError(f"unknown quadruped task {env_id!r}; known: {', '.join(ENV_IDS)}")
@@ -31,7 +30,7 @@ class BatchedQuadrupedEnvs:
         self.batch = QuadrupedBatch(ENV_IDS[env_id], num_envs, seed=0 if seed is None else int(seed), config=cfg,
                                     **env_args)
         self.num_envs = num_envs
-        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (OBS_SIZE,), np.float32)
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (self.batch.observation_size,), np.float32)
         self._returns = np.zeros(num_envs)
         self._lengths = np.zeros(num_envs, dtype=np.int64)
         self._terms: dict[str, np.ndarray] = {}

@@ -8,7 +8,9 @@ Config keys (``model:`` block):
     cnn: embedding_dim, num_embeddings, channels, kernel, stride, padding, pool, hidden, activation,
         shared_trunk, init_log_std, policy_head_gain, value_head_gain
     mlp: hidden, activation, shared_trunk, init_log_std, policy_head_gain, value_head_gain, mean_limit
-        (bound the Gaussian mean with a tanh)
+        (bound the Gaussian mean with a tanh), actor_obs (the policy reads only the first N observation
+        values, the critic all of them: an asymmetric critic on privileged values appended to the
+        observation, e.g. the quadruped's ``privileged_obs``; needs ``shared_trunk: false``)
 
 ``policy_head_gain`` / ``value_head_gain``: orthogonal init of the policy / value head with this gain
 (0: zeros) and zero bias, or null for PyTorch's default; the defaults are 0.01 / 0 for a Gaussian head
@@ -16,7 +18,7 @@ and null / null for a categorical one (``learner.models.base.default_head_gain``
 """
 from __future__ import annotations
 
-from typing import Any, Mapping
+from typing import Any, Mapping, Optional
 
 import gymnasium as gym
 import numpy as np
@@ -147,25 +149,55 @@ def build_cnn(params: Mapping[str, Any], obs_space: gym.spaces.Box, action_space
                             value_head_gain=check_head_gain(p["value_head_gain"], "model.value_head_gain"))
 
 
+class _Leading(nn.Module):
+    """Keeps the first ``n`` values of flat feature vectors (what an asymmetric critic's policy may see)."""
+
+    def __init__(self, n: int) -> None:
+        super().__init__()
+        self.n = n
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return x[..., :self.n]
+
+
+def _actor_obs(value: Any, in_dim: int, shared_trunk: bool) -> Optional[int]:
+    """Validate ``model.actor_obs``: None, or an int in [1, in_dim) with separate trunks."""
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, int) or not 0 < value < in_dim:
+        raise ModelConfigError(f"model.actor_obs: expected an integer in [1, {in_dim}) (the observation has "
+                               f"{in_dim} values), got {value!r}")
+    if shared_trunk:
+        raise ModelConfigError("model.actor_obs: needs shared_trunk: false (the critic reads more than the actor)")
+    return value
+
+
 def build_mlp(params: Mapping[str, Any], obs_space: gym.spaces.Box, action_space: gym.Space) -> ActorCritic:
-    """A plain MLP on a flat observation vector."""
+    """A plain MLP on a flat observation vector (optionally an asymmetric critic, ``actor_obs``)."""
     p = take(params, {"hidden": [256, 256], "activation": "elu", "shared_trunk": False, "init_log_std": 0.0,
-                      "mean_limit": None, "policy_head_gain": "default", "value_head_gain": "default"}, "mlp")
+                      "mean_limit": None, "policy_head_gain": "default", "value_head_gain": "default",
+                      "actor_obs": None}, "mlp")
     if p["mean_limit"] is not None and (head_size(action_space)[0] != "gaussian" or float(p["mean_limit"]) <= 0):
         raise ModelConfigError("model.mean_limit: a positive number, for a Gaussian head only")
     act = activation(p["activation"])
     head, n = head_size(action_space)
     in_dim = int(np.prod(obs_space.shape))
+    actor_obs = _actor_obs(p["actor_obs"], in_dim, bool(p["shared_trunk"]))
 
-    def make_trunk() -> nn.Module:
-        layers: list[nn.Module] = [nn.Flatten()]
-        d = in_dim
+    def make_trunk(inputs: int = in_dim) -> nn.Module:
+        layers: list[nn.Module] = [nn.Flatten()] + ([_Leading(inputs)] if inputs < in_dim else [])
+        d = inputs
         for h in p["hidden"]:
             layers += [nn.Linear(d, int(h)), act()]
             d = int(h)
         return _Trunk(InputAdapter(obs_space, 0), nn.Sequential(*layers))
 
     feature_dim = int(p["hidden"][-1]) if p["hidden"] else in_dim
-    return PlainActorCritic(make_trunk, feature_dim, head, n, bool(p["shared_trunk"]), float(p["init_log_std"]),
-                            p["mean_limit"], check_head_gain(p["policy_head_gain"], "model.policy_head_gain"),
-                            check_head_gain(p["value_head_gain"], "model.value_head_gain"))
+    if actor_obs is not None and not p["hidden"]:
+        raise ModelConfigError("model.actor_obs: needs at least one hidden layer")
+    model = PlainActorCritic(make_trunk, feature_dim, head, n, bool(p["shared_trunk"]), float(p["init_log_std"]),
+                             p["mean_limit"], check_head_gain(p["policy_head_gain"], "model.policy_head_gain"),
+                             check_head_gain(p["value_head_gain"], "model.value_head_gain"))
+    if actor_obs is not None:  # rebuild the policy's trunk on the leading inputs only
+        model.actor_trunk = make_trunk(actor_obs)
+    return model

@@ -271,3 +271,38 @@ def test_termination_term_is_added_after_the_clip_on_falls_only() -> None:
     assert reward[0] >= 0.0  # the clip applies to the other terms
     clipped = max(0.0, float(info["reward_terms"]["lin_vel_z"][1]))
     assert reward[1] == pytest.approx(clipped - 50.0 * batch.dt, rel=1e-5)
+
+
+def test_privileged_block_holds_scaled_base_and_joint_velocities() -> None:
+    from actors.envs.quadruped.observations import PRIVILEGED_SIZE, obs_size
+
+    plain = QuadrupedBatch("flat", 3, 1.0, seed=2)
+    batch = QuadrupedBatch("flat", 3, 1.0, seed=2, config=QuadrupedConfig(privileged_obs=True))
+    assert obs_size(True) == OBS_SIZE + PRIVILEGED_SIZE == 936 and batch.observation_size == 936
+    obs0, ref0 = batch.reset(), plain.reset()
+    np.testing.assert_array_equal(obs0[:, :OBS_SIZE], ref0)  # the Appendix B part is untouched
+    np.testing.assert_array_equal(obs0[:, OBS_SIZE:], 0.0)  # at rest
+    rng = np.random.default_rng(1)
+    for _ in range(5):
+        a = rng.normal(0, 0.5, (3, 12))
+        obs, _, term, trunc, info = batch.step(a)
+        ref, *_ = plain.step(a)
+    np.testing.assert_allclose(obs[:, :OBS_SIZE], ref, atol=1e-6)
+    qvel = batch.physics.qvel
+    rot = batch.physics.qpos[:, 3:7]
+    # base-frame linear velocity by hand: R^T v with R from the quaternion (w, x, y, z)
+    lin = np.zeros((3, 3))
+    for i in range(3):
+        m = np.zeros(9)
+        mujoco.mju_quat2Mat(m, rot[i])
+        lin[i] = m.reshape(3, 3).T @ qvel[i, :3]
+    np.testing.assert_allclose(obs[:, OBS_SIZE:OBS_SIZE + 3], 2.0 * lin, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(obs[:, OBS_SIZE + 3:], 0.05 * qvel[:, batch.scene.index.qvel_joints], rtol=1e-5,
+                               atol=1e-6)
+    # a robot reset by hand starts its privileged block at rest again, the others keep theirs
+    before = obs[:, OBS_SIZE:].copy()
+    after = batch.reset(np.array([1]))
+    np.testing.assert_array_equal(after[1, OBS_SIZE:], 0.0)
+    np.testing.assert_array_equal(after[[0, 2], OBS_SIZE:], before[[0, 2]])
+    env = make_quadruped("dpnet/Go1-Flat-v0", env_kwargs={"privileged_obs": True})
+    assert env.reset().shape == (936,) and env.observation_space.shape == (936,)

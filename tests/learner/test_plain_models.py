@@ -28,3 +28,22 @@ def test_mlp_mean_limit_bounds_the_gaussian_mean() -> None:
     assert free(torch.randn(64, 4) * 1000).policy.abs().max() > 1.0
     with pytest.raises(ModelConfigError, match="model.mean_limit"):
         build_model({"arch": "mlp", "mean_limit": 1.0}, space, gym.spaces.Discrete(3))
+
+
+def test_mlp_actor_obs_hides_the_trailing_values_from_the_policy_only() -> None:
+    torch.manual_seed(0)
+    space, acts = gym.spaces.Box(-1, 1, (7,), np.float32), gym.spaces.Box(-1, 1, (2,), np.float32)
+    model = build_model({"arch": "mlp", "hidden": [16, 8], "actor_obs": 5, "value_head_gain": 1.0,
+                         "policy_head_gain": 1.0, "normalize_obs": True}, space, acts)
+    x = torch.randn(4, 7)
+    moved = x.clone()
+    moved[:, 5:] += 3.0  # the privileged values change
+    a, b = model(x), model(moved)
+    assert torch.equal(a.policy, b.policy) and not torch.allclose(a.value, b.value)
+    moved = x.clone()
+    moved[:, :5] += 3.0
+    assert not torch.allclose(model(moved).policy, a.policy)
+    for bad, match in (({"actor_obs": 7}, r"\[1, 7\)"), ({"actor_obs": 0}, r"\[1, 7\)"),
+                       ({"actor_obs": 2.5}, "integer"), ({"actor_obs": 3, "shared_trunk": True}, "shared_trunk")):
+        with pytest.raises(ModelConfigError, match=match):
+            build_model({"arch": "mlp", "hidden": [8], **bad}, space, acts)

@@ -21,7 +21,7 @@ from .commands import advance_goals, parkour_commands, sample_speed, sample_walk
 from .config import QuadrupedConfig
 from .frames import quat_to_matrix, roll_pitch_yaw, to_base_frame, yaw_quat
 from .heightgrid import scandot_points
-from .observations import ANG_VEL_SCALE, OBS_SIZE, ObservationHistory, scandot_values
+from .observations import ANG_VEL_SCALE, OBS_SIZE, ObservationHistory, obs_size, privileged_values, scandot_values
 from .physics import PhysicsBatch
 from .rewards import RewardComputer, RewardInputs
 from .robot import LEGS, NUM_JOINTS, default_joint_vector
@@ -108,7 +108,7 @@ class QuadrupedBatch:
         self._last_torques = np.zeros((e, NUM_JOINTS))
         self._imu = np.zeros((e, 6))
         self._goal_heading = np.zeros(e)
-        self._obs = np.zeros((e, OBS_SIZE), dtype=np.float32)
+        self._obs = np.zeros((e, obs_size(cfg.privileged_obs)), dtype=np.float32)
         self.fixed_command: np.ndarray | None = None
         self.reset()
 
@@ -135,8 +135,8 @@ class QuadrupedBatch:
 
     @property
     def observation_size(self) -> int:
-        """Length of one observation vector (``observations.OBS_SIZE``)."""
-        return OBS_SIZE
+        """Length of one observation vector (``observations.obs_size``: 921, or 936 with the privileged block)."""
+        return obs_size(self.cfg.privileged_obs)
 
     @property
     def action_size(self) -> int:
@@ -236,6 +236,7 @@ class QuadrupedBatch:
         gravity[:, 2] = -1.0
         self._imu[ids] = np.concatenate([np.zeros((n, 3)), gravity], axis=-1)
         self.history.reset(ids, self._scans(qpos[:, :3], yaw), np.zeros((n, NUM_JOINTS), dtype=np.float32))
+        self._obs[ids, OBS_SIZE:] = 0.0  # privileged block (if any): the robot starts at rest
 
     def step(
         self, actions: np.ndarray
@@ -290,6 +291,8 @@ class QuadrupedBatch:
                 self.commands[due] = self._walking_commands(int(due.sum()))
         self._imu = np.concatenate([s.ang_vel * ANG_VEL_SCALE, s.gravity], axis=-1)
         self.history.push(self._scans(s.pos, s.yaw), (s.dof_pos - self._q_default).astype(np.float32), a)
+        if self.cfg.privileged_obs:
+            self._obs[:, OBS_SIZE:] = privileged_values(s.lin_vel, s.dof_vel)
         obs = self.history.build(self.commands, self._imu, out=self._obs)
         self._last_actions, self._last_dof_vel, self._last_torques = a, s.dof_vel, s.torques
         info: dict[str, Any] = {

@@ -41,6 +41,7 @@ class QuadrupedConfig:
     min_base_height: float = 0.08
     max_tilt: float | None = None  # None: 1.0 rad walking, 1.5 rad parkour
     pit_fall_depth: float = 0.25
+    privileged_obs: bool = False  # append base linear and joint velocities (observations.py) for a critic
     scan_method: str = "nearest"  # "nearest" or "bilinear" height-grid lookup for the scandots
     physics_backend: str = "auto"  # see physics.py
 

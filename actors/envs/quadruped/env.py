@@ -20,7 +20,6 @@ import numpy as np
 
 from .batch import QuadrupedBatch
 from .config import QuadrupedConfig
-from .observations import OBS_SIZE
 from .robot import NUM_JOINTS
 
 ENV_PREFIX: str = "dpnet/Go1-"
@@ -66,7 +65,7 @@ class QuadrupedGymEnv(gym.Env):
             terrain, 1, difficulty, seed, gaps=gaps, tiles=tuple(tiles), config=cfg,
             tile_options=dict(tile_options or {}), autoreset=False,
         )
-        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (OBS_SIZE,), np.float32)
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (self.batch.observation_size,), np.float32)
         limit = np.float32(cfg.clip_actions)
         self.action_space = gym.spaces.Box(-limit, limit, (NUM_JOINTS,), np.float32)
 
@@ -114,7 +113,7 @@ class QuadrupedEnv:
         return self.gym_env.batch
 
     def reset(self, seed: int | None = None) -> np.ndarray:
-        """Start an episode and return its first observation (float32 [OBS_SIZE])."""
+        """Start an episode and return its first observation (float32 [observation_space.shape[0]])."""
         if seed is None and self._seed is not None:
             seed, self._seed = self._seed, None
         return self.gym_env.reset(seed=seed)[0]

@@ -24,6 +24,12 @@ Why the two past actions: the action-rate and the progressive-training smoothnes
 (legged_gym feeds back the last action for the same reason). Joint velocities and the base linear
 velocity are not observed (Appendix B lists neither; the joint history carries the velocity information).
 At an episode start every history slot holds the first reading and the past actions are zero.
+
+Privileged block (``QuadrupedConfig.privileged_obs``, off by default): ``PRIVILEGED_SIZE = 15`` more values
+after ``actions`` (so at 921..935): the base linear velocity in the base frame x 2.0 (3, legged_gym's
+``lin_vel`` scale) and the joint velocities x 0.05 (12, its ``dof_vel`` scale), zero at an episode start.
+They are for an asymmetric critic only (``model.actor_obs: 921`` keeps them from the policy); the paper's
+robot policy does not observe them.
 """
 
 from __future__ import annotations
@@ -62,6 +68,19 @@ def _layout() -> dict[str, tuple[int, int]]:
 #: name -> (start, size) of each observation block.
 OBS_LAYOUT: dict[str, tuple[int, int]] = _layout()
 OBS_SIZE: int = sum(size for _, size in _SIZES)
+PRIVILEGED_SIZE: int = 3 + NUM_JOINTS
+LIN_VEL_SCALE: float = 2.0
+DOF_VEL_SCALE: float = 0.05
+
+
+def obs_size(privileged: bool = False) -> int:
+    """Length of the observation vector, with or without the privileged block."""
+    return OBS_SIZE + (PRIVILEGED_SIZE if privileged else 0)
+
+
+def privileged_values(lin_vel: np.ndarray, dof_vel: np.ndarray) -> np.ndarray:
+    """The privileged block [E, 15] from base-frame linear velocities [E, 3] and joint velocities [E, 12]."""
+    return np.concatenate([lin_vel * LIN_VEL_SCALE, dof_vel * DOF_VEL_SCALE], axis=-1).astype(np.float32)
 
 
 def obs_layout() -> dict[str, slice]:
