@@ -59,6 +59,7 @@ class _Task:
         self.obs = np.empty((self.T + 1, self.E, *space.shape), dtype=space.dtype)
         self.envs.reset(seeds=[seed + i for i in range(self.E)], out=self.obs[0])
         self.smoother: Optional[SmoothnessTracker] = None
+        self.last_unroll_version = -1  # policy version of the previous training unroll (wait_for_new_params)
         self.set_smoothness(float(asg.get("smoothness_weight", 0.0)))
 
     def set_smoothness(self, weight: float) -> None:
@@ -196,7 +197,7 @@ class Actor:
                         self.stop_event.wait(0.05)
                     else:
                         self._evaluate(self.task)
-                else:
+                elif self._await_new_params(self.task):
                     self._unroll(self.task)
         finally:
             self.control.stop(goodbye={"sent": self.sent, "steps": self.steps})
@@ -234,6 +235,25 @@ class Actor:
                                                      "episodes": done_now}}))
         task.eval_done = len(task.eval_episodes) >= want
 
+    def _await_new_params(self, task: _Task) -> bool:
+        """``param_wait_s > 0`` (``actors.wait_for_new_params``): before an unroll, wait until parameters newer
+        than those of this task's previous unroll have arrived, for at most ``param_wait_s`` (a learner that
+        cannot fill a batch without this actor's next unroll must not deadlock it). False: do not unroll now
+        (stopping, or reassigned: the main loop rebuilds the task first)."""
+        wait_s = float(task.asg.get("param_wait_s") or 0.0)
+        if wait_s <= 0 or task.last_unroll_version < 0:
+            return True
+        deadline = time.monotonic() + wait_s
+        while task.policy.version <= task.last_unroll_version and time.monotonic() < deadline:
+            if self.stop_event.wait(0.002):
+                return False
+            self._events()
+            self._params()
+            self._apply_params()
+            if task_key(self.assignment) != task.key or self.stop_event.is_set():
+                return False
+        return True
+
     def _unroll(self, task: _Task) -> None:
         T, E = task.T, task.E
         head = task.policy.model.head
@@ -245,6 +265,7 @@ class Actor:
         trunc = np.empty((T, E), bool)
         trunc_obs, trunc_idx, episodes = [], [], []
         version = task.policy.version
+        task.last_unroll_version = version
         for t in range(T):
             a, lp, out = task.policy.act(task.obs[t])
             local = task.union.to_local(task.asg["env_id"], a) if task.union is not None else a

@@ -82,6 +82,11 @@ class ActorsConfig:
     unroll_length: int = _f(20, "steps T per unroll (each unroll carries T+1 observations)", min=1)
     threads: int = _f(1, "torch threads per actor process", min=1)
     heartbeat_s: float = _f(1.0, "heartbeat interval on the control channel", min=0.05)
+    wait_for_new_params: bool = _f(False, "start each unroll only once the learner has published parameters "
+                                          "newer than those of the actor's previous unroll (at most "
+                                          "param_wait_s, then go on): near on-policy batches for PPO epochs. "
+                                          "Off: IMPALA's free-running actors")
+    param_wait_s: float = _f(10.0, "wait_for_new_params: the longest wait for newer parameters [s]", min=0.0)
     restart_limit: int = _f(100, "how often the supervisor restarts a dying actor before giving up", min=0)
 
 
@@ -95,10 +100,12 @@ class LearnerConfig:
     publish_every: int = _f(1, "broadcast parameters every K updates", min=1)
     max_policy_lag: int = _f(50, "drop unrolls made by parameters more than this many versions old", min=0)
     reward_clip: Optional[float] = _f(1.0, "clip rewards to [-c, c] (null: no clipping)", min=0.0)
-    queue_unrolls: int = _f(64, "unroll messages buffered between the socket thread and the learner", min=1)
-    trajectory_hwm: int = _f(8, "ZeroMQ high-water mark of the trajectory sockets (messages)", min=1)
     checkpoint_every_s: float = _f(300.0, "seconds between checkpoints (and one at the end)", min=1.0)
     log_every_s: float = _f(10.0, "seconds between progress lines", min=0.1)
+    epochs: int = _f(1, "passes over each batch (PPO epochs; 1 is IMPALA). Each pass recomputes the V-trace "
+                        "targets with the current network", min=1)
+    minibatches: int = _f(1, "gradient steps per pass: the batch's columns are shuffled and split into this "
+                             "many minibatches (at most batch_size)", min=1)
     episode_window: int = _f(100, "episodes in the running mean return per task", min=1)
 
 
@@ -360,6 +367,9 @@ class RunConfig:
         dup = sorted({x for x in labels if labels.count(x) > 1})
         if dup:
             raise ValueError(f"tasks: task names must be unique, repeated: {dup}")
+        if self.learner.minibatches > self.learner.batch_size:
+            raise ValueError(f"learner: minibatches ({self.learner.minibatches}) must not exceed batch_size "
+                             f"({self.learner.batch_size}): a minibatch is a set of columns")
         if "arch" not in self.model:
             raise ValueError("model: expected a mapping with an 'arch' key")
         cur = self.curriculum

@@ -129,6 +129,26 @@ class Batch:
         """Environment steps in the batch (T * B)."""
         return int(self.rewards.numel())
 
+    def columns(self, idx: torch.Tensor) -> "Batch":
+        """The sub-batch of columns ``idx`` (a 1-d index tensor, in that order): a PPO minibatch.
+
+        Truncation bootstraps follow their columns, re-indexed to the new column positions.
+        """
+        idx = idx.to(self.obs.device, torch.int64)
+        where = torch.full((self.obs.shape[1],), -1, dtype=torch.int64, device=idx.device)
+        where[idx] = torch.arange(idx.numel(), device=idx.device)
+        if self.trunc_index.shape[0]:
+            new_b = where[self.trunc_index[:, 1].long()]
+            keep = new_b >= 0
+            trunc_obs = self.trunc_obs[keep]
+            trunc_index = torch.stack([self.trunc_index[keep, 0], new_b[keep].to(self.trunc_index.dtype)], dim=1)
+        else:
+            trunc_obs, trunc_index = self.trunc_obs, self.trunc_index
+        return Batch(self.obs[:, idx], self.actions[:, idx], self.behaviour_logp[:, idx], self.rewards[:, idx],
+                     self.terminated[:, idx], self.truncated[:, idx], trunc_obs, trunc_index,
+                     None if self.mask is None else self.mask[idx], [self.tasks[i] for i in idx.tolist()],
+                     self.versions[idx])
+
     def to(self, device: torch.device) -> "Batch":
         """Move every tensor to ``device``."""
         mv = lambda x: None if x is None else x.to(device, non_blocking=True)  # noqa: E731

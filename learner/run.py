@@ -114,6 +114,7 @@ class Run:
         self.version = 0
         self.env_steps = 0
         self.updates = 0
+        self.shuffle = torch.Generator().manual_seed(int(cfg.seed))  # minibatch order (learner.minibatches)
         self.started = time.time()
         self.training_done_at: Optional[float] = None
         self.episodes = EpisodeStats(cfg.learner.episode_window)
@@ -193,6 +194,7 @@ class Run:
             "model": dict(self.model_config), "model_rev": self.model_rev, "spaces": self.info.space_meta(),
             "union": self.info.union.to_dict() if self.info.union is not None else None,
             "mode": a.mode, "seed": self.cfg.seed, "smoothness_weight": float(a.smoothness_weight),
+            "param_wait_s": float(acfg.param_wait_s) if acfg.wait_for_new_params else 0.0,
         }
         if a.mode == "eval":
             out["eval"] = {"round": self.controller.eval_round_step, "episodes": ev.episodes, "greedy": bool(a.greedy)}
@@ -266,8 +268,13 @@ class Run:
             self.continual.observe(batch)
             if self.controller.regularizer_active(self.env_steps):
                 extra = (self.continual.extra_loss(),)
-        res = apply_update(self.model, self.optimizer, batch, self.cfg.loss, self.cfg.learner.reward_clip,
-                           self.cfg.optimizer.grad_clip, extra_losses=extra, record=record)
+        ocfg, lcfg = self.cfg.optimizer, self.cfg.learner
+        adapt = None
+        if ocfg.lr_schedule == "adaptive-kl":  # rsl_rl adapts after every gradient step (minibatch)
+            adapt = lambda terms: adapt_lr_to_kl(self.optimizer, terms["approx_kl"], ocfg.desired_kl)  # noqa: E731
+        res = apply_update(self.model, self.optimizer, batch, self.cfg.loss, lcfg.reward_clip, ocfg.grad_clip,
+                           extra_losses=extra, record=record, epochs=lcfg.epochs, minibatches=lcfg.minibatches,
+                           after_step=adapt, generator=self.shuffle)
         if record and res.output is not None:
             if not self.depth.add(res.output.record, batch.tasks, batch.obs.shape[0]):
                 self.record_every = 0  # a plain network records nothing: stop asking
@@ -281,8 +288,6 @@ class Run:
         if self.cfg.optimizer.lr_schedule == "linear":
             frac = max(0.0, 1.0 - self.env_steps / self.controller.total_steps)
             set_base_lr(self.optimizer, self.controller.stage_settings(self.env_steps).lr * frac)
-        elif self.cfg.optimizer.lr_schedule == "adaptive-kl":
-            adapt_lr_to_kl(self.optimizer, res.terms["approx_kl"], self.cfg.optimizer.desired_kl)
         self.last_terms["lr"] = float(self.optimizer.param_groups[0]["lr"])
         return res, self.controller.advance(before, self.env_steps)
 

@@ -79,10 +79,45 @@ def compute_loss(model: ActorCritic, batch: Batch, cfg: LossConfig, reward_clip:
 
 def apply_update(model: ActorCritic, optimizer: torch.optim.Optimizer, batch: Batch, cfg: LossConfig,
                  reward_clip: Optional[float], grad_clip: Optional[float],
-                 extra_losses: tuple[ExtraLoss, ...] = (), record: bool = False) -> UpdateResult:
-    """Compute the loss (plus extra terms), back-propagate, clip the gradient norm and step."""
+                 extra_losses: tuple[ExtraLoss, ...] = (), record: bool = False, epochs: int = 1,
+                 minibatches: int = 1, after_step: Optional[Callable[[dict[str, float]], None]] = None,
+                 generator: Optional[torch.Generator] = None) -> UpdateResult:
+    """Update on ``batch``: ``epochs`` passes, each over ``minibatches`` shuffled column subsets (PPO-style;
+    1 x 1 is IMPALA's single step). Every gradient step recomputes its V-trace targets with the current
+    network, adds the extra terms, clips the gradient norm and steps; ``after_step(terms)`` runs after each
+    (the adaptive-KL schedule). The observation normaliser, if any, folds the batch in once, first.
+
+    Returns the terms averaged over the gradient steps (``gradient_steps`` = their number, when > 1) and the mean gradient norm.
+    """
     if hasattr(model, "update_normalizer"):
         model.update_normalizer(batch.obs.reshape(-1, *batch.obs.shape[2:]))
+    B = batch.obs.shape[1]
+    parts = max(1, min(int(minibatches), B))
+    results: list[UpdateResult] = []
+    for _ in range(max(1, int(epochs))):
+        if parts == 1:
+            subs = [batch]
+        else:
+            order = torch.randperm(B, generator=generator)
+            subs = [batch.columns(chunk) for chunk in torch.tensor_split(order, parts)]
+        for sub in subs:
+            res = _gradient_step(model, optimizer, sub, cfg, reward_clip, grad_clip, extra_losses,
+                                 record and not results)
+            if after_step is not None:
+                after_step(res.terms)
+            results.append(res)
+    if len(results) == 1:
+        return results[0]
+    terms = {k: sum(r.terms[k] for r in results) / len(results) for k in results[0].terms}
+    terms["gradient_steps"] = float(len(results))
+    return UpdateResult(terms=terms, grad_norm=sum(r.grad_norm for r in results) / len(results),
+                        output=results[0].output)
+
+
+def _gradient_step(model: ActorCritic, optimizer: torch.optim.Optimizer, batch: Batch, cfg: LossConfig,
+                   reward_clip: Optional[float], grad_clip: Optional[float],
+                   extra_losses: tuple[ExtraLoss, ...], record: bool) -> UpdateResult:
+    """One loss evaluation, backward pass and optimiser step on ``batch``."""
     out = forward_batch(model, batch, record=record)
     terms, out = compute_loss(model, batch, cfg, reward_clip, out)
     total = terms.total

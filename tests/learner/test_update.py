@@ -129,3 +129,89 @@ def test_critic_lr_scale_makes_two_groups_that_schedules_keep_in_ratio() -> None
     adapt_lr_to_kl(opt, kl=1.0, desired_kl=0.01)
     assert critic["lr"] / actor["lr"] == pytest.approx(10.0)
     assert len(make_optimizer(model, "adam", 1e-4, 1e-8, 0.99, 0.0, (0.9, 0.999), 0.0).param_groups) == 1
+
+
+def _wide_batch(T=3, B=5, seed=1):
+    """A batch of B columns with truncations in columns 0 and 3 and a termination in column 2."""
+    g = torch.Generator().manual_seed(seed)
+    term = torch.zeros(T, B, dtype=torch.bool)
+    trunc = torch.zeros(T, B, dtype=torch.bool)
+    term[1, 2] = True
+    trunc[0, 0] = trunc[2, 3] = True
+    return Batch(obs=torch.randn(T + 1, B, 3, generator=g), actions=torch.randint(0, 4, (T, B), generator=g),
+                 behaviour_logp=torch.log(torch.full((T, B), 0.25)), rewards=torch.randn(T, B, generator=g),
+                 terminated=term, truncated=trunc, trunc_obs=torch.randn(2, 3, generator=g),
+                 trunc_index=torch.tensor([[0, 0], [2, 3]]), mask=torch.ones(B, 4, dtype=torch.bool),
+                 tasks=[f"t{i}" for i in range(B)], versions=torch.arange(B))
+
+
+def test_batch_columns_selects_columns_and_reindexes_truncations() -> None:
+    b = _wide_batch()
+    sub = b.columns(torch.tensor([3, 1, 0]))
+    for name in ("obs", "actions", "behaviour_logp", "rewards", "terminated", "truncated"):
+        full = getattr(b, name)
+        assert torch.equal(getattr(sub, name), torch.stack([full[:, 3], full[:, 1], full[:, 0]], dim=1)), name
+    assert sub.tasks == ["t3", "t1", "t0"] and sub.versions.tolist() == [3, 1, 0]
+    # column 3's truncation (row 1) is now at position 0, column 0's (row 0) at position 2
+    pairs = {tuple(i.tolist()): o for i, o in zip(sub.trunc_index, sub.trunc_obs)}
+    assert set(pairs) == {(2, 0), (0, 2)}
+    assert torch.equal(pairs[(2, 0)], b.trunc_obs[1]) and torch.equal(pairs[(0, 2)], b.trunc_obs[0])
+    none = b.columns(torch.tensor([1, 2]))
+    assert none.trunc_index.shape == (0, 2) and none.trunc_obs.shape == (0, 3)
+
+
+def _by_hand_columns(b: Batch, cols: list[int]) -> Batch:
+    """Obviously-correct column selection for the reference below (loops, no index arithmetic)."""
+    keep = [k for k in range(b.trunc_index.shape[0]) if int(b.trunc_index[k, 1]) in cols]
+    t_idx = [[int(b.trunc_index[k, 0]), cols.index(int(b.trunc_index[k, 1]))] for k in keep]
+    col = lambda x: torch.stack([x[:, c] for c in cols], dim=1)  # noqa: E731
+    return Batch(obs=col(b.obs), actions=col(b.actions), behaviour_logp=col(b.behaviour_logp),
+                 rewards=col(b.rewards), terminated=col(b.terminated), truncated=col(b.truncated),
+                 trunc_obs=b.trunc_obs[keep] if keep else torch.zeros((0, 3)),
+                 trunc_index=torch.tensor(t_idx, dtype=torch.int64).reshape(-1, 2),
+                 mask=torch.stack([b.mask[c] for c in cols]), tasks=[b.tasks[c] for c in cols],
+                 versions=torch.stack([b.versions[c] for c in cols]))
+
+
+def test_epochs_and_minibatches_equal_that_many_steps_on_shuffled_column_subsets() -> None:
+    b, cfg = _wide_batch(), LossConfig(discount=0.9, policy_loss="ppo-clip", normalize_advantages=True)
+    model, ref = _model(), _model()
+    opt = make_optimizer(model, "adam", 1e-2, 1e-8, 0.99, 0.0, (0.9, 0.999), 0.0)
+    ref_opt = make_optimizer(ref, "adam", 1e-2, 1e-8, 0.99, 0.0, (0.9, 0.999), 0.0)
+    seen: list[dict] = []
+    res = apply_update(model, opt, b, cfg, 1.0, 40.0, epochs=3, minibatches=2, after_step=seen.append,
+                       generator=torch.Generator().manual_seed(5))
+    # reference: 3 passes; each draws a permutation and steps on its first 3 and last 2 columns
+    g = torch.Generator().manual_seed(5)
+    ref_kls = []
+    for _ in range(3):
+        perm = torch.randperm(5, generator=g).tolist()
+        for cols in (perm[:3], perm[3:]):
+            terms, _ = compute_loss(ref, _by_hand_columns(b, cols), cfg, 1.0)
+            ref_kls.append(terms.approx_kl.item())
+            ref_opt.zero_grad()
+            terms.total.backward()
+            torch.nn.utils.clip_grad_norm_(list(ref.parameters()), 40.0)
+            ref_opt.step()
+    for p, q in zip(model.parameters(), ref.parameters()):
+        assert torch.allclose(p, q, atol=1e-6)
+    assert len(seen) == 6 and res.terms["gradient_steps"] == 6.0
+    assert np.allclose([s["approx_kl"] for s in seen], ref_kls, atol=1e-6)
+    assert res.terms["approx_kl"] == pytest.approx(np.mean(ref_kls), abs=1e-6)
+    assert len(set(round(k, 9) for k in ref_kls)) == 6  # every step saw a different (moved) policy
+
+
+def test_one_epoch_one_minibatch_is_the_single_impala_step() -> None:
+    b, cfg = _wide_batch(), LossConfig(discount=0.9)
+    model, ref = _model(), _model()
+    opt = make_optimizer(model, "rmsprop", 1e-2, 0.01, 0.99, 0.0, (0.9, 0.999), 0.0)
+    ref_opt = make_optimizer(ref, "rmsprop", 1e-2, 0.01, 0.99, 0.0, (0.9, 0.999), 0.0)
+    res = apply_update(model, opt, b, cfg, 1.0, 40.0)
+    terms, _ = compute_loss(ref, b, cfg, 1.0)
+    ref_opt.zero_grad()
+    terms.total.backward()
+    torch.nn.utils.clip_grad_norm_(list(ref.parameters()), 40.0)
+    ref_opt.step()
+    assert "gradient_steps" not in res.terms
+    for p, q in zip(model.parameters(), ref.parameters()):
+        assert torch.allclose(p, q, atol=1e-7)

@@ -1,0 +1,75 @@
+"""`actors.wait_for_new_params` and PPO epochs end to end: a real `dpnet run` of the Go1 on flat ground.
+
+With one actor whose unroll fills a batch, waiting for new parameters makes every batch on-policy (lag 0
+at every update); with a batch that needs two of its unrolls the wait times out instead of deadlocking
+the run. Both runs use the privileged critic block (``privileged_obs`` + ``model.actor_obs``) and
+several gradient steps per batch (``learner.epochs`` x ``learner.minibatches``).
+"""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(300)]
+
+CONFIG = """
+name: on-policy
+seed: 2
+tasks:
+  - id: dpnet/Go1-Flat-v0
+    name: Flat
+    type: walking
+    env_kwargs: {{privileged_obs: true}}
+env:
+  observation: proprio-scandots
+actors:
+  count: 1
+  envs_per_actor: 8
+  unroll_length: 8
+  heartbeat_s: 0.5
+  wait_for_new_params: true
+  param_wait_s: {wait}
+learner:
+  batch_size: {batch}
+  epochs: 2
+  minibatches: 2
+  reward_clip: null
+  log_every_s: 0.5
+loss: {{policy_loss: ppo-clip, normalize_advantages: true, reduction: mean}}
+optimizer: {{name: adam, lr: 3.0e-4, eps: 1.0e-8, grad_clip: 1.0, lr_schedule: adaptive-kl}}
+model: {{arch: mlp, hidden: [32], normalize_obs: true, actor_obs: 921}}
+curriculum:
+  steps_per_task: {steps}
+"""
+
+
+def _run(tmp_path: Path, name: str, **fmt) -> tuple[dict, list[dict]]:
+    cfg = tmp_path / f"{name}.yaml"
+    cfg.write_text(CONFIG.format(**fmt))
+    run_dir = tmp_path / name
+    proc = subprocess.run([sys.executable, "-m", "deploy.cli", "run", str(cfg), "--run-dir", str(run_dir)],
+                          stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, timeout=240)
+    assert proc.returncode == 0, proc.stdout[-3000:]
+    summary = json.loads((run_dir / "summary.json").read_text())
+    records = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines() if line.strip()]
+    return summary, [r for r in records if "perf/policy_lag_max" in r]
+
+
+def test_waiting_actors_make_every_batch_on_policy(tmp_path: Path) -> None:
+    summary, records = _run(tmp_path, "sync", wait=10.0, batch=8, steps=3200)
+    assert summary["state"] == "finished" and summary["env_steps"] >= 3200
+    assert records and all(r["perf/policy_lag_max"] == 0.0 for r in records)
+    assert all(r["protocol/dropped_lag"] == 0 for r in records)
+    trained = [r for r in records if "loss/gradient_steps" in r]
+    assert trained and all(r["loss/gradient_steps"] == 4.0 for r in trained)  # 2 epochs x 2 minibatches
+
+
+def test_a_batch_larger_than_one_unroll_times_the_wait_out_instead_of_deadlocking(tmp_path: Path) -> None:
+    summary, records = _run(tmp_path, "timeout", wait=0.2, batch=16, steps=1600)
+    assert summary["state"] == "finished" and summary["env_steps"] >= 1600
+    # the second unroll of each batch was made after the wait ran out, with the same parameters
+    assert records and max(r["perf/policy_lag_max"] for r in records) <= 1.0
