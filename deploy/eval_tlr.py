@@ -15,25 +15,64 @@ import numpy as np
 TERRAINS = ("flat", "slope", "stairs", "gap", "climb", "hurdle", "tilted_ramp")
 
 
+_TERRAIN_KEYS = ("difficulty", "gaps", "tiles", "tile_options", "commands")
+
+
+def training_config(checkpoint: str, obs_size: int) -> tuple[Any, str]:
+    """The robot, reward and observation settings the checkpoint's policy was trained with.
+
+    Read from the run's ``config.yaml`` next to the checkpoint (the first quadruped task's env kwargs, over
+    ``env.env_kwargs``; the terrain and command keys are the evaluation's own); without one, the defaults,
+    with the privileged block if the policy's observation has it. Returns the config and where it came from.
+    """
+    import os
+
+    from actors.envs.quadruped import QuadrupedConfig
+    from actors.envs.quadruped.env import ENV_IDS
+    from actors.envs.quadruped.observations import obs_size as quadruped_obs_size
+    from curricula.loader import load_config
+    from learner.checkpoints import run_dir_of
+
+    path = checkpoint if os.path.isdir(checkpoint) else run_dir_of(checkpoint)
+    cfg_file = os.path.join(path, "config.yaml") if path else None
+    if cfg_file and os.path.exists(cfg_file):
+        run = load_config(cfg_file)
+        for t in run.tasks:
+            if t.id in ENV_IDS:
+                kwargs = {k: v for k, v in {**run.env.env_kwargs, **t.env_kwargs}.items() if k not in _TERRAIN_KEYS}
+                cfg, source = QuadrupedConfig.from_kwargs(kwargs), f"{cfg_file} (task {t.label})"
+                break
+        else:
+            raise ValueError(f"{cfg_file}: the run has no quadruped task")
+    else:
+        cfg, source = QuadrupedConfig(privileged_obs=obs_size == quadruped_obs_size(True)), "defaults"
+    if quadruped_obs_size(cfg.privileged_obs) != obs_size:
+        raise ValueError(f"{checkpoint}: the policy reads {obs_size} observation values, the quadruped "
+                         f"observation has {quadruped_obs_size(cfg.privileged_obs)} ({source})")
+    return cfg, source
+
+
 def evaluate(checkpoint: str, terrains: Sequence[str], agents: int = 250, seed: int = 0,
              max_steps: Optional[int] = None) -> dict[str, Any]:
-    """TLR per terrain and their mean for the policy in ``checkpoint``."""
+    """TLR per terrain and their mean for the policy in ``checkpoint``, on the robot it was trained with."""
     import torch
 
     from actors.envs.quadruped.tlr import evaluate_tlr
     from learner.checkpoints import policy_from_checkpoint
 
-    model, _state = policy_from_checkpoint(checkpoint)
+    model, state = policy_from_checkpoint(checkpoint)
     if model.head != "gaussian":
         raise ValueError(f"{checkpoint}: eval-tlr needs a continuous-control (quadruped) policy")
+    config, source = training_config(checkpoint, int(np.prod(state["spaces"]["obs"]["shape"])))
 
     @torch.inference_mode()
     def policy(obs: np.ndarray) -> np.ndarray:
         return model(torch.as_tensor(obs, dtype=torch.float32)).policy.numpy()
 
-    out: dict[str, Any] = {"checkpoint": checkpoint, "agents": agents, "seed": seed, "terrains": {}}
+    out: dict[str, Any] = {"checkpoint": checkpoint, "agents": agents, "seed": seed, "env_config": source,
+                           "terrains": {}}
     for terrain in terrains:
-        res = evaluate_tlr(policy, terrain, num_agents=agents, seed=seed, max_steps=max_steps)
+        res = evaluate_tlr(policy, terrain, num_agents=agents, seed=seed, config=config, max_steps=max_steps)
         out["terrains"][terrain] = {"tlr": res.tlr, "success_rate": {str(k): v for k, v in res.success_rate.items()}}
     out["avg_tlr"] = float(np.mean([v["tlr"] for v in out["terrains"].values()]))
     return out
@@ -49,6 +88,7 @@ def main(args: argparse.Namespace) -> int:
     if unknown:
         raise ValueError(f"--terrain: unknown {unknown}; terrains are {', '.join(TERRAINS)} or all")
     res = evaluate(args.checkpoint, terrains, args.agents, args.seed, args.max_steps)
+    print(f"robot and observation settings: {res['env_config']}")
     for t, v in res["terrains"].items():
         print(f"{t:<12} TLR {v['tlr']:4.1f}")
     print(f"{'Avg.TLR':<12}     {res['avg_tlr']:4.2f}  ({len(terrains)} terrains, {args.agents} agents)")

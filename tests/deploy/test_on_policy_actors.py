@@ -47,7 +47,7 @@ curriculum:
 """
 
 
-def _run(tmp_path: Path, name: str, **fmt) -> tuple[dict, list[dict]]:
+def _run(tmp_path: Path, name: str, **fmt) -> tuple[dict, list[dict], Path]:
     cfg = tmp_path / f"{name}.yaml"
     cfg.write_text(CONFIG.format(**fmt))
     run_dir = tmp_path / name
@@ -56,20 +56,30 @@ def _run(tmp_path: Path, name: str, **fmt) -> tuple[dict, list[dict]]:
     assert proc.returncode == 0, proc.stdout[-3000:]
     summary = json.loads((run_dir / "summary.json").read_text())
     records = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines() if line.strip()]
-    return summary, [r for r in records if "perf/policy_lag_max" in r]
+    return summary, [r for r in records if "perf/policy_lag_max" in r], run_dir
 
 
 def test_waiting_actors_make_every_batch_on_policy(tmp_path: Path) -> None:
-    summary, records = _run(tmp_path, "sync", wait=10.0, batch=8, steps=3200)
+    summary, records, run_dir = _run(tmp_path, "sync", wait=10.0, batch=8, steps=3200)
     assert summary["state"] == "finished" and summary["env_steps"] >= 3200
     assert records and all(r["perf/policy_lag_max"] == 0.0 for r in records)
     assert all(r["protocol/dropped_lag"] == 0 for r in records)
     trained = [r for r in records if "loss/gradient_steps" in r]
     assert trained and all(r["loss/gradient_steps"] == 4.0 for r in trained)  # 2 epochs x 2 minibatches
+    # eval-tlr rebuilds the robot the policy was trained with: here with the 936-value privileged observation
+    out = tmp_path / "tlr.json"
+    proc = subprocess.run([sys.executable, "-m", "deploy.cli", "eval-tlr", str(run_dir), "--terrain", "flat",
+                           "--agents", "10", "--max-steps", "20", "--json", str(out)],
+                          stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stdout[-3000:]
+    res = json.loads(out.read_text())
+    assert res["env_config"] == f"{run_dir / 'config.yaml'} (task Flat)"
+    assert set(res["terrains"]) == {"flat"} and 0.0 <= res["avg_tlr"] <= 10.0
+    assert "flat         TLR" in proc.stdout
 
 
 def test_a_batch_larger_than_one_unroll_times_the_wait_out_instead_of_deadlocking(tmp_path: Path) -> None:
-    summary, records = _run(tmp_path, "timeout", wait=0.2, batch=16, steps=1600)
+    summary, records, _ = _run(tmp_path, "timeout", wait=0.2, batch=16, steps=1600)
     assert summary["state"] == "finished" and summary["env_steps"] >= 1600
     # the second unroll of each batch was made after the wait ran out, with the same parameters
     assert records and max(r["perf/policy_lag_max"] for r in records) <= 1.0
