@@ -8,9 +8,10 @@ Config keys (``model:`` block):
     cnn: embedding_dim, num_embeddings, channels, kernel, stride, padding, pool, hidden, activation,
         shared_trunk, init_log_std, policy_head_gain, value_head_gain
     mlp: hidden, activation, shared_trunk, init_log_std, policy_head_gain, value_head_gain, mean_limit
-        (bound the Gaussian mean with a tanh), actor_obs (the policy reads only the first N observation
-        values, the critic all of them: an asymmetric critic on privileged values appended to the
-        observation, e.g. the quadruped's ``privileged_obs``; needs ``shared_trunk: false``)
+        (bound the Gaussian mean with a tanh), actor_obs / critic_obs (the observation values the policy /
+        the critic reads: N for the first N, or a list of ``[start, end)`` ranges; default all. An
+        asymmetric critic reads privileged values appended to the observation, e.g. the quadruped's
+        ``privileged_obs``, that the policy does not; needs ``shared_trunk: false``)
 
 ``policy_head_gain`` / ``value_head_gain``: orthogonal init of the policy / value head with this gain
 (0: zeros) and zero bias, or null for PyTorch's default; the defaults are 0.01 / 0 for a Gaussian head
@@ -149,55 +150,68 @@ def build_cnn(params: Mapping[str, Any], obs_space: gym.spaces.Box, action_space
                             value_head_gain=check_head_gain(p["value_head_gain"], "model.value_head_gain"))
 
 
-class _Leading(nn.Module):
-    """Keeps the first ``n`` values of flat feature vectors (what an asymmetric critic's policy may see)."""
+class _Select(nn.Module):
+    """Keeps the listed positions of flat feature vectors (the inputs one trunk of an asymmetric model reads)."""
 
-    def __init__(self, n: int) -> None:
+    def __init__(self, index: list[int]) -> None:
         super().__init__()
-        self.n = n
+        self.register_buffer("index", torch.tensor(index, dtype=torch.int64), persistent=False)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return x[..., :self.n]
+        return x.index_select(-1, self.index)
 
 
-def _actor_obs(value: Any, in_dim: int, shared_trunk: bool) -> Optional[int]:
-    """Validate ``model.actor_obs``: None, or an int in [1, in_dim) with separate trunks."""
+def _obs_ranges(value: Any, key: str, in_dim: int) -> Optional[list[int]]:
+    """Validate ``model.actor_obs`` / ``critic_obs``: None (all inputs), N (the first N) or a list of
+    ``[start, end)`` ranges; returns the positions read, in order, or None for all of them."""
     if value is None:
         return None
-    if isinstance(value, bool) or not isinstance(value, int) or not 0 < value < in_dim:
-        raise ModelConfigError(f"model.actor_obs: expected an integer in [1, {in_dim}) (the observation has "
-                               f"{in_dim} values), got {value!r}")
-    if shared_trunk:
-        raise ModelConfigError("model.actor_obs: needs shared_trunk: false (the critic reads more than the actor)")
-    return value
+    ranges = [[0, value]] if isinstance(value, int) and not isinstance(value, bool) else value
+    ok = isinstance(ranges, (list, tuple)) and len(ranges) > 0
+    index: list[int] = []
+    for r in ranges if ok else ():
+        if (not isinstance(r, (list, tuple)) or len(r) != 2 or any(isinstance(x, bool) or not isinstance(x, int)
+                                                                   for x in r) or not 0 <= r[0] < r[1] <= in_dim):
+            ok = False
+            break
+        index += range(r[0], r[1])
+    if not ok or len(set(index)) != len(index):
+        raise ModelConfigError(f"{key}: expected N or a list of non-overlapping [start, end) ranges within the "
+                               f"{in_dim} observation values, got {value!r}")
+    return None if index == list(range(in_dim)) else index
 
 
 def build_mlp(params: Mapping[str, Any], obs_space: gym.spaces.Box, action_space: gym.Space) -> ActorCritic:
     """A plain MLP on a flat observation vector (optionally an asymmetric critic, ``actor_obs``)."""
     p = take(params, {"hidden": [256, 256], "activation": "elu", "shared_trunk": False, "init_log_std": 0.0,
                       "mean_limit": None, "policy_head_gain": "default", "value_head_gain": "default",
-                      "actor_obs": None}, "mlp")
+                      "actor_obs": None, "critic_obs": None}, "mlp")
     if p["mean_limit"] is not None and (head_size(action_space)[0] != "gaussian" or float(p["mean_limit"]) <= 0):
         raise ModelConfigError("model.mean_limit: a positive number, for a Gaussian head only")
     act = activation(p["activation"])
     head, n = head_size(action_space)
     in_dim = int(np.prod(obs_space.shape))
-    actor_obs = _actor_obs(p["actor_obs"], in_dim, bool(p["shared_trunk"]))
+    actor_obs = _obs_ranges(p["actor_obs"], "model.actor_obs", in_dim)
+    critic_obs = _obs_ranges(p["critic_obs"], "model.critic_obs", in_dim)
+    selects = actor_obs is not None or critic_obs is not None
+    if selects and p["shared_trunk"]:
+        raise ModelConfigError("model.actor_obs / critic_obs: need shared_trunk: false (the trunks read different inputs)")
+    if selects and not p["hidden"]:
+        raise ModelConfigError("model.actor_obs / critic_obs: need at least one hidden layer")
 
-    def make_trunk(inputs: int = in_dim) -> nn.Module:
-        layers: list[nn.Module] = [nn.Flatten()] + ([_Leading(inputs)] if inputs < in_dim else [])
-        d = inputs
+    def make_trunk(index: Optional[list[int]] = None) -> nn.Module:
+        layers: list[nn.Module] = [nn.Flatten()] + ([_Select(index)] if index is not None else [])
+        d = in_dim if index is None else len(index)
         for h in p["hidden"]:
             layers += [nn.Linear(d, int(h)), act()]
             d = int(h)
         return _Trunk(InputAdapter(obs_space, 0), nn.Sequential(*layers))
 
     feature_dim = int(p["hidden"][-1]) if p["hidden"] else in_dim
-    if actor_obs is not None and not p["hidden"]:
-        raise ModelConfigError("model.actor_obs: needs at least one hidden layer")
     model = PlainActorCritic(make_trunk, feature_dim, head, n, bool(p["shared_trunk"]), float(p["init_log_std"]),
                              p["mean_limit"], check_head_gain(p["policy_head_gain"], "model.policy_head_gain"),
                              check_head_gain(p["value_head_gain"], "model.value_head_gain"))
-    if actor_obs is not None:  # rebuild the policy's trunk on the leading inputs only
+    if selects:  # trunks on their own inputs
         model.actor_trunk = make_trunk(actor_obs)
+        model.critic_trunk = make_trunk(critic_obs)
     return model

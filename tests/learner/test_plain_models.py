@@ -43,7 +43,29 @@ def test_mlp_actor_obs_hides_the_trailing_values_from_the_policy_only() -> None:
     moved = x.clone()
     moved[:, :5] += 3.0
     assert not torch.allclose(model(moved).policy, a.policy)
-    for bad, match in (({"actor_obs": 7}, r"\[1, 7\)"), ({"actor_obs": 0}, r"\[1, 7\)"),
-                       ({"actor_obs": 2.5}, "integer"), ({"actor_obs": 3, "shared_trunk": True}, "shared_trunk")):
+    for bad, match in (({"actor_obs": 8}, "model.actor_obs"), ({"actor_obs": 0}, "model.actor_obs"),
+                       ({"actor_obs": 2.5}, "model.actor_obs"), ({"critic_obs": [[0, 3], [2, 5]]}, "non-overlapping"),
+                       ({"critic_obs": [[3, 3]]}, "model.critic_obs"), ({"actor_obs": [0, 3]}, "model.actor_obs"),
+                       ({"actor_obs": 3, "shared_trunk": True}, "shared_trunk"),
+                       ({"actor_obs": 3, "hidden": []}, "hidden layer")):
         with pytest.raises(ModelConfigError, match=match):
             build_model({"arch": "mlp", "hidden": [8], **bad}, space, acts)
+
+
+def test_mlp_obs_ranges_pick_the_listed_values_for_each_trunk() -> None:
+    torch.manual_seed(0)
+    space, acts = gym.spaces.Box(-1, 1, (9,), np.float32), gym.spaces.Box(-1, 1, (2,), np.float32)
+    model = build_model({"arch": "mlp", "hidden": [16], "actor_obs": [[6, 8], [1, 3]], "critic_obs": [[2, 9]],
+                         "value_head_gain": 1.0, "policy_head_gain": 1.0}, space, acts)
+    assert model.actor_trunk.body[1].index.tolist() == [6, 7, 1, 2]
+    assert model.actor_trunk.body[2].in_features == 4 and model.critic_trunk.body[2].in_features == 7
+    x = torch.randn(5, 9)
+    base = model(x)
+    for k in range(9):
+        moved = x.clone()
+        moved[:, k] += 2.0
+        out = model(moved)
+        assert torch.equal(out.policy, base.policy) == (k not in (1, 2, 6, 7)), k
+        assert torch.equal(out.value, base.value) == (k < 2), k
+    # the selections are rebuilt from the config, not stored: checkpoints keep the plain layout
+    assert not any("index" in k for k in model.state_dict())
