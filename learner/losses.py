@@ -20,7 +20,7 @@ from typing import NamedTuple
 
 import torch
 
-from learner.vtrace import vtrace_from_importance_weights
+from learner.vtrace import VTraceReturns, vtrace_from_importance_weights
 
 _REDUCTIONS = ("sum", "mean")
 _POLICY_LOSSES = ("vtrace", "ppo-clip")
@@ -108,6 +108,14 @@ def _reduce(x: torch.Tensor, reduction: str) -> torch.Tensor:
     return x.sum() if reduction == "sum" else x.mean()
 
 
+def vtrace_targets(log_rhos: torch.Tensor, discounts: torch.Tensor, rewards: torch.Tensor, values: torch.Tensor,
+                   bootstrap_value: torch.Tensor, cfg: LossConfig) -> VTraceReturns:
+    """V-trace value targets and pg advantages with the clipping thresholds and lambda of ``cfg``."""
+    return vtrace_from_importance_weights(log_rhos, discounts, rewards, values, bootstrap_value,
+                                          clip_rho_threshold=cfg.clip_rho_threshold,
+                                          clip_pg_rho_threshold=cfg.clip_pg_rho_threshold, lambda_=cfg.lambda_)
+
+
 def impala_loss(
     target_log_probs: torch.Tensor,
     behaviour_log_probs: torch.Tensor,
@@ -117,6 +125,7 @@ def impala_loss(
     rewards: torch.Tensor,
     discounts: torch.Tensor,
     cfg: LossConfig,
+    targets: VTraceReturns | None = None,
 ) -> LossTerms:
     """IMPALA's loss on one ``[T, B]`` batch of unrolls, with V-trace targets from the learner's values.
 
@@ -129,6 +138,8 @@ def impala_loss(
         rewards: ``[T, B]`` rewards, truncation bootstraps folded in (see :mod:`learner.vtrace`).
         discounts: ``[T, B]`` ``gamma * (1 - terminated)``, zero at truncated steps.
         cfg: loss settings.
+        targets: V-trace targets computed earlier (PPO epochs reuse the batch's targets from before the
+            first gradient step); None computes them here from ``values`` and the importance weights.
 
     ``policy_loss="ppo-clip"`` uses ``-min(ratio * A, clip(ratio, 1 - eps, 1 + eps) * A)`` with
     ``ratio = exp(target_log_probs - behaviour_log_probs)`` and ``A`` the V-trace pg advantages, which already
@@ -150,16 +161,8 @@ def impala_loss(
 
     behaviour_log_probs = behaviour_log_probs.detach()
     log_rhos = target_log_probs.detach() - behaviour_log_probs
-    vtrace = vtrace_from_importance_weights(
-        log_rhos,
-        discounts,
-        rewards,
-        values.detach(),
-        bootstrap_value.detach(),
-        clip_rho_threshold=cfg.clip_rho_threshold,
-        clip_pg_rho_threshold=cfg.clip_pg_rho_threshold,
-        lambda_=cfg.lambda_,
-    )
+    vtrace = targets if targets is not None else vtrace_targets(
+        log_rhos, discounts, rewards, values.detach(), bootstrap_value.detach(), cfg)
     advantages = vtrace.pg_advantages
     if cfg.normalize_advantages:
         # population std (correction=0): defined for a batch of one step too
@@ -196,4 +199,4 @@ def impala_loss(
         )
 
 
-__all__ = ["LossConfig", "LossTerms", "impala_loss"]
+__all__ = ["LossConfig", "LossTerms", "impala_loss", "vtrace_targets"]

@@ -20,7 +20,8 @@ from learner.distributions import (
     gaussian_entropy,
     gaussian_log_prob,
 )
-from learner.losses import LossConfig, LossTerms, impala_loss
+from learner.losses import LossConfig, LossTerms, impala_loss, vtrace_targets
+from learner.vtrace import VTraceReturns
 from learner.models.base import ActorCritic, ModelOutput
 
 #: An extra loss term (EWC, ...): model -> (name, scalar tensor).
@@ -43,11 +44,11 @@ def forward_batch(model: ActorCritic, batch: Batch, record: bool = False) -> Mod
     return out
 
 
-def compute_loss(model: ActorCritic, batch: Batch, cfg: LossConfig, reward_clip: Optional[float],
-                 out: Optional[ModelOutput] = None) -> tuple[LossTerms, ModelOutput]:
-    """The IMPALA loss of ``batch`` under ``model`` (see the module docstring for conventions)."""
+def _loss_inputs(model: ActorCritic, batch: Batch, cfg: LossConfig, reward_clip: Optional[float],
+                 out: ModelOutput, bootstrap: bool = True) -> tuple[torch.Tensor, ...]:
+    """``(target_logp, entropy, values [T+1, B], rewards, discounts)`` of ``batch`` under ``out``; the
+    rewards are clipped and carry the truncation bootstraps (skipped with ``bootstrap=False``)."""
     T1, B = batch.obs.shape[:2]
-    out = out if out is not None else forward_batch(model, batch)
     values_all = out.value.reshape(T1, B)
     policy = out.policy.reshape(T1, B, -1)[:-1]
     if model.head == "categorical":
@@ -64,7 +65,7 @@ def compute_loss(model: ActorCritic, batch: Batch, cfg: LossConfig, reward_clip:
     if reward_clip is not None:
         rewards = rewards.clamp(-reward_clip, reward_clip)
     discounts = cfg.discount * (~batch.terminated).float()
-    if batch.trunc_index.shape[0]:
+    if bootstrap and batch.trunc_index.shape[0]:
         t, b = batch.trunc_index[:, 0], batch.trunc_index[:, 1]
         with torch.no_grad():
             v_final = model(batch.trunc_obs).value.float()
@@ -72,9 +73,29 @@ def compute_loss(model: ActorCritic, batch: Batch, cfg: LossConfig, reward_clip:
         discounts = discounts.clone()
         rewards[t, b] += cfg.discount * v_final
         discounts[t, b] = 0.0
+    return target_logp, entropy, values_all, rewards, discounts
+
+
+def compute_loss(model: ActorCritic, batch: Batch, cfg: LossConfig, reward_clip: Optional[float],
+                 out: Optional[ModelOutput] = None,
+                 targets: Optional[VTraceReturns] = None) -> tuple[LossTerms, ModelOutput]:
+    """The IMPALA loss of ``batch`` under ``model`` (see the module docstring for conventions); with
+    ``targets`` (from :func:`batch_targets`) the V-trace targets are those instead of being recomputed."""
+    out = out if out is not None else forward_batch(model, batch)
+    target_logp, entropy, values_all, rewards, discounts = _loss_inputs(model, batch, cfg, reward_clip, out,
+                                                                        bootstrap=targets is None)
     terms = impala_loss(target_logp, batch.behaviour_logp, entropy, values_all[:-1], values_all[-1], rewards,
-                        discounts, cfg)
+                        discounts, cfg, targets=targets)
     return terms, out
+
+
+@torch.no_grad()
+def batch_targets(model: ActorCritic, batch: Batch, cfg: LossConfig, reward_clip: Optional[float]) -> VTraceReturns:
+    """V-trace targets and pg advantages of the whole ``batch`` under the current network (no gradient)."""
+    out = forward_batch(model, batch)
+    target_logp, _e, values_all, rewards, discounts = _loss_inputs(model, batch, cfg, reward_clip, out)
+    return vtrace_targets(target_logp - batch.behaviour_logp, discounts, rewards, values_all[:-1], values_all[-1],
+                          cfg)
 
 
 def apply_update(model: ActorCritic, optimizer: torch.optim.Optimizer, batch: Batch, cfg: LossConfig,
@@ -83,9 +104,12 @@ def apply_update(model: ActorCritic, optimizer: torch.optim.Optimizer, batch: Ba
                  minibatches: int = 1, after_step: Optional[Callable[[dict[str, float]], None]] = None,
                  generator: Optional[torch.Generator] = None) -> UpdateResult:
     """Update on ``batch``: ``epochs`` passes, each over ``minibatches`` shuffled column subsets (PPO-style;
-    1 x 1 is IMPALA's single step). Every gradient step recomputes its V-trace targets with the current
-    network, adds the extra terms, clips the gradient norm and steps; ``after_step(terms)`` runs after each
-    (the adaptive-KL schedule). The observation normaliser, if any, folds the batch in once, first.
+    1 x 1 is IMPALA's single step). With more than one gradient step the V-trace targets and advantages
+    are computed once, with the network as it is before the first step, and reused by every step (as
+    PPO computes its advantages once per batch: recomputed with a critic already fitted to the batch they
+    would shrink to noise). Each step adds the extra terms, clips the gradient norm and steps;
+    ``after_step(terms)`` runs after each (the adaptive-KL schedule). The observation normaliser, if any,
+    folds the batch in once, first.
 
     Returns the terms averaged over the gradient steps (``gradient_steps`` = their number, when > 1) and the mean gradient norm.
     """
@@ -93,16 +117,19 @@ def apply_update(model: ActorCritic, optimizer: torch.optim.Optimizer, batch: Ba
         model.update_normalizer(batch.obs.reshape(-1, *batch.obs.shape[2:]))
     B = batch.obs.shape[1]
     parts = max(1, min(int(minibatches), B))
+    epochs = max(1, int(epochs))
+    targets = batch_targets(model, batch, cfg, reward_clip) if epochs * parts > 1 else None
     results: list[UpdateResult] = []
-    for _ in range(max(1, int(epochs))):
+    for _ in range(epochs):
         if parts == 1:
-            subs = [batch]
+            subs = [(batch, targets)]
         else:
             order = torch.randperm(B, generator=generator)
-            subs = [batch.columns(chunk) for chunk in torch.tensor_split(order, parts)]
-        for sub in subs:
+            subs = [(batch.columns(chunk), VTraceReturns(targets.vs[:, chunk], targets.pg_advantages[:, chunk]))
+                    for chunk in torch.tensor_split(order, parts)]
+        for sub, sub_targets in subs:
             res = _gradient_step(model, optimizer, sub, cfg, reward_clip, grad_clip, extra_losses,
-                                 record and not results)
+                                 record and not results, sub_targets)
             if after_step is not None:
                 after_step(res.terms)
             results.append(res)
@@ -116,10 +143,11 @@ def apply_update(model: ActorCritic, optimizer: torch.optim.Optimizer, batch: Ba
 
 def _gradient_step(model: ActorCritic, optimizer: torch.optim.Optimizer, batch: Batch, cfg: LossConfig,
                    reward_clip: Optional[float], grad_clip: Optional[float],
-                   extra_losses: tuple[ExtraLoss, ...], record: bool) -> UpdateResult:
+                   extra_losses: tuple[ExtraLoss, ...], record: bool,
+                   targets: Optional[VTraceReturns] = None) -> UpdateResult:
     """One loss evaluation, backward pass and optimiser step on ``batch``."""
     out = forward_batch(model, batch, record=record)
-    terms, out = compute_loss(model, batch, cfg, reward_clip, out)
+    terms, out = compute_loss(model, batch, cfg, reward_clip, out, targets)
     total = terms.total
     report = {"pg": terms.pg.item(), "baseline": terms.baseline.item(), "entropy": terms.entropy.item(),
               "rho_mean": terms.rho_mean.item(), "rho_clip_fraction": terms.rho_clip_fraction.item(),

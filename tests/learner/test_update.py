@@ -11,6 +11,7 @@ from learner.distributions import categorical_entropy, categorical_log_prob
 from learner.losses import LossConfig, impala_loss
 from learner.models import build_model
 from learner.update import apply_update, compute_loss, make_optimizer
+from learner.vtrace import VTraceReturns, vtrace_from_importance_weights
 
 
 def _model():
@@ -181,13 +182,28 @@ def test_epochs_and_minibatches_equal_that_many_steps_on_shuffled_column_subsets
     seen: list[dict] = []
     res = apply_update(model, opt, b, cfg, 1.0, 40.0, epochs=3, minibatches=2, after_step=seen.append,
                        generator=torch.Generator().manual_seed(5))
-    # reference: 3 passes; each draws a permutation and steps on its first 3 and last 2 columns
+    # reference: V-trace targets of the whole batch under the network before any step, by hand ...
+    with torch.no_grad():
+        out = ref(b.obs.reshape(-1, 3))
+        values = out.value.reshape(4, 5)
+        logits = out.policy.reshape(4, 5, 4)[:-1]
+        rewards = b.rewards.clamp(-1, 1).clone()
+        discounts = torch.full((3, 5), 0.9)
+        discounts[1, 2] = 0.0  # terminated
+        v_final = ref(b.trunc_obs).value
+        for k, (t, col) in enumerate(((0, 0), (2, 3))):  # truncated: bootstrap from the final observation
+            rewards[t, col] += 0.9 * v_final[k]
+            discounts[t, col] = 0.0
+        log_rhos = categorical_log_prob(logits, b.mask.unsqueeze(0), b.actions) - b.behaviour_logp
+        full = vtrace_from_importance_weights(log_rhos, discounts, rewards, values[:-1], values[-1], lambda_=1.0)
+    # ... then 3 passes; each draws a permutation and steps on its first 3 and last 2 columns with those targets
     g = torch.Generator().manual_seed(5)
     ref_kls = []
     for _ in range(3):
         perm = torch.randperm(5, generator=g).tolist()
         for cols in (perm[:3], perm[3:]):
-            terms, _ = compute_loss(ref, _by_hand_columns(b, cols), cfg, 1.0)
+            fixed = VTraceReturns(full.vs[:, cols], full.pg_advantages[:, cols])
+            terms, _ = compute_loss(ref, _by_hand_columns(b, cols), cfg, 1.0, targets=fixed)
             ref_kls.append(terms.approx_kl.item())
             ref_opt.zero_grad()
             terms.total.backward()
