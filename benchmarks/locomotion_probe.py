@@ -39,6 +39,8 @@ def main() -> None:
     p.add_argument("--critic", choices=("paper", "noscan", "priv"), default="priv")
     p.add_argument("--normalize", type=int, default=1, help="running observation normalisation (1) or none (0)")
     p.add_argument("--forward", type=int, default=1, help="commands vx ~ U(0, 1) only (1) or the full ranges (0)")
+    p.add_argument("--columns", type=int, default=0,
+                   help="minibatches of whole robot trajectories (1, as the learner's) or of random steps (0)")
     p.add_argument("--seed", type=int, default=0)
     args = p.parse_args()
 
@@ -59,7 +61,7 @@ def main() -> None:
     views = {"paper": np.arange(OBS_SIZE), "noscan": np.arange(scan_end, OBS_SIZE),
              "priv": np.arange(scan_end, env.observation_size)}
     a_idx, c_idx = views[args.actor], views[args.critic]
-    ppo = _PPO(len(a_idx), len(c_idx), bool(args.normalize))
+    ppo = _PPO(len(a_idx), len(c_idx), bool(args.normalize), bool(args.columns))
     E, T = args.envs, args.steps
     obs = env.reset()
     ep_len, ep_track = np.zeros(E), np.zeros(E)
@@ -101,7 +103,7 @@ def main() -> None:
 class _PPO:
     """rsl_rl's PPO: Gaussian actor and critic MLPs (256, 128, ELU), GAE(0.95), clip 0.2, 5 x 4 minibatches."""
 
-    def __init__(self, actor_in: int, critic_in: int, normalize: bool) -> None:
+    def __init__(self, actor_in: int, critic_in: int, normalize: bool, columns: bool = False) -> None:
         import torch
         from torch import nn
 
@@ -109,7 +111,7 @@ class _PPO:
         self.actor, self.critic = self._mlp(actor_in, 12), self._mlp(critic_in, 1)
         self.stats = {k: [torch.zeros(n, dtype=torch.float64), torch.ones(n, dtype=torch.float64), 1e-4]
                       for k, n in (("a", actor_in), ("c", critic_in))}
-        self.normalize = normalize
+        self.normalize, self.columns = normalize, columns
         self.log_std = nn.Parameter(torch.zeros(12))
         self.params = list(self.actor.parameters()) + list(self.critic.parameters()) + [self.log_std]
         self.lr = 1e-3
@@ -179,7 +181,11 @@ class _PPO:
         old_std = self.log_std.detach().exp().clone()
         n, mb = T * E, T * E // 4
         for _ in range(5):
-            perm = torch.randperm(n)
+            if self.columns:  # whole columns: sample k of robot e sits at k * E + e
+                cols = torch.randperm(E).reshape(4, -1)
+                perm = (torch.arange(T)[None, :, None] * E + cols[:, None, :]).reshape(-1)
+            else:
+                perm = torch.randperm(n)
             for j in range(4):
                 ix = perm[j * mb:(j + 1) * mb]
                 mu, std = self.actor(self._norm("a", flat["a"][ix])), self.log_std.exp()

@@ -106,6 +106,9 @@ class LearnerConfig:
                         "targets with the current network", min=1)
     minibatches: int = _f(1, "gradient steps per pass: the batch's columns are shuffled and split into this "
                              "many minibatches (at most batch_size)", min=1)
+    minibatch_unit: Literal["steps", "columns"] = _f(
+        "steps", "what a minibatch is made of: random steps of the batch (PPO's sampling; the V-trace "
+                 "targets are computed for the whole batch first) or whole columns (trajectories)")
     episode_window: int = _f(100, "episodes in the running mean return per task", min=1)
 
 
@@ -367,9 +370,9 @@ class RunConfig:
         dup = sorted({x for x in labels if labels.count(x) > 1})
         if dup:
             raise ValueError(f"tasks: task names must be unique, repeated: {dup}")
-        if self.learner.minibatches > self.learner.batch_size:
+        if self.learner.minibatch_unit == "columns" and self.learner.minibatches > self.learner.batch_size:
             raise ValueError(f"learner: minibatches ({self.learner.minibatches}) must not exceed batch_size "
-                             f"({self.learner.batch_size}): a minibatch is a set of columns")
+                             f"({self.learner.batch_size}) with minibatch_unit: columns")
         if "arch" not in self.model:
             raise ValueError("model: expected a mapping with an 'arch' key")
         cur = self.curriculum

@@ -274,7 +274,7 @@ class Run:
             adapt = lambda terms: adapt_lr_to_kl(self.optimizer, terms["approx_kl"], ocfg.desired_kl)  # noqa: E731
         res = apply_update(self.model, self.optimizer, batch, self.cfg.loss, lcfg.reward_clip, ocfg.grad_clip,
                            extra_losses=extra, record=record, epochs=lcfg.epochs, minibatches=lcfg.minibatches,
-                           after_step=adapt, generator=self.shuffle)
+                           after_step=adapt, generator=self.shuffle, minibatch_unit=lcfg.minibatch_unit)
         if record and res.output is not None:
             if not self.depth.add(res.output.record, batch.tasks, batch.obs.shape[0]):
                 self.record_every = 0  # a plain network records nothing: stop asking

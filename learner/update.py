@@ -102,9 +102,10 @@ def apply_update(model: ActorCritic, optimizer: torch.optim.Optimizer, batch: Ba
                  reward_clip: Optional[float], grad_clip: Optional[float],
                  extra_losses: tuple[ExtraLoss, ...] = (), record: bool = False, epochs: int = 1,
                  minibatches: int = 1, after_step: Optional[Callable[[dict[str, float]], None]] = None,
-                 generator: Optional[torch.Generator] = None) -> UpdateResult:
-    """Update on ``batch``: ``epochs`` passes, each over ``minibatches`` shuffled column subsets (PPO-style;
-    1 x 1 is IMPALA's single step). With more than one gradient step the V-trace targets and advantages
+                 generator: Optional[torch.Generator] = None, minibatch_unit: str = "steps") -> UpdateResult:
+    """Update on ``batch``: ``epochs`` passes, each over ``minibatches`` shuffled subsets of its steps
+    (``minibatch_unit="steps"``, as PPO samples them) or of its columns (``"columns"``: whole
+    trajectories) -- PPO-style; 1 x 1 is IMPALA's single step. With more than one gradient step the V-trace targets and advantages
     are computed once, with the network as it is before the first step, and reused by every step (as
     PPO computes its advantages once per batch: recomputed with a critic already fitted to the batch they
     would shrink to noise). Each step adds the extra terms, clips the gradient norm and steps;
@@ -115,21 +116,31 @@ def apply_update(model: ActorCritic, optimizer: torch.optim.Optimizer, batch: Ba
     """
     if hasattr(model, "update_normalizer"):
         model.update_normalizer(batch.obs.reshape(-1, *batch.obs.shape[2:]))
-    B = batch.obs.shape[1]
-    parts = max(1, min(int(minibatches), B))
+    T, B = batch.rewards.shape
+    by_steps = minibatch_unit == "steps"
+    if minibatch_unit not in ("steps", "columns"):
+        raise ValueError(f"minibatch_unit: expected 'steps' or 'columns', got {minibatch_unit!r}")
+    parts = max(1, min(int(minibatches), T * B if by_steps else B))
     epochs = max(1, int(epochs))
     targets = batch_targets(model, batch, cfg, reward_clip) if epochs * parts > 1 else None
     results: list[UpdateResult] = []
     for _ in range(epochs):
         if parts == 1:
-            subs = [(batch, targets)]
+            steps = [lambda: _gradient_step(model, optimizer, batch, cfg, reward_clip, grad_clip, extra_losses,
+                                            record and not results, targets)]
+        elif by_steps:
+            order = torch.randperm(T * B, generator=generator).to(batch.rewards.device)
+            steps = [lambda idx=idx: _sample_gradient_step(model, optimizer, batch, idx, targets, cfg, grad_clip,
+                                                           extra_losses, record and not results)
+                     for idx in torch.tensor_split(order, parts)]
         else:
             order = torch.randperm(B, generator=generator)
-            subs = [(batch.columns(chunk), VTraceReturns(targets.vs[:, chunk], targets.pg_advantages[:, chunk]))
-                    for chunk in torch.tensor_split(order, parts)]
-        for sub, sub_targets in subs:
-            res = _gradient_step(model, optimizer, sub, cfg, reward_clip, grad_clip, extra_losses,
-                                 record and not results, sub_targets)
+            steps = [lambda c=c: _gradient_step(model, optimizer, batch.columns(c), cfg, reward_clip, grad_clip,
+                                                extra_losses, record and not results,
+                                                VTraceReturns(targets.vs[:, c], targets.pg_advantages[:, c]))
+                     for c in torch.tensor_split(order, parts)]
+        for step in steps:
+            res = step()
             if after_step is not None:
                 after_step(res.terms)
             results.append(res)
@@ -148,6 +159,35 @@ def _gradient_step(model: ActorCritic, optimizer: torch.optim.Optimizer, batch: 
     """One loss evaluation, backward pass and optimiser step on ``batch``."""
     out = forward_batch(model, batch, record=record)
     terms, out = compute_loss(model, batch, cfg, reward_clip, out, targets)
+    return _step(model, optimizer, terms, out, grad_clip, extra_losses, record)
+
+
+def _sample_gradient_step(model: ActorCritic, optimizer: torch.optim.Optimizer, batch: Batch, idx: torch.Tensor,
+                          targets: VTraceReturns, cfg: LossConfig, grad_clip: Optional[float],
+                          extra_losses: tuple[ExtraLoss, ...], record: bool) -> UpdateResult:
+    """One gradient step on the steps ``idx`` (flat ``t * B + b`` positions) of ``batch`` with fixed targets."""
+    T, B = batch.rewards.shape
+    t, b = idx // B, idx % B
+    obs = batch.obs[t, b]
+    out = model(obs, record=record)
+    if model.head == "categorical":
+        mask = batch.mask[b] if batch.mask is not None else None
+        target_logp = categorical_log_prob(out.policy, mask, batch.actions[t, b])
+        entropy = categorical_entropy(out.policy, mask)
+    else:
+        target_logp = gaussian_log_prob(out.policy, out.log_std, batch.actions[t, b])
+        entropy = gaussian_entropy(out.log_std, out.policy.shape)
+    row = lambda x: x.reshape(1, -1)  # noqa: E731 -- impala_loss takes [T, B]; here one row of N steps
+    zeros = torch.zeros(1, idx.numel(), device=obs.device)
+    terms = impala_loss(row(target_logp), row(batch.behaviour_logp[t, b]), row(entropy), row(out.value),
+                        zeros[0], zeros, zeros, cfg,
+                        targets=VTraceReturns(row(targets.vs[t, b]), row(targets.pg_advantages[t, b])))
+    return _step(model, optimizer, terms, out, grad_clip, extra_losses, record)
+
+
+def _step(model: ActorCritic, optimizer: torch.optim.Optimizer, terms: LossTerms, out: ModelOutput,
+          grad_clip: Optional[float], extra_losses: tuple[ExtraLoss, ...], record: bool) -> UpdateResult:
+    """Add the extra terms to the loss, back-propagate, clip the gradient norm, step; report plain floats."""
     total = terms.total
     report = {"pg": terms.pg.item(), "baseline": terms.baseline.item(), "entropy": terms.entropy.item(),
               "rho_mean": terms.rho_mean.item(), "rho_clip_fraction": terms.rho_clip_fraction.item(),

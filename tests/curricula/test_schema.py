@@ -121,11 +121,13 @@ def test_explicit_names_make_repeated_ids_distinct(tmp_path: Path) -> None:
 
 
 def test_more_minibatches_than_columns_is_rejected(tmp_path: Path) -> None:
-    err, path = _error(tmp_path, ONE_TASK + "learner:\n  batch_size: 4\n  minibatches: 8\n")
-    assert str(err) == (f"{path}: learner: minibatches (8) must not exceed batch_size (4): "
-                        "a minibatch is a set of columns")
+    err, path = _error(tmp_path, ONE_TASK + "learner:\n  batch_size: 4\n  minibatches: 8\n  minibatch_unit: columns\n")
+    assert str(err) == (f"{path}: learner: minibatches (8) must not exceed batch_size (4) "
+                        "with minibatch_unit: columns")
     cfg = parse_config(ONE_TASK + "learner:\n  batch_size: 8\n  minibatches: 8\n  epochs: 5\n")
-    assert (cfg.learner.epochs, cfg.learner.minibatches) == (5, 8)
+    assert (cfg.learner.epochs, cfg.learner.minibatches, cfg.learner.minibatch_unit) == (5, 8, "steps")
+    cfg = parse_config(ONE_TASK + "learner:\n  batch_size: 4\n  minibatches: 8\n")  # 8 minibatches of steps
+    assert cfg.learner.minibatches == 8
 
 
 def test_model_block_needs_an_arch(tmp_path: Path) -> None:

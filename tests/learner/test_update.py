@@ -181,21 +181,8 @@ def test_epochs_and_minibatches_equal_that_many_steps_on_shuffled_column_subsets
     ref_opt = make_optimizer(ref, "adam", 1e-2, 1e-8, 0.99, 0.0, (0.9, 0.999), 0.0)
     seen: list[dict] = []
     res = apply_update(model, opt, b, cfg, 1.0, 40.0, epochs=3, minibatches=2, after_step=seen.append,
-                       generator=torch.Generator().manual_seed(5))
-    # reference: V-trace targets of the whole batch under the network before any step, by hand ...
-    with torch.no_grad():
-        out = ref(b.obs.reshape(-1, 3))
-        values = out.value.reshape(4, 5)
-        logits = out.policy.reshape(4, 5, 4)[:-1]
-        rewards = b.rewards.clamp(-1, 1).clone()
-        discounts = torch.full((3, 5), 0.9)
-        discounts[1, 2] = 0.0  # terminated
-        v_final = ref(b.trunc_obs).value
-        for k, (t, col) in enumerate(((0, 0), (2, 3))):  # truncated: bootstrap from the final observation
-            rewards[t, col] += 0.9 * v_final[k]
-            discounts[t, col] = 0.0
-        log_rhos = categorical_log_prob(logits, b.mask.unsqueeze(0), b.actions) - b.behaviour_logp
-        full = vtrace_from_importance_weights(log_rhos, discounts, rewards, values[:-1], values[-1], lambda_=1.0)
+                       generator=torch.Generator().manual_seed(5), minibatch_unit="columns")
+    full = _by_hand_targets(ref, b)
     # ... then 3 passes; each draws a permutation and steps on its first 3 and last 2 columns with those targets
     g = torch.Generator().manual_seed(5)
     ref_kls = []
@@ -231,3 +218,58 @@ def test_one_epoch_one_minibatch_is_the_single_impala_step() -> None:
     assert "gradient_steps" not in res.terms
     for p, q in zip(model.parameters(), ref.parameters()):
         assert torch.allclose(p, q, atol=1e-7)
+
+
+def _by_hand_targets(ref, b: Batch) -> VTraceReturns:
+    """V-trace targets of ``_wide_batch`` under ``ref`` (discount 0.9, reward clip 1), inputs built by hand."""
+    with torch.no_grad():
+        out = ref(b.obs.reshape(-1, 3))
+        values = out.value.reshape(4, 5)
+        logits = out.policy.reshape(4, 5, 4)[:-1]
+        rewards = b.rewards.clamp(-1, 1).clone()
+        discounts = torch.full((3, 5), 0.9)
+        discounts[1, 2] = 0.0  # terminated
+        v_final = ref(b.trunc_obs).value
+        for k, (t, col) in enumerate(((0, 0), (2, 3))):  # truncated: bootstrap from the final observation
+            rewards[t, col] += 0.9 * v_final[k]
+            discounts[t, col] = 0.0
+        log_rhos = categorical_log_prob(logits, b.mask.unsqueeze(0), b.actions) - b.behaviour_logp
+        return vtrace_from_importance_weights(log_rhos, discounts, rewards, values[:-1], values[-1], lambda_=1.0)
+
+
+def test_step_minibatches_take_ppo_steps_on_random_steps_with_the_batch_targets() -> None:
+    b = _wide_batch()
+    cfg = LossConfig(discount=0.9, policy_loss="ppo-clip", normalize_advantages=True, reduction="mean",
+                     baseline_cost=0.5, entropy_cost=0.01, ppo_clip=0.2)
+    model, ref = _model(), _model()
+    opt = make_optimizer(model, "adam", 1e-2, 1e-8, 0.99, 0.0, (0.9, 0.999), 0.0)
+    ref_opt = make_optimizer(ref, "adam", 1e-2, 1e-8, 0.99, 0.0, (0.9, 0.999), 0.0)
+    res = apply_update(model, opt, b, cfg, 1.0, 40.0, epochs=2, minibatches=4,
+                       generator=torch.Generator().manual_seed(9))
+    full = _by_hand_targets(ref, b)
+    g = torch.Generator().manual_seed(9)
+    for _ in range(2):
+        perm = torch.randperm(15, generator=g)
+        for idx in torch.tensor_split(perm, 4):  # 4, 4, 4 and 3 of the 15 steps
+            t, col = (idx // 5).tolist(), (idx % 5).tolist()
+            obs = torch.stack([b.obs[i, j] for i, j in zip(t, col)])
+            out = ref(obs)
+            logp = torch.log_softmax(out.policy, -1)
+            new_lp = torch.stack([logp[k, b.actions[i, j]] for k, (i, j) in enumerate(zip(t, col))])
+            old_lp = torch.stack([b.behaviour_logp[i, j] for i, j in zip(t, col)])
+            adv = torch.stack([full.pg_advantages[i, j] for i, j in zip(t, col)])
+            adv = (adv - adv.mean()) / (adv.std(correction=0) + 1e-8)
+            vs = torch.stack([full.vs[i, j] for i, j in zip(t, col)])
+            ratio = torch.exp(new_lp - old_lp)
+            pg = -torch.minimum(ratio * adv, ratio.clamp(0.8, 1.2) * adv).mean()
+            ent = -(logp.exp() * logp).sum(-1).mean()
+            loss = pg + 0.5 * 0.5 * ((vs - out.value) ** 2).mean() - 0.01 * ent
+            ref_opt.zero_grad()
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(list(ref.parameters()), 40.0)
+            ref_opt.step()
+    for p, q in zip(model.parameters(), ref.parameters()):
+        assert torch.allclose(p, q, atol=1e-6)
+    assert res.terms["gradient_steps"] == 8.0
+    with pytest.raises(ValueError, match="minibatch_unit"):
+        apply_update(model, opt, b, cfg, 1.0, 40.0, epochs=2, minibatch_unit="episodes")
