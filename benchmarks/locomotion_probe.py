@@ -41,6 +41,9 @@ def main() -> None:
     p.add_argument("--forward", type=int, default=1, help="commands vx ~ U(0, 1) only (1) or the full ranges (0)")
     p.add_argument("--columns", type=int, default=0,
                    help="minibatches of whole robot trajectories (1, as the learner's) or of random steps (0)")
+    p.add_argument("--smoothness", type=float, default=0.0, help="weight of the progressive-training smoothness reward")
+    p.add_argument("--norm-at-update", type=int, default=0,
+                   help="fold each batch into the normaliser when updating (1, as the learner did) or while acting (0)")
     p.add_argument("--seed", type=int, default=0)
     args = p.parse_args()
 
@@ -56,12 +59,13 @@ def main() -> None:
     commands = CommandConfig(lin_vel_x=(0.0, 1.0), lin_vel_y=(0.0, 0.0), yaw_rate=(0.0, 0.0)) if args.forward \
         else CommandConfig()
     env = QuadrupedBatch("flat", args.envs, 1.0, seed=args.seed,
-                         config=QuadrupedConfig(reward_weights=WALK_WEIGHTS, commands=commands, privileged_obs=True))
+                         config=QuadrupedConfig(reward_weights=WALK_WEIGHTS, commands=commands, privileged_obs=True,
+                                                smoothness_weight=args.smoothness))
     scan_end = sum(OBS_LAYOUT["scandots"])
     views = {"paper": np.arange(OBS_SIZE), "noscan": np.arange(scan_end, OBS_SIZE),
              "priv": np.arange(scan_end, env.observation_size)}
     a_idx, c_idx = views[args.actor], views[args.critic]
-    ppo = _PPO(len(a_idx), len(c_idx), bool(args.normalize), bool(args.columns))
+    ppo = _PPO(len(a_idx), len(c_idx), bool(args.normalize), bool(args.columns), bool(args.norm_at_update))
     E, T = args.envs, args.steps
     obs = env.reset()
     ep_len, ep_track = np.zeros(E), np.zeros(E)
@@ -103,7 +107,8 @@ def main() -> None:
 class _PPO:
     """rsl_rl's PPO: Gaussian actor and critic MLPs (256, 128, ELU), GAE(0.95), clip 0.2, 5 x 4 minibatches."""
 
-    def __init__(self, actor_in: int, critic_in: int, normalize: bool, columns: bool = False) -> None:
+    def __init__(self, actor_in: int, critic_in: int, normalize: bool, columns: bool = False,
+                 norm_at_update: bool = False) -> None:
         import torch
         from torch import nn
 
@@ -111,7 +116,7 @@ class _PPO:
         self.actor, self.critic = self._mlp(actor_in, 12), self._mlp(critic_in, 1)
         self.stats = {k: [torch.zeros(n, dtype=torch.float64), torch.ones(n, dtype=torch.float64), 1e-4]
                       for k, n in (("a", actor_in), ("c", critic_in))}
-        self.normalize, self.columns = normalize, columns
+        self.normalize, self.columns, self.norm_at_update = normalize, columns, norm_at_update
         self.log_std = nn.Parameter(torch.zeros(12))
         self.params = list(self.actor.parameters()) + list(self.critic.parameters()) + [self.log_std]
         self.lr = 1e-3
@@ -150,7 +155,8 @@ class _PPO:
     def act(self, actor_obs, critic_obs, buf: dict) -> np.ndarray:
         torch = self.torch
         with torch.no_grad():
-            a, c = self._norm("a", actor_obs, update=True), self._norm("c", critic_obs, update=True)
+            live = not self.norm_at_update
+            a, c = self._norm("a", actor_obs, update=live), self._norm("c", critic_obs, update=live)
             mu, std = self.actor(a), self.log_std.exp()
             act = mu + std * torch.randn_like(mu)
             buf["logp"].append(torch.distributions.Normal(mu, std).log_prob(act).sum(-1))
@@ -176,6 +182,9 @@ class _PPO:
             adv[t] = gae
         ret = (adv + B["val"]).reshape(-1)
         flat = {k: v.reshape(T * E, *v.shape[2:]) for k, v in B.items()}
+        if self.norm_at_update:  # the learner's old order: fold the batch in, then compute the loss
+            self._norm("a", flat["a"], update=True)
+            self._norm("c", flat["c"], update=True)
         adv = adv.reshape(-1)
         adv = (adv - adv.mean()) / (adv.std() + 1e-8)
         old_std = self.log_std.detach().exp().clone()

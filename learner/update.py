@@ -110,12 +110,12 @@ def apply_update(model: ActorCritic, optimizer: torch.optim.Optimizer, batch: Ba
     PPO computes its advantages once per batch: recomputed with a critic already fitted to the batch they
     would shrink to noise). Each step adds the extra terms, clips the gradient norm and steps;
     ``after_step(terms)`` runs after each (the adaptive-KL schedule). The observation normaliser, if any,
-    folds the batch in once, first.
+    folds the batch in once, after the steps: the actors acted with the statistics before this batch, so
+    the loss uses those too (folded in first, they shifted every mean before the first step: KL up to
+    0.05 between the acting and the learning policy in the first updates of a locomotion run).
 
     Returns the terms averaged over the gradient steps (``gradient_steps`` = their number, when > 1) and the mean gradient norm.
     """
-    if hasattr(model, "update_normalizer"):
-        model.update_normalizer(batch.obs.reshape(-1, *batch.obs.shape[2:]))
     T, B = batch.rewards.shape
     by_steps = minibatch_unit == "steps"
     if minibatch_unit not in ("steps", "columns"):
@@ -144,10 +144,13 @@ def apply_update(model: ActorCritic, optimizer: torch.optim.Optimizer, batch: Ba
             if after_step is not None:
                 after_step(res.terms)
             results.append(res)
+    if hasattr(model, "update_normalizer"):  # after the steps: the loss saw the statistics the actors used
+        model.update_normalizer(batch.obs.reshape(-1, *batch.obs.shape[2:]))
     if len(results) == 1:
         return results[0]
     terms = {k: sum(r.terms[k] for r in results) / len(results) for k in results[0].terms}
     terms["gradient_steps"] = float(len(results))
+    terms["approx_kl_start"] = results[0].terms["approx_kl"]  # behaviour vs learner before any step
     return UpdateResult(terms=terms, grad_norm=sum(r.grad_norm for r in results) / len(results),
                         output=results[0].output)
 

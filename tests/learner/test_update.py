@@ -273,3 +273,25 @@ def test_step_minibatches_take_ppo_steps_on_random_steps_with_the_batch_targets(
     assert res.terms["gradient_steps"] == 8.0
     with pytest.raises(ValueError, match="minibatch_unit"):
         apply_update(model, opt, b, cfg, 1.0, 40.0, epochs=2, minibatch_unit="episodes")
+
+
+def test_normaliser_folds_the_batch_in_after_the_steps_so_the_loss_sees_the_acting_statistics() -> None:
+    torch.manual_seed(3)
+    space, acts = gym.spaces.Box(-1, 1, (3,), np.float32), gym.spaces.Box(-1, 1, (2,), np.float32)
+    model = build_model({"arch": "mlp", "hidden": [8], "normalize_obs": True, "policy_head_gain": 1.0}, space, acts)
+    from learner.distributions import gaussian_log_prob
+
+    b = _wide_batch()
+    b.obs = b.obs * 5.0 + 2.0  # far from the initial statistics (mean 0, var 1)
+    with torch.no_grad():  # the acting policy: the model as published, before this batch
+        out = model(b.obs[:-1].reshape(-1, 3))
+        b.actions = out.policy.reshape(3, 5, 2) + torch.randn(3, 5, 2)
+        b.behaviour_logp = gaussian_log_prob(out.policy.reshape(3, 5, 2), out.log_std, b.actions)
+    opt = make_optimizer(model, "adam", 1e-3, 1e-8, 0.99, 0.0, (0.9, 0.999), 0.0)
+    seen: list[dict] = []
+    apply_update(model, opt, b, LossConfig(policy_loss="ppo-clip"), None, 1.0, epochs=2, minibatches=1,
+                 after_step=seen.append)
+    assert seen[0]["approx_kl"] == pytest.approx(0.0, abs=1e-7)  # on-policy at the first step
+    norm = model.obs_norm
+    assert norm.count.item() == 4 * 5
+    assert torch.allclose(norm.mean, b.obs.reshape(-1, 3).double().mean(0))
