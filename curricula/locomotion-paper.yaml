@@ -16,8 +16,10 @@
 #
 # Not in the paper, chosen here (marked PLACEHOLDER): the step budgets, the smoothness weight, the EWC
 # lambda and the weight decay; the optimiser settings follow legged_gym's PPO (Adam, grad-norm clip 1).
-# The paper trains with PPO; dpnet is IMPALA-style, and the closest loss it has is PPO's clipped surrogate
-# on V-trace advantages (loss.policy_loss: ppo-clip).
+# The paper trains with PPO; dpnet is IMPALA-style and runs PPO as its clipped surrogate on V-trace targets
+# computed once per batch (loss.policy_loss: ppo-clip), 5 epochs x 4 minibatches, actors that wait for new
+# parameters between unrolls. The privileged critic of locomotion-quick.yaml is not available to the
+# DPNet MLP here (model.critic_obs is a plain-MLP option).
 name: locomotion-paper
 seed: 1
 tasks:
@@ -40,8 +42,11 @@ actors:
   count: 30
   envs_per_actor: 150
   unroll_length: 24          # legged_gym's steps per env per iteration
+  wait_for_new_params: true  # near on-policy batches for PPO's epochs (see locomotion-quick.yaml)
 learner:
   batch_size: 1024
+  epochs: 5                  # rsl_rl's PPO: 5 passes x 4 minibatches of random steps per batch
+  minibatches: 4
   reward_clip: null
   max_policy_lag: 5
 loss:
@@ -52,11 +57,14 @@ loss:
   reduction: mean
   policy_loss: ppo-clip
   ppo_clip: 0.2
+  normalize_advantages: true
 optimizer:
   name: adam
   lr: 1.0e-3
   eps: 1.0e-8
   grad_clip: 1.0
+  lr_schedule: adaptive-kl   # rsl_rl's schedule, desired KL 0.01
+  desired_kl: 0.01
 # The plain MLP of stage 1 (Appendix B, Fig. S2): the paper's actor network without branches and gates,
 # copied from curricula/models/ablations/locomotion-paper-table2-mlp.yaml (YAML has no include; keep them in
 # step; its observation slices follow actors/envs/quadruped/observations.py). grow: dpnet in stage 2a turns

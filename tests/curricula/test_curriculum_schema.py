@@ -347,6 +347,14 @@ def test_locomotion_paper_file_stages_shares_and_growth() -> None:
 
 def test_locomotion_quick_file() -> None:
     cfg = _load("locomotion-quick.yaml")
-    assert cfg.model == {"arch": "mlp", "hidden": [128, 128], "normalize_obs": True, "init_log_std": -1.0,
-                         "mean_limit": 2.0}
-    assert [t.id for t in cfg.tasks] == ["dpnet/Go1-Flat-v0"] and cfg.total_steps == 6_000_000
+    assert cfg.model["arch"] == "mlp" and cfg.model["hidden"] == [256, 128]
+    assert [t.id for t in cfg.tasks] == ["dpnet/Go1-Flat-v0"] and cfg.total_steps == 4_000_000
+    # the asymmetric critic: the policy reads the Appendix B blocks after the scandots, the critic those and
+    # the privileged block the task turns on
+    from actors.envs.quadruped.observations import OBS_LAYOUT, OBS_SIZE, obs_size
+
+    assert cfg.tasks[0].env_kwargs["privileged_obs"] is True
+    scan_end = sum(OBS_LAYOUT["scandots"])
+    assert cfg.model["actor_obs"] == [[scan_end, OBS_SIZE]] and cfg.model["critic_obs"] == [[scan_end, obs_size(True)]]
+    assert (cfg.learner.epochs, cfg.learner.minibatches, cfg.learner.minibatch_unit) == (5, 4, "steps")
+    assert cfg.actors.wait_for_new_params and cfg.actors.count * cfg.actors.envs_per_actor == cfg.learner.batch_size
