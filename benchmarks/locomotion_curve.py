@@ -29,7 +29,8 @@ def main() -> None:
     recs = read_metrics(args.run_dir)
     pre = f"train/{args.task}/"
     keys = {"tracking_lin_vel": f"{pre}reward/tracking_lin_vel", "tracking_ang_vel": f"{pre}reward/tracking_ang_vel",
-            "return": f"{pre}return", "length": f"{pre}length", "smoothness": f"{pre}reward/smoothness"}
+            "return": f"{pre}return", "length": f"{pre}length", "smoothness": f"{pre}reward/smoothness",
+            "success": f"{pre}success"}
     series = {k: [(r["step"], r[v]) for r in recs if r.get(v) is not None] for k, v in keys.items()}
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.2), constrained_layout=True)
     for name in ("tracking_lin_vel", "tracking_ang_vel", "smoothness"):
@@ -43,7 +44,13 @@ def main() -> None:
         if series[name]:
             xs, ys = zip(*series[name])
             ax.plot([x / 1e6 for x in xs], ys)
-        ax.set(title=label + " (mean of the last 100 episodes)", xlabel="env steps (millions)", ylabel=label)
+        ax.set(title=label + " (last 100 episodes)", xlabel="env steps (millions)", ylabel=label)
+    if series["success"]:  # walking episodes also end at the tile edge (4 m walked): a success, not a fall
+        xs, ys = zip(*series["success"])
+        twin = axes[2].twinx()
+        twin.plot([x / 1e6 for x in xs], ys, color="tab:green", label="reached the tile edge")
+        twin.set(ylabel="fraction of episodes reaching the tile edge", ylim=(0, 1.05))
+        twin.legend(loc="lower right")
     for ax in axes:
         ax.grid(alpha=0.3)
     fig.suptitle(f"Go1 {args.task}: {os.path.basename(os.path.normpath(args.run_dir))}")
