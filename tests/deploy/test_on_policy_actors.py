@@ -1,8 +1,8 @@
 """`actors.wait_for_new_params` and PPO epochs end to end: a real `dpnet run` of the Go1 on flat ground.
 
 With one actor whose unroll fills a batch, waiting for new parameters makes every batch on-policy (lag 0
-at every update); with a batch that needs two of its unrolls the wait times out instead of deadlocking
-the run. Both runs use the privileged critic block (``privileged_obs`` + ``model.actor_obs``) and
+at every update); with a batch that needs two of its unrolls the wait ends (timeout, or the learner's
+re-publication of unchanged weights) instead of deadlocking the run. Both runs use the privileged critic block (``privileged_obs`` + ``model.actor_obs``) and
 several gradient steps per batch (``learner.epochs`` x ``learner.minibatches``).
 """
 from __future__ import annotations
@@ -78,8 +78,12 @@ def test_waiting_actors_make_every_batch_on_policy(tmp_path: Path) -> None:
     assert "flat         TLR" in proc.stdout
 
 
-def test_a_batch_larger_than_one_unroll_times_the_wait_out_instead_of_deadlocking(tmp_path: Path) -> None:
-    summary, records, _ = _run(tmp_path, "timeout", wait=0.2, batch=16, steps=1600)
+@pytest.mark.parametrize("wait", [0.2, 120.0])
+def test_a_batch_larger_than_one_unroll_does_not_stall_the_waiting_actor(tmp_path: Path, wait: float) -> None:
+    # one actor, two of its unrolls per batch: after the first, no new parameters can come. The wait ends
+    # at param_wait_s (0.2 s) or, with a wait far longer than this test may take (25 unrolls x 120 s), when
+    # the idle learner re-publishes the same weights
+    summary, records, _ = _run(tmp_path, f"wait{wait:g}", wait=wait, batch=16, steps=1600)
     assert summary["state"] == "finished" and summary["env_steps"] >= 1600
-    # the second unroll of each batch was made after the wait ran out, with the same parameters
+    # the second unroll of each batch was made with the same parameters as the first
     assert records and max(r["perf/policy_lag_max"] for r in records) <= 1.0
