@@ -83,9 +83,10 @@ class ActorsConfig:
     threads: int = _f(1, "torch threads per actor process", min=1)
     heartbeat_s: float = _f(1.0, "heartbeat interval on the control channel", min=0.05)
     wait_for_new_params: bool = _f(False, "start each unroll only once the learner has published parameters "
-                                          "newer than those of the actor's previous unroll (at most "
-                                          "param_wait_s, then go on): near on-policy batches for PPO epochs. "
-                                          "Off: IMPALA's free-running actors")
+                                          "newer than those of the actor's previous unroll, or re-published "
+                                          "the same ones (it does when it lacks a full batch), or after "
+                                          "param_wait_s: near on-policy batches for PPO epochs. Off: IMPALA's "
+                                          "free-running actors")
     param_wait_s: float = _f(10.0, "wait_for_new_params: the longest wait for newer parameters [s]", min=0.0)
     restart_limit: int = _f(100, "how often the supervisor restarts a dying actor before giving up", min=0)
 
