@@ -60,7 +60,7 @@ class _Task:
         self.envs.reset(seeds=[seed + i for i in range(self.E)], out=self.obs[0])
         self.smoother: Optional[SmoothnessTracker] = None
         self.last_unroll_version = -1  # policy version of the previous training unroll (wait_for_new_params)
-        self.sent_at = 0.0  # when that unroll was sent
+        self.republished_at_send = 0  # the actor's count of unchanged re-publications when it was sent
         self.set_smoothness(float(asg.get("smoothness_weight", 0.0)))
 
     def set_smoothness(self, weight: float) -> None:
@@ -104,7 +104,7 @@ class Actor:
         self.assignment: Optional[dict[str, Any]] = None
         self.task: Optional[_Task] = None
         self.pending_params: Optional[Message] = None
-        self.republished_at = 0.0  # when the current weights were last re-published unchanged
+        self.republished = 0  # how often the current weights were re-published unchanged
         self.seq = 0
         self.sent = 0
         self.steps = 0
@@ -150,7 +150,7 @@ class Actor:
             if self.task is not None and msg.policy_version == self.task.policy.version:
                 # the learner re-publishes unchanged weights only when it has waited a second without a
                 # full batch: it needs more unrolls before it can update (see _await_new_params)
-                self.republished_at = time.monotonic()
+                self.republished += 1
 
     def _apply_params(self) -> None:
         msg, task = self.pending_params, self.task
@@ -244,16 +244,17 @@ class Actor:
     def _await_new_params(self, task: _Task) -> bool:
         """``param_wait_s > 0`` (``actors.wait_for_new_params``): before an unroll, wait until parameters newer
         than those of this task's previous unroll have arrived. A learner that cannot fill a batch without
-        this actor's next unroll must not stall it: the wait also ends when the learner re-publishes the
-        same weights after the unroll was sent (it does so after a second without a full batch), and after
-        ``param_wait_s`` at the latest. False: do not unroll now (stopping, or reassigned: the main loop
+        this actor's next unroll must not stall it: the wait also ends when the learner has re-published the
+        same weights twice since the unroll was sent (it does so every second without a full batch: two
+        mean it has been starved for more than a second, which an ordinary slower actor rarely causes),
+        and after ``param_wait_s`` at the latest. False: do not unroll now (stopping, or reassigned: the main loop
         rebuilds the task first)."""
         wait_s = float(task.asg.get("param_wait_s") or 0.0)
         if wait_s <= 0 or task.last_unroll_version < 0:
             return True
         deadline = time.monotonic() + wait_s
         while (task.policy.version <= task.last_unroll_version and time.monotonic() < deadline
-               and self.republished_at <= task.sent_at):
+               and self.republished - task.republished_at_send < 2):
             if self.stop_event.wait(0.002):
                 return False
             self._events()
@@ -308,7 +309,7 @@ class Actor:
                                                     "episodes": episodes, "actor_id": self.actor_id}, arrays=arrays)
         while not self.stop_event.is_set():
             if send_with_timeout(self.push, msg, self.send_timeout_ms):
-                task.sent_at = time.monotonic()
+                task.republished_at_send = self.republished
                 self.seq += 1
                 self.sent += 1
                 self.steps += T * E
