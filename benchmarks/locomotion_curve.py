@@ -58,7 +58,7 @@ def main() -> None:
     summary = {k: {"first": v[0][1], "last": v[-1][1], "max": max(y for _, y in v), "steps": v[-1][0]}
                for k, v in series.items() if v}
     print(json.dumps(summary, indent=1))
-    print(f"figure {args.out}; written to {save_results('locomotion-quick-curve', {'run_dir': args.run_dir, 'summary': summary})}")
+    print(f"figure {args.out}; written to {save_results(os.path.splitext(os.path.basename(args.out))[0], {'run_dir': args.run_dir, 'summary': summary})}")
 
 
 if __name__ == "__main__":
