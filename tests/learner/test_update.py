@@ -34,20 +34,29 @@ def _batch(T=3, B=2, seed=0):
                  tasks=["a", "b"], versions=torch.zeros(B, dtype=torch.int64))
 
 
+def _by_hand_inputs(model, b: Batch, terminated: list, truncated: list) -> tuple[torch.Tensor, ...]:
+    """``(values [T+1, B], logits [T, B, 4], rewards, discounts)`` for discount 0.9 and reward clip 1: a zero
+    discount at each terminated (t, b); at the k-th truncated one, also ``+ 0.9 V(trunc_obs[k])`` on the reward."""
+    T1, B = b.obs.shape[:2]
+    out = model(b.obs.reshape(-1, 3))
+    values, logits = out.value.reshape(T1, B), out.policy.reshape(T1, B, 4)[:-1]
+    rewards = b.rewards.clamp(-1, 1).clone()
+    discounts = torch.full((T1 - 1, B), 0.9)
+    for t, col in terminated:
+        discounts[t, col] = 0.0
+    with torch.no_grad():
+        v_final = model(b.trunc_obs).value
+    for k, (t, col) in enumerate(truncated):  # bootstrap from the final observation
+        rewards[t, col] = rewards[t, col] + 0.9 * v_final[k]
+        discounts[t, col] = 0.0
+    return values, logits, rewards, discounts
+
+
 def test_loss_folds_clipping_termination_and_truncation_bootstrap() -> None:
     model, b, cfg = _model(), _batch(), LossConfig(discount=0.9)
     terms, _ = compute_loss(model, b, cfg, reward_clip=1.0)
-    # expected inputs, by hand
-    out = model(b.obs.reshape(-1, 3))
-    values = out.value.reshape(4, 2)
-    logits = out.policy.reshape(4, 2, 4)[:-1]
-    rewards = b.rewards.clamp(-1, 1).clone()
-    discounts = torch.full((3, 2), 0.9)
-    discounts[2, 1] = 0.0  # terminated
-    with torch.no_grad():
-        v_final = model(b.trunc_obs).value[0]
-    rewards[1, 0] = 1.0 + 0.9 * v_final  # clip(2.0) = 1.0, then the bootstrap
-    discounts[1, 0] = 0.0
+    # expected inputs, by hand: step (2, 1) terminated, (1, 0) truncated (reward clip(2.0) = 1.0, then the bootstrap)
+    values, logits, rewards, discounts = _by_hand_inputs(model, b, terminated=[(2, 1)], truncated=[(1, 0)])
     mask = b.mask.unsqueeze(0)
     want = impala_loss(categorical_log_prob(logits, mask, b.actions), b.behaviour_logp,
                        categorical_entropy(logits, mask), values[:-1], values[-1], rewards, discounts, cfg)
@@ -223,16 +232,7 @@ def test_one_epoch_one_minibatch_is_the_single_impala_step() -> None:
 def _by_hand_targets(ref, b: Batch) -> VTraceReturns:
     """V-trace targets of ``_wide_batch`` under ``ref`` (discount 0.9, reward clip 1), inputs built by hand."""
     with torch.no_grad():
-        out = ref(b.obs.reshape(-1, 3))
-        values = out.value.reshape(4, 5)
-        logits = out.policy.reshape(4, 5, 4)[:-1]
-        rewards = b.rewards.clamp(-1, 1).clone()
-        discounts = torch.full((3, 5), 0.9)
-        discounts[1, 2] = 0.0  # terminated
-        v_final = ref(b.trunc_obs).value
-        for k, (t, col) in enumerate(((0, 0), (2, 3))):  # truncated: bootstrap from the final observation
-            rewards[t, col] += 0.9 * v_final[k]
-            discounts[t, col] = 0.0
+        values, logits, rewards, discounts = _by_hand_inputs(ref, b, terminated=[(1, 2)], truncated=[(0, 0), (2, 3)])
         log_rhos = categorical_log_prob(logits, b.mask.unsqueeze(0), b.actions) - b.behaviour_logp
         return vtrace_from_importance_weights(log_rhos, discounts, rewards, values[:-1], values[-1], lambda_=1.0)
 
