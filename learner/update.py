@@ -105,8 +105,9 @@ def apply_update(model: ActorCritic, optimizer: torch.optim.Optimizer, batch: Ba
                  generator: Optional[torch.Generator] = None, minibatch_unit: str = "steps") -> UpdateResult:
     """Update on ``batch``: ``epochs`` passes, each over ``minibatches`` shuffled subsets of its steps
     (``minibatch_unit="steps"``, as PPO samples them) or of its columns (``"columns"``: whole
-    trajectories) -- PPO-style; 1 x 1 is IMPALA's single step. With more than one gradient step the V-trace targets and advantages
-    are computed once, with the network as it is before the first step, and reused by every step (as
+    trajectories) -- PPO-style; 1 x 1 is IMPALA's single step. With more than one gradient step the
+    V-trace targets and advantages are computed once, with the network as it is before the first step,
+    and reused by every step (as
     PPO computes its advantages once per batch: recomputed with a critic already fitted to the batch they
     would shrink to noise). Each step adds the extra terms, clips the gradient norm and steps;
     ``after_step(terms)`` runs after each (the adaptive-KL schedule). The observation normaliser, if any,
@@ -114,7 +115,8 @@ def apply_update(model: ActorCritic, optimizer: torch.optim.Optimizer, batch: Ba
     the loss uses those too (folded in first, they shifted every mean before the first step: KL up to
     0.05 between the acting and the learning policy in the first updates of a locomotion run).
 
-    Returns the terms averaged over the gradient steps (``gradient_steps`` = their number, when > 1) and the mean gradient norm.
+    Returns the terms averaged over the gradient steps (``gradient_steps`` = their number, when > 1,
+    and ``approx_kl_start``, the first step's KL) and the mean gradient norm.
     """
     T, B = batch.rewards.shape
     by_steps = minibatch_unit == "steps"

@@ -195,7 +195,8 @@ def build_mlp(params: Mapping[str, Any], obs_space: gym.spaces.Box, action_space
     critic_obs = _obs_ranges(p["critic_obs"], "model.critic_obs", in_dim)
     selects = actor_obs is not None or critic_obs is not None
     if selects and p["shared_trunk"]:
-        raise ModelConfigError("model.actor_obs / critic_obs: need shared_trunk: false (the trunks read different inputs)")
+        raise ModelConfigError("model.actor_obs / critic_obs: need shared_trunk: false "
+                               "(the trunks read different inputs)")
     if selects and not p["hidden"]:
         raise ModelConfigError("model.actor_obs / critic_obs: need at least one hidden layer")
 
