@@ -44,6 +44,14 @@ def forward_batch(model: ActorCritic, batch: Batch, record: bool = False) -> Mod
     return out
 
 
+def _log_prob_entropy(head: str, policy: torch.Tensor, log_std: Optional[torch.Tensor],
+                      mask: Optional[torch.Tensor], actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """log pi(actions) and the policy entropy per step, for a categorical (masked logits) or Gaussian head."""
+    if head == "categorical":
+        return categorical_log_prob(policy, mask, actions), categorical_entropy(policy, mask)
+    return gaussian_log_prob(policy, log_std, actions), gaussian_entropy(log_std, policy.shape)
+
+
 def _loss_inputs(model: ActorCritic, batch: Batch, cfg: LossConfig, reward_clip: Optional[float],
                  out: ModelOutput, bootstrap: bool = True) -> tuple[torch.Tensor, ...]:
     """``(target_logp, entropy, values [T+1, B], rewards, discounts)`` of ``batch`` under ``out``; the
@@ -51,16 +59,11 @@ def _loss_inputs(model: ActorCritic, batch: Batch, cfg: LossConfig, reward_clip:
     T1, B = batch.obs.shape[:2]
     values_all = out.value.reshape(T1, B)
     policy = out.policy.reshape(T1, B, -1)[:-1]
-    if model.head == "categorical":
-        mask = batch.mask.unsqueeze(0) if batch.mask is not None else None
-        target_logp = categorical_log_prob(policy, mask, batch.actions)
-        entropy = categorical_entropy(policy, mask)
-    else:
-        log_std = out.log_std
-        if log_std is not None and log_std.dim() > 1:
-            log_std = log_std.reshape(T1, B, -1)[:-1]
-        target_logp = gaussian_log_prob(policy, log_std, batch.actions)
-        entropy = gaussian_entropy(log_std, policy.shape)
+    log_std = out.log_std
+    if log_std is not None and log_std.dim() > 1:
+        log_std = log_std.reshape(T1, B, -1)[:-1]
+    mask = batch.mask.unsqueeze(0) if batch.mask is not None else None
+    target_logp, entropy = _log_prob_entropy(model.head, policy, log_std, mask, batch.actions)
     rewards = batch.rewards.float()
     if reward_clip is not None:
         rewards = rewards.clamp(-reward_clip, reward_clip)
@@ -175,13 +178,8 @@ def _sample_gradient_step(model: ActorCritic, optimizer: torch.optim.Optimizer, 
     t, b = idx // B, idx % B
     obs = batch.obs[t, b]
     out = model(obs, record=record)
-    if model.head == "categorical":
-        mask = batch.mask[b] if batch.mask is not None else None
-        target_logp = categorical_log_prob(out.policy, mask, batch.actions[t, b])
-        entropy = categorical_entropy(out.policy, mask)
-    else:
-        target_logp = gaussian_log_prob(out.policy, out.log_std, batch.actions[t, b])
-        entropy = gaussian_entropy(out.log_std, out.policy.shape)
+    mask = batch.mask[b] if batch.mask is not None else None
+    target_logp, entropy = _log_prob_entropy(model.head, out.policy, out.log_std, mask, batch.actions[t, b])
     row = lambda x: x.reshape(1, -1)  # noqa: E731 -- impala_loss takes [T, B]; here one row of N steps
     zeros = torch.zeros(1, idx.numel(), device=obs.device)
     terms = impala_loss(row(target_logp), row(batch.behaviour_logp[t, b]), row(entropy), row(out.value),
