@@ -103,10 +103,10 @@ class LearnerConfig:
     reward_clip: Optional[float] = _f(1.0, "clip rewards to [-c, c] (null: no clipping)", min=0.0)
     checkpoint_every_s: float = _f(300.0, "seconds between checkpoints (and one at the end)", min=1.0)
     log_every_s: float = _f(10.0, "seconds between progress lines", min=0.1)
-    epochs: int = _f(1, "passes over each batch (PPO epochs; 1 is IMPALA). Each pass recomputes the V-trace "
-                        "targets with the current network", min=1)
-    minibatches: int = _f(1, "gradient steps per pass: the batch's columns are shuffled and split into this "
-                             "many minibatches (at most batch_size)", min=1)
+    epochs: int = _f(1, "passes over each batch (PPO epochs; 1 is IMPALA). With more than one gradient step "
+                        "the V-trace targets are computed once per batch, before the first step", min=1)
+    minibatches: int = _f(1, "gradient steps per pass: the batch is shuffled and split into this many "
+                             "minibatches (of steps or columns, see minibatch_unit)", min=1)
     minibatch_unit: Literal["steps", "columns"] = _f(
         "steps", "what a minibatch is made of: random steps of the batch (PPO's sampling; the V-trace "
                  "targets are computed for the whole batch first) or whole columns (trajectories)")
@@ -127,9 +127,9 @@ class OptimizerConfig:
     grad_clip: Optional[float] = _f(40.0, "clip the global gradient norm (null: no clipping)", min=0.0)
     lr_schedule: Literal["constant", "linear", "adaptive-kl"] = _f(
         "constant", "constant; linear decay to 0 over the budget; or adaptive-kl (rsl_rl's PPO schedule: after "
-        "each update the lr is divided by 1.5 when the batch's approximate KL exceeds 2 x desired_kl and "
+        "each gradient step the lr is divided by 1.5 when its approximate KL exceeds 2 x desired_kl and "
         "multiplied by 1.5 below desired_kl / 2, kept in [1e-5, 1e-2]; a stage start resets it to the stage lr)")
-    desired_kl: float = _f(0.01, "adaptive-kl: the target KL(behaviour || learner) per update", min=1e-6)
+    desired_kl: float = _f(0.01, "adaptive-kl: the target KL(behaviour || learner) per gradient step", min=1e-6)
     critic_lr_scale: float = _f(1.0, "the critic's lr (separate critic trunk and value head) is lr x this; "
                                      "> 1 lets the value function keep ahead of the policy", min=1e-6)
 
