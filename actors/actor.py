@@ -24,7 +24,7 @@ import zmq
 
 from actors.envs.minihack import ActionUnion
 from actors.policy import ActorPolicy
-from actors.smoothness import SmoothnessTracker
+from actors.envs.smoothness import SmoothnessTracker
 from actors.quadruped_vector import make_vector_envs
 from protocol.control import ControlClient
 from protocol.endpoints import derive_endpoints

@@ -7,8 +7,8 @@ from typing import Any, Mapping, Optional
 import numpy as np
 import torch
 
-from actors.tasks import spaces_from_meta
-from learner.distributions import categorical_log_probs, gaussian_log_prob, gaussian_sample
+from actors.envs.tasks import spaces_from_meta
+from learner.models.distributions import categorical_log_probs, gaussian_log_prob, gaussian_sample
 from learner.models import build_model
 from learner.models.base import ActorCritic
 
@@ -57,7 +57,7 @@ class ActorPolicy:
         out = self.model(torch.from_numpy(obs))
         if self.model.head == "categorical":
             # one masked log-softmax serves sampling, the log-probability and the probabilities
-            # (the same arithmetic as learner.distributions, which the tests hold it to)
+            # (the same arithmetic as learner.models.distributions, which the tests hold it to)
             log_probs = categorical_log_probs(out.policy, self.mask)
             probs = log_probs.exp()
             if greedy:

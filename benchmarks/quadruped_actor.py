@@ -28,7 +28,7 @@ def actor_sps(env_id: str, seconds: float, envs: int) -> float:
 
     from actors.policy import ActorPolicy
     from actors.quadruped_vector import BatchedQuadrupedEnvs
-    from actors.tasks import TaskSetInfo
+    from actors.envs.tasks import TaskSetInfo
 
     vec = BatchedQuadrupedEnvs(env_id, envs, {"difficulty": 5.0}, seed=0)
     info = TaskSetInfo(vec.observation_space, gym.spaces.Box(-1, 1, (12,), np.float32), None, {})

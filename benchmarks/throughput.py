@@ -30,7 +30,7 @@ MODELS = {"glyph-crop": PEER_MODEL, "pixel84": {"arch": "cnn", "channels": [32, 
 
 
 def _spaces(preset: str):
-    from actors.tasks import TaskSpecLite, describe_task_set
+    from actors.envs.tasks import TaskSpecLite, describe_task_set
 
     return describe_task_set([TaskSpecLite("room", TASK, {}, None)], preset)
 
@@ -74,10 +74,10 @@ def learner_samples(preset: str, seconds: float, batch: int = 32, unroll: int = 
     """Samples/s of the learner's update (forward, V-trace, backward, RMSProp) on synthetic batches."""
     import torch
 
-    from learner.batching import Batch
-    from learner.losses import LossConfig
+    from learner.transport.batching import Batch
+    from learner.algo.losses import LossConfig
     from learner.models import build_model
-    from learner.update import apply_update, make_optimizer
+    from learner.algo.update import apply_update, make_optimizer
 
     info = _spaces(preset)
     model = build_model(MODELS[preset], info.obs_space, info.action_space)

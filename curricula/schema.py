@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 from typing import Any, Literal, Optional
 
 from curricula.ordering import order_tasks
-from learner.losses import LossConfig
+from learner.algo.losses import LossConfig
 
 ORDER_POLICIES = ("explicit", "by-type", "atomic-to-compositional", "compositional-to-atomic")
 
@@ -141,7 +141,7 @@ class OptimizerConfig:
 class RegularizerConfig:
     """The continual-learning regulariser: EWC (Kirkpatrick et al. 2017), optionally online (Schwarz et
     al. 2018). The penalty is ``lambda_ / 2 * sum_snapshots sum_i F_i (theta_i - theta*_i)^2``
-    (``learner.ewc.ewc_penalty``); a snapshot (Fisher, theta*) is taken at every task boundary.
+    (``learner.algo.ewc.ewc_penalty``); a snapshot (Fisher, theta*) is taken at every task boundary.
 
     A block must say its ``kind``; no block (or ``kind: none``) means no regulariser.
 

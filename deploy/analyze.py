@@ -12,7 +12,7 @@ Action output per step (the rows k of M [N, K, T], Appendix E):
 The action sent to the environment is sampled (``--act sample``, default) or the most likely /
 mean action (``--act greedy``); the spectrum uses the outputs above either way.
 
-Spectrum (``learner.spectrum.action_spectrum``): rFFT along time with transform length n
+Spectrum (``learner.analysis.spectrum.action_spectrum``): rFFT along time with transform length n
 (``--n``, default 100; sequences truncated or zero-padded to n), magnitudes averaged over the N
 sequences, summed over the K outputs: d [F], F = floor(n/2) + 1. Frequencies are in Hz at the task's
 control rate when known (``--control-hz``, or the quadruped env's policy step) and in cycles per step
@@ -62,7 +62,7 @@ def rollout(model: Any, envs: Any, steps: int, mask: Optional[np.ndarray], to_lo
     """
     import torch
 
-    from learner.distributions import categorical_probs, categorical_sample, gaussian_sample
+    from learner.models.distributions import categorical_probs, categorical_sample, gaussian_sample
     from learner.models.edd import RECORD_KEY, effective_decision_depth
 
     gen = torch.Generator().manual_seed(seed)
@@ -113,14 +113,14 @@ def analyze(checkpoint: str, task: str, out_dir: Optional[str] = None, config: O
         ValueError: unknown task, or a checkpoint that does not fit the run's task set.
         CheckpointError: missing or unreadable checkpoint; ConfigError: missing or invalid config.
     """
-    from actors.tasks import describe_task_set
+    from actors.envs.tasks import describe_task_set
     from actors.vector import LockstepEnvs
     from curricula.loader import load_config
     from deploy import report_figures as figs
     from deploy.report_tables import edd_stats
-    from learner.checkpoints import policy_from_checkpoint
-    from learner.run import task_specs
-    from learner.spectrum import action_spectrum, frequency_axis
+    from learner.run.checkpoints import policy_from_checkpoint
+    from learner.run.state import task_specs
+    from learner.analysis.spectrum import action_spectrum, frequency_axis
 
     if os.path.isdir(checkpoint):  # a run directory: its latest (else previous) checkpoint
         run_dir = os.path.abspath(checkpoint)
@@ -175,7 +175,7 @@ def analyze(checkpoint: str, task: str, out_dir: Optional[str] = None, config: O
 def cmd_analyze(args: argparse.Namespace) -> int:
     """`dpnet analyze`: print the files written and a one-line summary."""
     from curricula.validate import ConfigError
-    from learner.checkpoints import CheckpointError
+    from learner.run.checkpoints import CheckpointError
 
     try:
         res = analyze(args.checkpoint, args.task, args.out, args.config, args.envs, args.steps, args.n, args.act,

@@ -46,7 +46,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     from learner.service import make_run_dir
     from protocol.endpoints import free_tcp_base
 
-    from learner.checkpoints import CheckpointError, latest_checkpoint
+    from learner.run.checkpoints import CheckpointError, latest_checkpoint
 
     if args.resume:
         run_dir = args.resume

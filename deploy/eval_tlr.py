@@ -31,7 +31,7 @@ def training_config(checkpoint: str, obs_size: int) -> tuple[Any, str]:
     from actors.envs.quadruped.env import ENV_IDS
     from actors.envs.quadruped.observations import obs_size as quadruped_obs_size
     from curricula.loader import load_config
-    from learner.checkpoints import run_dir_of
+    from learner.run.checkpoints import run_dir_of
 
     path = checkpoint if os.path.isdir(checkpoint) else run_dir_of(checkpoint)
     cfg_file = os.path.join(path, "config.yaml") if path else None
@@ -58,7 +58,7 @@ def evaluate(checkpoint: str, terrains: Sequence[str], agents: int = 250, seed: 
     import torch
 
     from actors.envs.quadruped.tlr import evaluate_tlr
-    from learner.checkpoints import policy_from_checkpoint
+    from learner.run.checkpoints import policy_from_checkpoint
 
     model, state = policy_from_checkpoint(checkpoint)
     if model.head != "gaussian":

@@ -18,9 +18,9 @@ def model_info_text(path: str, task: Optional[str] = None, extra_args: Optional[
         doc = yaml.safe_load(f) or {}
     if not isinstance(doc, dict) or "tasks" not in doc:
         return model_info_main([path, *(extra_args or [])])
-    from actors.tasks import describe_task_set
+    from actors.envs.tasks import describe_task_set
     from curricula.loader import load_config
-    from learner.run import task_specs
+    from learner.run.state import task_specs
 
     cfg = load_config(path)
     specs = task_specs(cfg)

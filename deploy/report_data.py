@@ -18,7 +18,7 @@ from typing import Any, Optional
 
 from deploy.report_formats import (EvalTracker, Evaluation, Segment, evaluations_from_file, results_from_file,
                                    schedule_from_file)
-from learner.metrics import read_jsonl
+from learner.run.metrics import read_jsonl
 
 __all__ = ["EvalTracker", "Evaluation", "RunData", "Segment", "TaskInfo", "load_run", "load_tasks_and_schedule",
            "task_order"]

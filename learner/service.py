@@ -23,14 +23,14 @@ import zmq
 from curricula.loader import check_tasks, dump_config, parse_config
 from curricula.schema import RunConfig
 from curricula.validate import ConfigError
-from learner.accounting import Accounting
-from learner.control_server import ControlServer
-from learner.metrics import MultiSink, optional_sinks
-from learner.receiver import Gate, TrajectoryReceiver
+from learner.transport.accounting import Accounting
+from learner.transport.control_server import ControlServer
+from learner.run.metrics import MultiSink, optional_sinks
+from learner.transport.receiver import Gate, TrajectoryReceiver
 from curricula.results import write_results
-from learner.checkpoints import latest_checkpoint
-from learner.run import Run, resolve_device
-from learner.run_files import eval_metrics, eval_record, write_evaluations, write_schedule
+from learner.run.checkpoints import latest_checkpoint
+from learner.run.state import Run, resolve_device
+from learner.run.files import eval_metrics, eval_record, write_evaluations, write_schedule
 from protocol.endpoints import derive_endpoints
 from protocol.messages import Kind, Message
 from protocol.sockets import make_socket, send

@@ -34,7 +34,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from actors.observations import CROP_SIZE, ObservationPreset, get_preset
+from actors.envs.observations import CROP_SIZE, ObservationPreset, get_preset
 
 __all__ = [
     "MINIHACK_PREFIX",

@@ -5,7 +5,7 @@ the default here. ``shared_trunk: true`` puts both heads on one trunk.
 
 Heads (usable by the V-trace learner through :class:`~learner.models.base.ModelOutput`):
 * categorical: ``policy`` = logits ``[N, A]`` over the task set's union action space; the legal-action
-  mask is applied outside the model (``learner.distributions.masked_logits``).
+  mask is applied outside the model (``learner.models.distributions.masked_logits``).
 * gaussian: ``policy`` = means ``[N, A]``; ``log_std`` = a learned state-independent ``[A]`` parameter
   starting at ``init_log_std``.
 """

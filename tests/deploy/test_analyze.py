@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 import torch
 
-from actors.tasks import describe_task_set
+from actors.envs.tasks import describe_task_set
 from actors.vector import LockstepEnvs
 from curricula.loader import dump_config, parse_config
 from deploy import report_figures as figs
@@ -21,8 +21,8 @@ from deploy.analyze import analyze, main, rollout
 from deploy.report import write_report
 from learner.models import build_model
 from learner.models.edd import effective_decision_depth
-from learner.run import task_specs
-from learner.spectrum import action_spectrum
+from learner.run.state import task_specs
+from learner.analysis.spectrum import action_spectrum
 from tests.deploy.test_report import assert_png
 from tests.learner.test_metrics_roundtrip import real_run_dir  # noqa: F401  (session fixture)
 

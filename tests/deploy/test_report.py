@@ -20,7 +20,7 @@ from deploy import report_figures as figs
 from curricula.results import write_results
 from deploy.report import main, write_report
 from deploy.report_formats import Segment, evaluations_from_file, results_from_file, schedule_from_file
-from learner.spectrum import action_spectrum
+from learner.analysis.spectrum import action_spectrum
 from tests.learner.test_metrics_roundtrip import real_run_dir  # noqa: F401  (session fixture)
 
 TASKS = (("MiniHack-Room-Random-5x5-v0", "Room-Random-5x5", "room"),

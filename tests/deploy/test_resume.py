@@ -94,7 +94,7 @@ def test_stop_and_resume_matches_a_straight_run(tmp_path: Path) -> None:
 
 
 def test_truncated_or_missing_checkpoint(tmp_path: Path) -> None:
-    from learner.checkpoints import CheckpointError, latest_checkpoint, save_atomic
+    from learner.run.checkpoints import CheckpointError, latest_checkpoint, save_atomic
 
     ck = tmp_path / "checkpoints"
     ck.mkdir()

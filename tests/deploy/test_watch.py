@@ -24,7 +24,7 @@ import pytest
 import zmq
 
 from deploy.watch import main, watch
-from learner.metrics import read_jsonl
+from learner.run.metrics import read_jsonl
 from protocol.endpoints import derive_endpoints, free_tcp_base
 from protocol.messages import Kind, Message
 from protocol.sockets import make_socket, recv_routed, send, send_routed

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from actors.smoothness import SmoothnessTracker
+from actors.envs.smoothness import SmoothnessTracker
 
 from .commands import advance_goals, parkour_commands, sample_speed, sample_walking
 from .config import QuadrupedConfig

@@ -3,7 +3,7 @@
 Every term is computed per robot; the reward is ``sum_k w_k * dt * term_k`` (legged_gym multiplies its
 scales by the policy ``dt`` = 0.02 s), clipped at zero from below when ``only_positive_rewards`` (legged_gym
 and Extreme Parkour default), plus the progressive-training smoothness reward ``w_smooth * r_smooth`` with
-``r_smooth = -sum_k (a_t - 2 a_{t-1} + a_{t-2})^2`` (``actors.smoothness``), which joins the sum before the
+``r_smooth = -sum_k (a_t - 2 a_{t-1} + a_{t-2})^2`` (``actors.envs.smoothness``), which joins the sum before the
 clip, like legged_gym's own action_rate penalty, and is *not* scaled by ``dt``, so
 ``set_smoothness_weight(w)`` is the per-step weight of eq. 5/6. (Added after the clip, a per-step penalty
 made an early fall the best return: a trained policy learnt to fall within ~12 steps.) Terms

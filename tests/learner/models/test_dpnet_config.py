@@ -12,7 +12,7 @@ import yaml
 from learner.models import ModelConfigError, build_model
 from learner.models.info import spaces_from_spec
 
-MODELS = Path(__file__).resolve().parents[2] / "curricula" / "models"
+MODELS = Path(__file__).resolve().parents[3] / "curricula" / "models"
 VEC = gym.spaces.Box(-1, 1, (10,), np.float32)
 IMG = gym.spaces.Box(0, 255, (3, 8, 8), np.uint8)
 A = gym.spaces.Discrete(3)

@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from learner.batching import ColumnQueue, UnrollError, UnrollSpec, check_unroll
+from learner.transport.batching import ColumnQueue, UnrollError, UnrollSpec, check_unroll
 from protocol.messages import Kind, Message
 
 T, A = 4, 5

@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 import torch
 
-from learner.batching import Batch
-from learner.distributions import categorical_entropy, categorical_log_prob
-from learner.losses import LossConfig, impala_loss
+from learner.transport.batching import Batch
+from learner.models.distributions import categorical_entropy, categorical_log_prob
+from learner.algo.losses import LossConfig, impala_loss
 from learner.models import build_model
-from learner.update import apply_update, compute_loss, make_optimizer
-from learner.vtrace import VTraceReturns, vtrace_from_importance_weights
+from learner.algo.update import apply_update, compute_loss, make_optimizer
+from learner.algo.vtrace import VTraceReturns, vtrace_from_importance_weights
 
 
 def _model():
@@ -79,7 +79,7 @@ def test_masked_actions_get_no_probability_mass_after_updates() -> None:
         res = apply_update(model, opt, b, LossConfig(), 1.0, 40.0)
     assert res.grad_norm > 0
     assert any(not torch.equal(p, q) for p, q in zip(before, model.parameters()))
-    from learner.distributions import categorical_probs
+    from learner.models.distributions import categorical_probs
 
     probs = categorical_probs(model(b.obs[0]).policy, b.mask)
     assert torch.all(probs[~b.mask] == 0)
@@ -106,7 +106,7 @@ def test_unknown_optimizer_is_rejected() -> None:
 
 
 def test_adaptive_kl_schedule_steps_and_bounds() -> None:
-    from learner.update import adapt_lr_to_kl
+    from learner.algo.update import adapt_lr_to_kl
 
     w = torch.nn.Parameter(torch.zeros(2))
     opt = torch.optim.Adam([w], lr=1e-3)
@@ -123,7 +123,7 @@ def test_adaptive_kl_schedule_steps_and_bounds() -> None:
 
 
 def test_critic_lr_scale_makes_two_groups_that_schedules_keep_in_ratio() -> None:
-    from learner.update import adapt_lr_to_kl, is_critic_parameter, set_base_lr
+    from learner.algo.update import adapt_lr_to_kl, is_critic_parameter, set_base_lr
 
     model = build_model({"arch": "mlp", "hidden": [8]}, gym.spaces.Box(-1, 1, (3,), np.float32),
                         gym.spaces.Box(-1, 1, (2,), np.float32))
@@ -279,7 +279,7 @@ def test_normaliser_folds_the_batch_in_after_the_steps_so_the_loss_sees_the_acti
     torch.manual_seed(3)
     space, acts = gym.spaces.Box(-1, 1, (3,), np.float32), gym.spaces.Box(-1, 1, (2,), np.float32)
     model = build_model({"arch": "mlp", "hidden": [8], "normalize_obs": True, "policy_head_gain": 1.0}, space, acts)
-    from learner.distributions import gaussian_log_prob
+    from learner.models.distributions import gaussian_log_prob
 
     b = _wide_batch()
     b.obs = b.obs * 5.0 + 2.0  # far from the initial statistics (mean 0, var 1)

@@ -1,11 +1,11 @@
-"""Tests for actors.smoothness: the second-difference action penalty and its per-env tracker."""
+"""Tests for actors.envs.smoothness: the second-difference action penalty and its per-env tracker."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from actors.smoothness import SmoothnessTracker, smoothness_penalty
+from actors.envs.smoothness import SmoothnessTracker, smoothness_penalty
 
 
 def test_penalty_by_hand() -> None:

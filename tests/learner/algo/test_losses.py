@@ -7,9 +7,9 @@ import math
 import pytest
 import torch
 
-from learner.distributions import categorical_entropy, categorical_log_prob, categorical_probs
-from learner.losses import LossConfig, LossTerms, impala_loss
-from learner.vtrace import vtrace_from_log_probs
+from learner.models.distributions import categorical_entropy, categorical_log_prob, categorical_probs
+from learner.algo.losses import LossConfig, LossTerms, impala_loss
+from learner.algo.vtrace import vtrace_from_log_probs
 
 D = torch.float64
 

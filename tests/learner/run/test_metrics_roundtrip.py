@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-from learner.metrics import JsonlSink, MultiSink, TensorBoardSink, read_jsonl
+from learner.run.metrics import JsonlSink, MultiSink, TensorBoardSink, read_jsonl
 
 REAL_RUN_CONFIG = """
 name: tiny

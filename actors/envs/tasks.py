@@ -14,7 +14,7 @@ import numpy as np
 
 from actors.envs import make_env
 from actors.envs.minihack import ActionUnion
-from actors.observations import get_preset
+from actors.envs.observations import get_preset
 
 
 @dataclass(frozen=True)

@@ -3,9 +3,9 @@
 The learner keeps, per task, the most recent ``capacity`` observations it trained on (with their
 legal-action masks). At a task boundary the controller asks for a snapshot of the finished task:
 the true diagonal Fisher of the policy over ``fisher_samples`` of those states
-(:func:`learner.ewc.diagonal_fisher`, exact expectation over actions for a categorical head,
+(:func:`learner.algo.ewc.diagonal_fisher`, exact expectation over actions for a categorical head,
 sampled for a Gaussian one) and theta* = the current parameters. While the regulariser is active
-the loss gets ``lambda/2 * sum_tasks sum_i F_i (theta_i - theta*_i)^2`` (:func:`learner.ewc.ewc_penalty`),
+the loss gets ``lambda/2 * sum_tasks sum_i F_i (theta_i - theta*_i)^2`` (:func:`learner.algo.ewc.ewc_penalty`),
 logged as ``loss/ewc``. With the default ``reduction: sum`` the other loss terms are sums over the
 T x B samples of a batch, which sets the scale lambda acts against.
 """
@@ -18,8 +18,8 @@ from typing import Any, Callable, Mapping, Optional
 import torch
 from torch import nn
 
-from learner.batching import Batch
-from learner.ewc import EWCState, diagonal_fisher, ewc_penalty
+from learner.transport.batching import Batch
+from learner.algo.ewc import EWCState, diagonal_fisher, ewc_penalty
 
 log = logging.getLogger(__name__)
 
@@ -122,7 +122,7 @@ class ContinualLearning:
         return ewc_penalty(dict(model.named_parameters()), self.ewc, self.lam, online=self.online)
 
     def extra_loss(self) -> Callable[[nn.Module], tuple[str, torch.Tensor]]:
-        """The penalty as an extra loss term for :func:`learner.update.apply_update`."""
+        """The penalty as an extra loss term for :func:`learner.algo.update.apply_update`."""
         return lambda model: ("ewc", self.penalty(model))
 
     def state_dict(self) -> dict[str, Any]:

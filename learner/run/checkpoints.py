@@ -62,7 +62,7 @@ def save_atomic(state: dict[str, Any], path: str) -> None:
 
 def policy_from_checkpoint(path_or_state: Any) -> tuple[ActorCritic, dict[str, Any]]:
     """Rebuild the network of a checkpoint (file path, run directory, or loaded state) in eval mode."""
-    from actors.tasks import spaces_from_meta
+    from actors.envs.tasks import spaces_from_meta
 
     if isinstance(path_or_state, dict):
         state = path_or_state

@@ -1,4 +1,4 @@
-"""Tests for learner.ewc: diagonal Fisher against closed forms, penalty, online EWC, checkpoints."""
+"""Tests for learner.algo.ewc: diagonal Fisher against closed forms, penalty, online EWC, checkpoints."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import pytest
 import torch
 from torch.func import functional_call
 
-from learner.ewc import EWCState, diagonal_fisher, ewc_penalty
+from learner.algo.ewc import EWCState, diagonal_fisher, ewc_penalty
 
 D = torch.float64  # everything in float64, passed explicitly (no global default-dtype change)
 

@@ -7,7 +7,7 @@ import pytest
 import torch
 from torch.distributions import Categorical, Independent, Normal
 
-from learner.distributions import (
+from learner.models.distributions import (
     categorical_entropy,
     categorical_log_prob,
     categorical_log_probs,

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from learner.vtrace import VTraceReturns, vtrace_from_importance_weights, vtrace_from_log_probs
+from learner.algo.vtrace import VTraceReturns, vtrace_from_importance_weights, vtrace_from_log_probs
 
 
 def reference_vtrace(

@@ -1,11 +1,11 @@
-"""Tests for learner.spectrum: Appendix E's action frequency spectrum."""
+"""Tests for learner.analysis.spectrum: Appendix E's action frequency spectrum."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from learner.spectrum import action_spectrum, frequency_axis, num_frequency_bins
+from learner.analysis.spectrum import action_spectrum, frequency_axis, num_frequency_bins
 
 
 def sinusoid(amplitude: float, f: int, n: int, phase: float = 0.0) -> np.ndarray:

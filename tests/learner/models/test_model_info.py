@@ -12,7 +12,7 @@ import torch
 from learner.models import build_model
 from learner.models.info import count_params, describe, forward_flops, model_info_main
 
-MODELS = Path(__file__).resolve().parents[2] / "curricula" / "models"
+MODELS = Path(__file__).resolve().parents[3] / "curricula" / "models"
 
 
 

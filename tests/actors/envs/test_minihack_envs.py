@@ -20,7 +20,7 @@ from actors.envs.minihack import (
     registered_minihack_ids,
     task_actions,
 )
-from actors.observations import OBSERVATION_PRESETS, MAX_GLYPH, get_preset, render_glyph_crop
+from actors.envs.observations import OBSERVATION_PRESETS, MAX_GLYPH, get_preset, render_glyph_crop
 
 # The public continual-RL benchmark settings the paper's hyper-parameters come from (DESIGN.md).
 CORA_KWARGS = {"reward_win": 1, "reward_lose": 0, "penalty_step": -0.001}

@@ -16,8 +16,8 @@ from typing import Any, Optional
 
 import zmq
 
-from learner.accounting import Accounting
-from learner.batching import Batch, ColumnQueue, UnrollError, UnrollSpec, check_unroll
+from learner.transport.accounting import Accounting
+from learner.transport.batching import Batch, ColumnQueue, UnrollError, UnrollSpec, check_unroll
 from protocol.codec import decode
 from protocol.errors import ProtocolError
 from protocol.messages import DEFAULT_MAX_MESSAGE_BYTES, Kind

@@ -12,7 +12,7 @@ import yaml
 
 from learner.models import build_model
 
-MODELS = Path(__file__).resolve().parents[2] / "curricula" / "models"
+MODELS = Path(__file__).resolve().parents[3] / "curricula" / "models"
 
 
 @pytest.mark.parametrize("name, obs_space, action_space", [

@@ -20,7 +20,7 @@ from typing import NamedTuple
 
 import torch
 
-from learner.vtrace import VTraceReturns, vtrace_from_importance_weights
+from learner.algo.vtrace import VTraceReturns, vtrace_from_importance_weights
 
 _REDUCTIONS = ("sum", "mean")
 _POLICY_LOSSES = ("vtrace", "ppo-clip")
@@ -135,7 +135,7 @@ def impala_loss(
         entropy: ``[T, B]`` entropy of the learner's policy at x_t (with gradient; masked for categorical heads).
         values: ``[T, B]`` V(x_t) from the learner (with gradient).
         bootstrap_value: ``[B]`` V(x_T) from the learner (used as a constant).
-        rewards: ``[T, B]`` rewards, truncation bootstraps folded in (see :mod:`learner.vtrace`).
+        rewards: ``[T, B]`` rewards, truncation bootstraps folded in (see :mod:`learner.algo.vtrace`).
         discounts: ``[T, B]`` ``gamma * (1 - terminated)``, zero at truncated steps.
         cfg: loss settings.
         targets: V-trace targets computed earlier (PPO epochs reuse the batch's targets from before the

@@ -13,15 +13,15 @@ from typing import Any, Callable, Optional
 import torch
 from torch import nn
 
-from learner.batching import Batch
-from learner.distributions import (
+from learner.transport.batching import Batch
+from learner.models.distributions import (
     categorical_entropy,
     categorical_log_prob,
     gaussian_entropy,
     gaussian_log_prob,
 )
-from learner.losses import LossConfig, LossTerms, impala_loss, vtrace_targets
-from learner.vtrace import VTraceReturns
+from learner.algo.losses import LossConfig, LossTerms, impala_loss, vtrace_targets
+from learner.algo.vtrace import VTraceReturns
 from learner.models.base import ActorCritic, ModelOutput
 
 #: An extra loss term (EWC, ...): model -> (name, scalar tensor).

@@ -16,15 +16,15 @@ from typing import Any, Mapping, Optional, Sequence
 import numpy as np
 import torch
 
-from actors.tasks import TaskSpecLite, describe_task_set
+from actors.envs.tasks import TaskSpecLite, describe_task_set
 from curricula.controller import Assignment, Controller, StageStart, TaskBoundary
 from curricula.schema import RunConfig
-from learner.batching import Batch, UnrollSpec
-from learner.checkpoints import CheckpointError, save_atomic
-from learner.continual import ContinualLearning
-from learner.depth_stats import DepthStats
+from learner.transport.batching import Batch, UnrollSpec
+from learner.run.checkpoints import CheckpointError, save_atomic
+from learner.algo.continual import ContinualLearning
+from learner.analysis.depth_stats import DepthStats
 from learner.models import build_model
-from learner.update import UpdateResult, adapt_lr_to_kl, apply_update, make_optimizer, set_base_lr
+from learner.algo.update import UpdateResult, adapt_lr_to_kl, apply_update, make_optimizer, set_base_lr
 from protocol.messages import Kind, Message
 
 log = logging.getLogger(__name__)

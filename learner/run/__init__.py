@@ -1,0 +1,1 @@
+"""One training run: its state, checkpoints, run-directory files and metrics sinks."""

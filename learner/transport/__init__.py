@@ -1,0 +1,1 @@
+"""The learner's sockets and threads: trajectory receiver, batch assembly, control server, unroll accounting."""
