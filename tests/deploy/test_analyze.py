@@ -6,6 +6,8 @@ report picks the analyze output up.
 """
 from __future__ import annotations
 
+from typing import Callable
+
 import json
 from pathlib import Path
 
@@ -23,8 +25,6 @@ from learner.models import build_model
 from learner.models.edd import effective_decision_depth
 from learner.run.state import task_specs
 from learner.analysis.spectrum import action_spectrum
-from tests.deploy.test_report import assert_png
-from tests.learner.test_metrics_roundtrip import real_run_dir  # noqa: F401  (session fixture)
 
 DPNET_CONFIG = """
 name: dpnet-analyze
@@ -63,7 +63,7 @@ def dpnet_checkpoint(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def test_analyze_cli_on_the_real_run_checkpoint(real_run_dir: Path, tmp_path: Path,
-                                                capsys: pytest.CaptureFixture[str]) -> None:
+                                                capsys: pytest.CaptureFixture[str], assert_png: Callable) -> None:
     out = tmp_path / "analysis"
     code = main([str(real_run_dir / "checkpoints" / "latest.pt"), "--task", "Room-Random-5x5", "--envs", "3",
                  "--out", str(out)])
@@ -84,7 +84,7 @@ def test_analyze_cli_on_the_real_run_checkpoint(real_run_dir: Path, tmp_path: Pa
     assert not (out / "edd.png").exists()
 
 
-def test_analyze_a_dpnet_checkpoint(dpnet_checkpoint: Path) -> None:
+def test_analyze_a_dpnet_checkpoint(dpnet_checkpoint: Path, assert_png: Callable) -> None:
     res = analyze(str(dpnet_checkpoint), "MiniHack-Room-Random-5x5-v0", envs=2, steps=60, n=100, seed=5)
     sp, edd = res["spectrum"], res["edd"]
     out = dpnet_checkpoint.parent.parent / "analysis" / "Room-Random-5x5"

@@ -1,114 +1,30 @@
 """`dpnet report` on recorded runs: every listed file, PNGs of the expected size, table numbers = the run's JSON.
 
-``make_synthetic_run`` writes a complete, self-consistent run directory (config, metrics, evaluations,
-curriculum, results, EDD samples and analyze spectra); the watch tests reuse it. The short real run
+``make_synthetic_run`` (tests/deploy/conftest.py) writes a complete, self-consistent run directory (config,
+metrics, evaluations, curriculum, results, EDD samples and analyze spectra). The short real run
 (``real_run_dir``) has none of the optional files: the report must say what was not recorded.
 """
 from __future__ import annotations
+
 
 import json
 import subprocess
 import sys
 from pathlib import Path
-from typing import Any
+from typing import Callable
 
 import numpy as np
 import pytest
-from PIL import Image
 
 from deploy import report_figures as figs
-from curricula.results import write_results
 from deploy.report import main, write_report
 from deploy.report_formats import Segment, evaluations_from_file, results_from_file, schedule_from_file
-from learner.analysis.spectrum import action_spectrum
-from tests.learner.test_metrics_roundtrip import real_run_dir  # noqa: F401  (session fixture)
-
-TASKS = (("MiniHack-Room-Random-5x5-v0", "Room-Random-5x5", "room"),
-         ("MiniHack-Corridor-R2-v0", "Corridor-R2", "corridor"),
-         ("MiniHack-Room-Dark-5x5-v0", "Room-Dark-5x5", "room"))
-STEPS_PER_TASK = 1000
-
-
-def _config() -> str:
-    tasks = "\n".join(f"  - id: {env_id}\n    type: {kind}" for env_id, _, kind in TASKS)
-    return (f"name: synth\nseed: 1\ntasks:\n{tasks}\nmodel:\n  arch: cnn\n"
-            f"curriculum:\n  steps_per_task: {STEPS_PER_TASK}\n")
-
-
-def eval_return(task_index: int, step: int, shift: float) -> float:
-    """A task improves while trained and is partly forgotten afterwards (deterministic)."""
-    start = task_index * STEPS_PER_TASK
-    if step <= start:
-        return round(-0.5 + shift, 4)
-    trained = min(step - start, STEPS_PER_TASK) / STEPS_PER_TASK
-    after = max(0, step - start - STEPS_PER_TASK) / STEPS_PER_TASK
-    return round(-0.5 + 1.3 * trained - 0.2 * after + shift, 4)
-
-
-def make_synthetic_run(run_dir: Path, shift: float = 0.0) -> dict[str, Any]:
-    """Write a complete run directory; returns the numbers the report must reproduce."""
-    (run_dir / "analysis").mkdir(parents=True)
-    (run_dir / "config.yaml").write_text(_config())
-    total = STEPS_PER_TASK * len(TASKS)
-    labels = [label for _, label, _ in TASKS]
-    evals = [{"step": s, "tasks": {t: {"return": eval_return(i, s, shift), "success": 0.5, "episodes": 10}
-                                   for i, t in enumerate(labels)}} for s in range(500, total + 1, 500)]
-    for e in evals:
-        e["avg_return"] = float(np.mean([v["return"] for v in e["tasks"].values()]))
-    t0, lines = 1_700_000_000.0, []
-    for step in range(250, total + 1, 250):
-        k = min((step - 1) // STEPS_PER_TASK, len(TASKS) - 1)
-        rec: dict[str, Any] = {"step": step, "time": t0 + step / 500, "perf/sps": 500.0 + step % 7,
-                               "perf/avg_sps": 500.0, "perf/learner_samples_per_s": 480.0,
-                               "perf/policy_lag_mean": 1.5, "perf/policy_lag_max": 4.0, "perf/updates": step // 40,
-                               "loss/pg": 0.1, "loss/baseline": 0.2, "loss/entropy": -0.03, "loss/total": 0.27,
-                               "grad/norm": 1.5, "actors/alive": 2, "actors/restarts": 1, "protocol/received": step // 40,
-                               "protocol/dropped_lag": 0, "protocol/rejected": 0, "curriculum/task": labels[k],
-                               "curriculum/task_index": k, "curriculum/cycle": 0, "curriculum/progress": step / total,
-                               "curriculum/task_progress": (step - k * STEPS_PER_TASK) / STEPS_PER_TASK}
-        for i in range(k + 1):
-            rec[f"train/{labels[i]}/return"] = eval_return(i, step, shift) - 0.05
-        lines.append(json.dumps(rec))
-    (run_dir / "metrics.jsonl").write_text("\n".join(lines) + "\n")
-    (run_dir / "evaluations.json").write_text(json.dumps(evals))
-    schedule = [{"task": t, "type": kind, "start_step": i * STEPS_PER_TASK, "end_step": (i + 1) * STEPS_PER_TASK,
-                 "cycle": 0} for i, (_, t, kind) in enumerate(TASKS)]
-    (run_dir / "curriculum.json").write_text(json.dumps({"schedule": schedule}))
-    # results.json as the learner writes it (curricula.results: rows per task, history and schedule)
-    write_results(str(run_dir), evals, {t: [(i * STEPS_PER_TASK, (i + 1) * STEPS_PER_TASK)]
-                                        for i, t in enumerate(labels)}, labels)
-    doc = json.loads((run_dir / "results.json").read_text())
-    results = {"final": {r["task"]: r["final"] for r in doc["tasks"]}, "R_final": doc["R_final"],
-               "forgetting": {r["task"]: r["forgetting"] for r in doc["tasks"]}}
-    rng = np.random.default_rng(7)
-    edd = {t: (rng.normal(4.0 if kind == "room" else 5.5, 0.4, 200)).tolist() for _, t, kind in TASKS}
-    (run_dir / "edd.json").write_text(json.dumps(edd))
-    for i, (env_id, t, kind) in enumerate(TASKS[:2]):
-        sp = action_spectrum(rng.random((4, 8, 100)), n=100)
-        (run_dir / "analysis" / t).mkdir()
-        (run_dir / "analysis" / t / "spectrum.json").write_text(json.dumps(
-            {"task": t, "type": kind, "env_id": env_id, "n": 100, "frequency_unit": "cycles/step",
-             "frequency": np.fft.rfftfreq(100).tolist(), "d": sp.d.tolist()}))
-    (run_dir / "summary.json").write_text(json.dumps(
-        {"run_id": "synth0001", "name": "synth", "state": "finished", "env_steps": total, "updates": total // 40,
-         "wall_s": total / 500, "run_dir": str(run_dir), "checkpoint": None, "episodes": {}}))
-    return {"results": results, "evaluations": evals, "labels": labels, "edd": edd}
-
-
-def assert_png(path: Path, size: tuple[int, int]) -> None:
-    """A PNG of exactly ``size`` pixels that is not a single colour."""
-    with Image.open(path) as im:
-        assert im.format == "PNG"
-        assert im.size == size, (path.name, im.size, size)
-        colours = im.convert("RGB").getcolors(maxcolors=1 << 20)
-        assert colours is not None and len(colours) > 20, path.name
-
 
 REPORT_FILES = ("report.md", "final_rewards.json", "reward_curves.png", "edd_by_task.png", "edd_by_type.png",
                 "edd_stats.json", "action_spectrum.png", "throughput.png")
 
 
-def test_report_on_a_complete_recorded_run(tmp_path: Path) -> None:
+def test_report_on_a_complete_recorded_run(tmp_path: Path, make_synthetic_run: Callable, assert_png: Callable) -> None:
     truth = make_synthetic_run(tmp_path / "run")
     out = tmp_path / "report"
     written = write_report([str(tmp_path / "run")], str(out))
@@ -143,7 +59,7 @@ def test_report_on_a_complete_recorded_run(tmp_path: Path) -> None:
     assert stats["types"]["corridor"]["median"] > stats["types"]["room"]["median"]
 
 
-def test_report_over_seeds_gives_mean_and_std(tmp_path: Path) -> None:
+def test_report_over_seeds_gives_mean_and_std(tmp_path: Path, make_synthetic_run: Callable, assert_png: Callable) -> None:
     truths = [make_synthetic_run(tmp_path / f"seed{i}", shift=0.1 * i) for i in range(3)]
     out = tmp_path / "report"
     write_report([str(tmp_path / f"seed{i}") for i in range(3)], str(out))
@@ -162,7 +78,7 @@ def test_report_over_seeds_gives_mean_and_std(tmp_path: Path) -> None:
 
 
 def test_report_cli_on_the_real_run_says_what_was_not_recorded(real_run_dir: Path, tmp_path: Path,
-                                                                capsys: pytest.CaptureFixture[str]) -> None:
+                                                                capsys: pytest.CaptureFixture[str], assert_png: Callable) -> None:
     out = tmp_path / "real-report"
     assert main([str(real_run_dir), "--out", str(out)]) == 0
     listed = [Path(line).name for line in capsys.readouterr().out.split()]

@@ -28,8 +28,6 @@ from learner.run.metrics import read_jsonl
 from protocol.endpoints import derive_endpoints, free_tcp_base
 from protocol.messages import Kind, Message
 from protocol.sockets import make_socket, recv_routed, send, send_routed
-from tests.deploy.test_report import make_synthetic_run
-from tests.learner.test_metrics_roundtrip import real_run_dir  # noqa: F401  (session fixture)
 
 ANSI = re.compile(r"\x1b\[[0-9;?]*[A-Za-z]|\x1b\][^\x07]*\x07|\r")
 # the live dashboard's row of a task evaluated at least twice: train —, eval +0.xxx, change -0.020
@@ -37,7 +35,7 @@ LIVE_ROW = re.compile(r"Room-Random-5x5\s*│\s*room\s*│\s*—\s*│\s*\+0\.\d
 ENV = {**os.environ, "COLUMNS": "150", "LINES": "60", "TERM": "xterm-256color", "PYTHONFAULTHANDLER": "1"}
 
 
-def test_replay_in_plain_mode_prints_a_row_per_record_and_evaluation(tmp_path: Path) -> None:
+def test_replay_in_plain_mode_prints_a_row_per_record_and_evaluation(tmp_path: Path, make_synthetic_run: Callable) -> None:
     truth = make_synthetic_run(tmp_path / "run")
     out = io.StringIO()
     assert watch(str(tmp_path / "run"), out=out) == 0
@@ -97,7 +95,7 @@ def _spawn_tty(args: list[str]) -> tuple[subprocess.Popen, int]:
     return proc, master
 
 
-def test_dashboard_on_a_terminal_shows_curriculum_throughput_losses_and_tasks(tmp_path: Path) -> None:
+def test_dashboard_on_a_terminal_shows_curriculum_throughput_losses_and_tasks(tmp_path: Path, make_synthetic_run: Callable) -> None:
     make_synthetic_run(tmp_path / "run")
     proc, fd = _spawn_tty([str(tmp_path / "run")])
     try:
@@ -164,7 +162,7 @@ class FakeLearner:
         self.ctx.term()
 
 
-def test_live_plain_mode_follows_the_metrics_socket(tmp_path: Path) -> None:
+def test_live_plain_mode_follows_the_metrics_socket(tmp_path: Path, make_synthetic_run: Callable) -> None:
     make_synthetic_run(tmp_path / "run")  # the live run's config.yaml names the tasks
     address = free_tcp_base()
     with FakeLearner(address, tmp_path / "run") as learner:
@@ -186,7 +184,7 @@ def test_live_plain_mode_follows_the_metrics_socket(tmp_path: Path) -> None:
     assert learner.statuses >= 1
 
 
-def test_live_dashboard_on_a_terminal_exits_cleanly_on_ctrl_c(tmp_path: Path) -> None:
+def test_live_dashboard_on_a_terminal_exits_cleanly_on_ctrl_c(tmp_path: Path, make_synthetic_run: Callable) -> None:
     make_synthetic_run(tmp_path / "run")
     address = free_tcp_base()
     with FakeLearner(address, tmp_path / "run"):
@@ -211,7 +209,7 @@ def test_live_dashboard_on_a_terminal_exits_cleanly_on_ctrl_c(tmp_path: Path) ->
     assert "stopped (Ctrl-C)" in text and "Traceback" not in text and "KeyboardInterrupt" not in text
 
 
-def test_follow_reads_appended_records_and_stops_when_the_run_ends(tmp_path: Path) -> None:
+def test_follow_reads_appended_records_and_stops_when_the_run_ends(tmp_path: Path, make_synthetic_run: Callable) -> None:
     make_synthetic_run(tmp_path / "run")
     run = tmp_path / "run"
     full = (run / "metrics.jsonl").read_text().splitlines(keepends=True)

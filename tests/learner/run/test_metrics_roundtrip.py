@@ -1,65 +1,17 @@
 """The one metrics stream, written and read back: JSON lines and TensorBoard events hold the same values.
 
-``real_run_dir`` runs a short real `dpnet run` once per test session (learner + one actor process on
-loopback); the deploy tests (watch, report, analyze) import it and reuse that run directory.
+``real_run_dir`` (tests/conftest.py) is a short real `dpnet run`, made once per test session.
 """
 from __future__ import annotations
 
 import json
 import math
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
-import pytest
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 from learner.run.metrics import JsonlSink, MultiSink, TensorBoardSink, read_jsonl
-
-REAL_RUN_CONFIG = """
-name: tiny
-seed: 1
-tasks:
-  - id: MiniHack-Room-Random-5x5-v0
-    type: room
-env:
-  observation: glyph-crop
-actors:
-  count: 1
-  envs_per_actor: 4
-  unroll_length: 10
-learner:
-  batch_size: 4
-  log_every_s: 1
-model:
-  arch: cnn
-  channels: [8, 8]
-  hidden: [32]
-curriculum:
-  steps_per_task: 6000
-"""
-
-
-def make_real_run(base: Path) -> Path:
-    """Run the tiny config once under ``base/real-run`` (reused if it already finished there)."""
-    run_dir = base / "real-run"
-    if (run_dir / "summary.json").exists():
-        return run_dir
-    cfg = base / "tiny.yaml"
-    cfg.write_text(REAL_RUN_CONFIG)
-    proc = subprocess.run([sys.executable, "-m", "deploy.cli", "run", str(cfg), "--run-dir", str(run_dir)],
-                          capture_output=True, text=True, timeout=150)
-    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
-    assert (run_dir / "summary.json").exists(), proc.stderr[-3000:]
-    return run_dir
-
-
-@pytest.fixture(scope="session")
-def real_run_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """The directory of one short real run, shared by every test module of the session."""
-    return make_real_run(tmp_path_factory.getbasetemp())
-
 
 def _scalars(logdir: Path) -> dict[str, list[tuple[int, float]]]:
     acc = EventAccumulator(str(logdir), size_guidance={"scalars": 0})
