@@ -21,9 +21,9 @@ import numpy as np
 from learner.models.dpnet_cnn import CNNTrunk
 from learner.models.dpnet_config import parse_cnn, parse_mlp
 from learner.models.dpnet_mlp import MLPTrunk
-from learner.models.dpnet_model import DPNetActorCritic, head_for
-from learner.models.encoders import NUM_GLYPHS
+from learner.models.dpnet_model import DPNetActorCritic
 from learner.models.errors import ModelConfigError
+from learner.models.inputs import NUM_GLYPHS, head_for
 
 
 def _box(obs_space: gym.Space) -> gym.spaces.Box:

@@ -17,8 +17,8 @@ from learner.models.dpnet_layers import (ConvBlock, Gate, ProcessingConv, defaul
                                          stride_for)
 from learner.models.dpnet_stack import DPNetStack, Shape
 from learner.models.edd import LayerRecord
-from learner.models.encoders import ImageInput
 from learner.models.errors import ModelConfigError
+from learner.models.inputs import ObservationInput
 
 
 class CNNTrunk(nn.Module):
@@ -27,7 +27,7 @@ class CNNTrunk(nn.Module):
     def __init__(self, cfg: CNNConfig, obs_space: gym.spaces.Box) -> None:
         super().__init__()
         b = cfg.branches
-        self.input = ImageInput(obs_space, cfg.embedding_dim, cfg.num_embeddings)
+        self.input = ObservationInput(obs_space, cfg.embedding_dim, cfg.num_embeddings, cnn_arch="dpnet-cnn")
         shapes: list[Shape] = [self.input.out_shape]
         backbone: list[nn.Module] = []
         for k, ch in enumerate(cfg.channels):

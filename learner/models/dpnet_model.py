@@ -19,18 +19,9 @@ from torch import nn
 
 from learner.models.base import ActorCritic, ModelOutput, init_heads
 from learner.models.edd import RECORD_KEY, LayerRecord
-from learner.models.errors import ModelConfigError
+from learner.models.inputs import head_for
 
 CRITIC_RECORD_KEY = "dpnet_critic"
-
-
-def head_for(action_space: gym.Space) -> tuple[str, int]:
-    """``("categorical", A)`` for ``Discrete(A)``, ``("gaussian", A)`` for a 1-d ``Box``."""
-    if isinstance(action_space, gym.spaces.Discrete):
-        return "categorical", int(action_space.n)
-    if isinstance(action_space, gym.spaces.Box) and len(action_space.shape) == 1:
-        return "gaussian", int(action_space.shape[0])
-    raise ModelConfigError(f"model: unsupported action space {action_space}; expected Discrete or a 1-d Box")
 
 
 class DPNetActorCritic(ActorCritic):

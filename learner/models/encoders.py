@@ -1,16 +1,12 @@
-"""What sits in front of a DPNet stack: observation adapters and slice encoders.
+"""Slice encoders in front of a DPNet-MLP stack (the image adapter is ``learner.models.inputs``).
 
-* :class:`ImageInput` turns a Box observation into a float feature map: integer glyph ids ``[H, W]``
-  (MiniHack, values 0..5976) are embedded to ``[E, H, W]``; uint8 pixels ``[C, H, W]`` are divided by
-  255; float maps pass through.
-* :class:`SliceEncoders` encodes slices of a flat observation vector with small MLPs (Appendix B: the
+:class:`SliceEncoders` encodes slices of a flat observation vector with small MLPs (Appendix B: the
   scandot encoder with hidden 64, 20 and the past-joint encoder 64 -> 32) and concatenates the codes
-  with the untouched remainder of the vector (commands, IMU, ...), which then feeds the policy block.
-  DPNet branches only on the policy block, not inside the encoders.
+with the untouched remainder of the vector (commands, IMU, ...), which then feeds the policy block.
+DPNet branches only on the policy block, not inside the encoders.
 """
 from __future__ import annotations
 
-import gymnasium as gym
 import numpy as np
 import torch
 from torch import nn
@@ -18,36 +14,6 @@ from torch import nn
 from learner.models.dpnet_config import EncoderConfig
 from learner.models.dpnet_layers import he_init, mlp
 from learner.models.errors import ModelConfigError
-
-NUM_GLYPHS = 5977  # nle.nethack.MAX_GLYPH + 1
-
-
-class ImageInput(nn.Module):
-    """Observation -> float ``[N, C, H, W]`` (glyph embedding, pixel scaling, or pass-through)."""
-
-    def __init__(self, obs_space: gym.spaces.Box, embedding_dim: int, num_embeddings: int) -> None:
-        super().__init__()
-        dtype, shape = np.dtype(obs_space.dtype), tuple(int(s) for s in obs_space.shape)
-        if np.issubdtype(dtype, np.integer) and dtype != np.uint8:
-            if len(shape) != 2:
-                raise ModelConfigError(f"model: glyph observations must be [H, W], got shape {shape}")
-            self.kind = "glyphs"
-            self.embed = nn.Embedding(num_embeddings, embedding_dim)
-            self.out_shape: tuple[int, ...] = (embedding_dim, *shape)
-        else:
-            if len(shape) != 3:
-                raise ModelConfigError(f"model: dpnet-cnn needs [C, H, W] images or [H, W] glyph ids, got {shape}")
-            self.kind = "pixels" if dtype == np.uint8 else "float"
-            self.out_shape = shape
-
-    def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        """The float feature map F_0."""
-        if self.kind == "glyphs":
-            return self.embed(obs.long()).movedim(-1, -3).contiguous()  # NCHW: convs run ~25% faster
-        if self.kind == "pixels":
-            return obs.float() / 255.0
-        return obs.float()
-
 
 class SliceEncoders(nn.Module):
     """Encodes ``obs[:, start:start+size]`` per encoder and concatenates codes with the other dims.

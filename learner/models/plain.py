@@ -28,8 +28,8 @@ from torch import nn
 
 from learner.models.base import ActorCritic, ModelOutput, check_head_gain, init_heads
 from learner.models.errors import ModelConfigError
+from learner.models.inputs import NUM_GLYPHS, ObservationInput, head_for
 
-NUM_GLYPHS = 5977  # nle.nethack.MAX_GLYPH + 1
 _ACTIVATIONS = {"elu": nn.ELU, "relu": nn.ReLU, "tanh": nn.Tanh, "silu": nn.SiLU}
 
 
@@ -48,42 +48,8 @@ def activation(name: str, key: str = "model.activation") -> type[nn.Module]:
     return _ACTIVATIONS[name]
 
 
-def head_size(action_space: gym.Space) -> tuple[str, int]:
-    """``("categorical", A)`` for Discrete(A), ``("gaussian", A)`` for a 1-d Box."""
-    if isinstance(action_space, gym.spaces.Discrete):
-        return "categorical", int(action_space.n)
-    if isinstance(action_space, gym.spaces.Box) and len(action_space.shape) == 1:
-        return "gaussian", int(action_space.shape[0])
-    raise ModelConfigError(f"model: unsupported action space {action_space}")
-
-
-class InputAdapter(nn.Module):
-    """Turns raw observations into float features: embeds integer glyph ids, scales uint8 pixels."""
-
-    def __init__(self, obs_space: gym.spaces.Box, embedding_dim: int, num_embeddings: int = NUM_GLYPHS) -> None:
-        super().__init__()
-        self.kind = "float"
-        dtype = np.dtype(obs_space.dtype)
-        if np.issubdtype(dtype, np.integer) and dtype != np.uint8:
-            self.kind = "glyphs"
-            self.embed = nn.Embedding(num_embeddings, embedding_dim)
-            self.out_shape = (embedding_dim, *obs_space.shape)
-        elif dtype == np.uint8:
-            self.kind = "pixels"
-            self.out_shape = tuple(obs_space.shape)
-        else:
-            self.out_shape = tuple(obs_space.shape)
-
-    def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        if self.kind == "glyphs":
-            return self.embed(obs.long()).movedim(-1, -3).contiguous()  # NCHW: convs run ~25% faster
-        if self.kind == "pixels":
-            return obs.float() / 255.0
-        return obs.float()
-
-
 class _Trunk(nn.Module):
-    def __init__(self, adapter: InputAdapter, body: nn.Module) -> None:
+    def __init__(self, adapter: ObservationInput, body: nn.Module) -> None:
         super().__init__()
         self.adapter, self.body = adapter, body
 
@@ -123,10 +89,10 @@ def build_cnn(params: Mapping[str, Any], obs_space: gym.spaces.Box, action_space
                       "shared_trunk": True, "init_log_std": 0.0, "policy_head_gain": "default",
                       "value_head_gain": "default"}, "cnn")
     act = activation(p["activation"])
-    head, n = head_size(action_space)
+    head, n = head_for(action_space)
 
     def make_trunk() -> nn.Module:
-        adapter = InputAdapter(obs_space, int(p["embedding_dim"]), int(p["num_embeddings"]))
+        adapter = ObservationInput(obs_space, int(p["embedding_dim"]), int(p["num_embeddings"]), cnn_arch="cnn")
         layers: list[nn.Module] = []
         c = adapter.out_shape[0]
         for i, out in enumerate(p["channels"]):
@@ -186,10 +152,10 @@ def build_mlp(params: Mapping[str, Any], obs_space: gym.spaces.Box, action_space
     p = take(params, {"hidden": [256, 256], "activation": "elu", "shared_trunk": False, "init_log_std": 0.0,
                       "mean_limit": None, "policy_head_gain": "default", "value_head_gain": "default",
                       "actor_obs": None, "critic_obs": None}, "mlp")
-    if p["mean_limit"] is not None and (head_size(action_space)[0] != "gaussian" or float(p["mean_limit"]) <= 0):
+    if p["mean_limit"] is not None and (head_for(action_space)[0] != "gaussian" or float(p["mean_limit"]) <= 0):
         raise ModelConfigError("model.mean_limit: a positive number, for a Gaussian head only")
     act = activation(p["activation"])
-    head, n = head_size(action_space)
+    head, n = head_for(action_space)
     in_dim = int(np.prod(obs_space.shape))
     actor_obs = _obs_ranges(p["actor_obs"], "model.actor_obs", in_dim)
     critic_obs = _obs_ranges(p["critic_obs"], "model.critic_obs", in_dim)
@@ -206,7 +172,7 @@ def build_mlp(params: Mapping[str, Any], obs_space: gym.spaces.Box, action_space
         for h in p["hidden"]:
             layers += [nn.Linear(d, int(h)), act()]
             d = int(h)
-        return _Trunk(InputAdapter(obs_space, 0), nn.Sequential(*layers))
+        return _Trunk(ObservationInput(obs_space, 0), nn.Sequential(*layers))
 
     feature_dim = int(p["hidden"][-1]) if p["hidden"] else in_dim
     model = PlainActorCritic(make_trunk, feature_dim, head, n, bool(p["shared_trunk"]), float(p["init_log_std"]),
