@@ -30,6 +30,15 @@ def _die_with_parent() -> None:  # runs in the child between fork and exec
         pass
 
 
+def _alive(pid: int) -> bool:
+    """Whether a process with ``pid`` exists (and is not a zombie)."""
+    try:
+        with open(f"/proc/{pid}/stat", encoding="utf-8") as f:
+            return f.read().rsplit(")", 1)[-1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
 def child_env(threads: int, tmpdir: Optional[str] = None) -> dict[str, str]:
     """Environment for child processes: one BLAS/OpenMP thread each unless told otherwise, and a
     private TMPDIR (NLE makes a temporary directory per environment; a SIGKILLed process cannot
@@ -125,10 +134,38 @@ class Supervisor:
             json.dump(data, f, indent=1)
         os.replace(tmp, os.path.join(self.run_dir, "supervisor.json"))
 
+    def clean_stale_tmp(self) -> list[str]:
+        """Remove the private temporary folders that earlier supervisors of this run left behind.
+
+        A supervisor that was itself killed (SIGKILL) cannot remove its actors' folders
+        (``RUN_DIR/tmp/<actor>-<start>``). A folder is stale when ``supervisor.json`` does not record a
+        live process for that start of that actor; returns the folders removed.
+        """
+        tmp = os.path.join(self.run_dir, "tmp")
+        if not os.path.isdir(tmp):
+            return []
+        try:
+            with open(os.path.join(self.run_dir, "supervisor.json"), encoding="utf-8") as f:
+                recorded = {name: list(a.get("pids", [])) for name, a in json.load(f).get("actors", {}).items()}
+        except (OSError, ValueError, AttributeError):
+            recorded = {}
+        removed = []
+        for entry in sorted(os.listdir(tmp)):
+            name, _, start = entry.rpartition("-")
+            pids = recorded.get(name, [])
+            pid = pids[int(start) - 1] if start.isdigit() and 0 < int(start) <= len(pids) else 0
+            if not (pid and _alive(int(pid))):
+                shutil.rmtree(os.path.join(tmp, entry), ignore_errors=True)
+                removed.append(entry)
+        if removed:
+            log.info("removed %d stale temporary folder(s) of this run: %s", len(removed), ", ".join(removed))
+        return removed
+
     def run(self) -> int:
         """Supervise until the learner exits; returns the learner's exit code."""
         old = {s: signal.signal(s, self._signal) for s in (signal.SIGINT, signal.SIGTERM)}
         try:
+            self.clean_stale_tmp()
             marker = os.path.join(self.run_dir, "endpoints.json")
             if os.path.exists(marker):
                 os.remove(marker)  # a resumed run's directory still has the previous learner's
