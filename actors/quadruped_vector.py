@@ -13,7 +13,8 @@ from typing import Any, Optional
 import gymnasium as gym
 import numpy as np
 
-from actors.vector import EpisodeRecord, StepResult
+from actors.episodes import EpisodeTracker
+from actors.vector import StepResult
 
 
 class BatchedQuadrupedEnvs:
@@ -31,9 +32,7 @@ class BatchedQuadrupedEnvs:
                                     **env_args)
         self.num_envs = num_envs
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (self.batch.observation_size,), np.float32)
-        self._returns = np.zeros(num_envs)
-        self._lengths = np.zeros(num_envs, dtype=np.int64)
-        self._terms: dict[str, np.ndarray] = {}
+        self._episodes = EpisodeTracker(num_envs)
         self._closed = False
 
     def set_smoothness_weight(self, weight: float) -> None:
@@ -43,10 +42,7 @@ class BatchedQuadrupedEnvs:
     def reset(self, seeds: Optional[Sequence[Optional[int]]] = None, out: Optional[np.ndarray] = None) -> np.ndarray:
         """Reset every robot; ``seeds`` is accepted for interface parity (the batch is seeded at construction)."""
         obs = self.batch.reset()
-        self._returns[:] = 0.0
-        self._lengths[:] = 0
-        for v in self._terms.values():
-            v[:] = 0.0
+        self._episodes.reset()
         if out is not None:
             out[...] = obs
             return out
@@ -55,25 +51,10 @@ class BatchedQuadrupedEnvs:
     def step(self, actions: np.ndarray, out: Optional[np.ndarray] = None) -> StepResult:
         """Step all robots with joint-target actions ``[E, 12]``; ended episodes restart at once."""
         obs, reward, term, trunc, info = self.batch.step(np.asarray(actions))
-        self._returns += reward
-        self._lengths += 1
-        for name, value in info.get("reward_terms", {}).items():  # weighted terms, summed per episode
-            acc = self._terms.setdefault(name, np.zeros(self.num_envs))
-            acc += np.asarray(value, dtype=np.float64)
-        episodes, final_obs = [], {}
-        for i in np.flatnonzero(term | trunc):
-            n = max(1, int(self._lengths[i]))
-            extras = {f"reward/{k}": float(v[i]) / n for k, v in self._terms.items()}
-            extras["progress"] = float(info["max_progress"][i]) if "max_progress" in info else 0.0
-            episodes.append(EpisodeRecord(env_index=int(i), episode_return=float(self._returns[i]),
-                                          length=int(self._lengths[i]), success=bool(info["success"][i]),
-                                          truncated=bool(trunc[i]), extras=extras))
-            if trunc[i]:
-                final_obs[int(i)] = np.array(info["final_obs"][i], copy=True)
-            self._returns[i] = 0.0
-            self._lengths[i] = 0
-            for v in self._terms.values():
-                v[i] = 0.0
+        self._episodes.add(reward, info.get("reward_terms"))  # weighted terms, summed per episode
+        progress = info.get("max_progress", np.zeros(self.num_envs))
+        episodes = self._episodes.finish(term | trunc, trunc, info["success"], progress)
+        final_obs = {int(i): np.array(info["final_obs"][i], copy=True) for i in np.flatnonzero(trunc)}
         if out is not None:
             out[...] = obs
             obs = out

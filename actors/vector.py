@@ -1,11 +1,14 @@
 """E environments of one task stepped in lockstep, with auto-reset and episode bookkeeping.
 
-Conventions (IMPALA / V-trace, see DESIGN.md):
+Conventions (what the actor's unrolls and the V-trace learner rely on):
 - After an episode ends at a step, the ``obs`` returned for that env is the first observation
-  of its next episode; ``terminated``/``truncated`` say the *previous* episode ended.
-- ``terminated`` (goal, death: zero the discount) and ``truncated`` (time limit: bootstrap) are
-  kept apart. For a truncated env, ``final_obs[i]`` is the real last observation of the episode
-  so the learner can bootstrap from it; terminated episodes need none and get none.
+  of its next episode; ``terminated``/``truncated`` say the *previous* episode ended. So the
+  unroll row ``t`` holds (obs_t, action_t, reward_t, done_t) where done_t ends the episode that
+  obs_t belongs to, and the learner cuts the return there.
+- ``terminated`` (goal, death: the learner zeroes the discount) and ``truncated`` (time limit:
+  the learner bootstraps) are kept apart and never both true (termination wins). For a truncated
+  env, ``final_obs[i]`` is the real last observation of the episode so the learner can bootstrap
+  from it; terminated episodes need none and get none.
 
 Buffers: ``reset``/``step`` write the batch into ``out`` when given (e.g. the slot of an unroll
 buffer, saving a copy) and otherwise into a fresh array. A returned array is never written
@@ -15,28 +18,15 @@ again by this class, so callers may keep it.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from actors.envs import ActorEnv, make_env
+from actors.episodes import EpisodeRecord, EpisodeTracker
 
 __all__ = ["EpisodeRecord", "LockstepEnvs", "StepResult"]
-
-
-@dataclass(frozen=True)
-class EpisodeRecord:
-    """One finished episode: which env, its undiscounted return, its length, and its outcome."""
-
-    env_index: int
-    episode_return: float
-    length: int
-    success: bool
-    truncated: bool
-    extras: Mapping[str, float] = field(default_factory=dict)
-    """Per-step means of reward components over the episode, e.g. ``{"reward/tracking_lin_vel": 0.4}``
-    (environments that report reward terms: the quadruped)."""
 
 
 @dataclass(frozen=True)
@@ -76,8 +66,7 @@ class LockstepEnvs:
                     f"env 0 observes {space.shape}/{space.dtype}"
                 )
         self.observation_space = space
-        self._returns = np.zeros(len(self._envs), dtype=np.float64)
-        self._lengths = np.zeros(len(self._envs), dtype=np.int64)
+        self._episodes = EpisodeTracker(len(self._envs))
         self._started = False
 
     @classmethod
@@ -143,8 +132,7 @@ class LockstepEnvs:
         obs = self._buffer(out)
         for i, env in enumerate(self._envs):
             obs[i] = env.reset(seed=None if seeds is None else seeds[i])
-        self._returns[:] = 0.0
-        self._lengths[:] = 0
+        self._episodes.reset()
         self._started = True
         return obs
 
@@ -158,33 +146,24 @@ class LockstepEnvs:
         if len(local_actions) != self.num_envs:
             raise ValueError(f"got {len(local_actions)} actions for {self.num_envs} envs")
         obs = self._buffer(out)
-        reward = np.empty(self.num_envs, dtype=np.float32)
+        raw_reward = np.empty(self.num_envs, dtype=np.float64)  # returns sum the envs' own rewards
         terminated = np.zeros(self.num_envs, dtype=bool)
         truncated = np.zeros(self.num_envs, dtype=bool)
+        success = np.zeros(self.num_envs, dtype=bool)
         final_obs: dict[int, np.ndarray] = {}
-        episodes: list[EpisodeRecord] = []
         for i, env in enumerate(self._envs):
             o, r, term, trunc, info = env.step(local_actions[i])
-            reward[i] = r
-            self._returns[i] += r
-            self._lengths[i] += 1
+            raw_reward[i] = r
             if term or trunc:
                 terminated[i], truncated[i] = bool(term), bool(trunc) and not term
-                episodes.append(
-                    EpisodeRecord(
-                        env_index=i,
-                        episode_return=float(self._returns[i]),
-                        length=int(self._lengths[i]),
-                        success=bool(info.get("success", False)),
-                        truncated=bool(truncated[i]),
-                    )
-                )
+                success[i] = bool(info.get("success", False))
                 if truncated[i]:
                     final_obs[i] = np.array(o, copy=True)  # the env may reuse o
-                self._returns[i] = 0.0
-                self._lengths[i] = 0
                 o = env.reset()
             obs[i] = o
+        self._episodes.add(raw_reward)
+        episodes = self._episodes.finish(terminated | truncated, truncated, success)
+        reward = raw_reward.astype(np.float32)
         return StepResult(obs, reward, terminated, truncated, final_obs, episodes)
 
     def close(self) -> None:
