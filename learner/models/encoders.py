@@ -15,6 +15,7 @@ from learner.models.dpnet_config import EncoderConfig
 from learner.models.dpnet_layers import he_init, mlp
 from learner.models.errors import ModelConfigError
 
+
 class SliceEncoders(nn.Module):
     """Encodes ``obs[:, start:start+size]`` per encoder and concatenates codes with the other dims.
 

@@ -9,7 +9,7 @@ from actors.episodes import EpisodeRecord, EpisodeTracker
 def reference(rewards, terms, done, trunc, success, progress) -> list[list[EpisodeRecord]]:
     """Plain Python sums per env, restarted after each ended episode."""
     T, E = rewards.shape
-    ret, length, sums = [0.0] * E, [0] * E, [dict() for _ in range(E)]
+    ret, length, sums = [0.0] * E, [0] * E, [{} for _ in range(E)]
     out = []
     for t in range(T):
         step = []
