@@ -63,3 +63,15 @@ def make_real_run(base: Path) -> Path:
 def real_run_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The directory of one short real run, shared by every test module of the session."""
     return make_real_run(tmp_path_factory.getbasetemp())
+
+
+@pytest.fixture
+def nle_tmp(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    """Point tempfile (where NLE makes its per-env ``nle*`` dirs) at a private directory and return it,
+    so a test can check that closing its envs left none behind (``not any(nle_tmp.glob("nle*"))``)."""
+    import tempfile
+
+    root = tmp_path / "tmp"
+    root.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(root))
+    return root

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -18,26 +16,12 @@ LIMIT = 6  # short enough that random play both reaches the goal and runs out of
 SEEDS = [11, 12, 13]
 
 
-@pytest.fixture
-def nle_tmp(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
-    """Point tempfile (where NLE makes its per-env ``nle*`` dirs) at a private directory."""
-    root = tmp_path / "tmp"
-    root.mkdir()
-    monkeypatch.setattr(tempfile, "tempdir", str(root))
-    return root
-
-
-def nle_dirs(root: Path) -> list[str]:
-    """NLE's per-env temporary directories under ``root``."""
-    return [name for name in os.listdir(root) if name.startswith("nle")]
-
-
 def test_lockstep_matches_independent_envs_step_by_step(nle_tmp: Path) -> None:
     """Replay the same seeds and actions on plain envs and check every field of every step."""
     rng = np.random.default_rng(0)
     vec = LockstepEnvs.from_task(TASK, "glyph-crop", 3, seed=SEEDS[0], max_episode_steps=LIMIT)
     replicas = [make_minihack(TASK, "glyph-crop", seed=s, max_episode_steps=LIMIT) for s in SEEDS]
-    assert len(nle_dirs(nle_tmp)) == 6
+    assert len(list(nle_tmp.glob("nle*"))) == 6
     with vec:
         obs = vec.reset()
         assert obs.shape == (3, 9, 9) and obs.dtype == np.int16
@@ -78,7 +62,7 @@ def test_lockstep_matches_independent_envs_step_by_step(nle_tmp: Path) -> None:
         assert n_terminated > 0 and n_truncated > 0
     for replica in replicas:
         replica.close()
-    assert nle_dirs(nle_tmp) == []
+    assert not any(nle_tmp.glob("nle*"))
 
 
 def test_out_buffer_and_returned_arrays_are_not_reused(nle_tmp: Path) -> None:
@@ -95,7 +79,7 @@ def test_out_buffer_and_returned_arrays_are_not_reused(nle_tmp: Path) -> None:
             vec.step(np.array([0, 0]), out=np.zeros((2, 9, 9), np.int16))
         with pytest.raises(ValueError, match="2 envs"):
             vec.step(np.array([0]))
-    assert nle_dirs(nle_tmp) == []
+    assert not any(nle_tmp.glob("nle*"))
 
 
 def test_close_on_every_exit_path(nle_tmp: Path, monkeypatch: pytest.MonkeyPatch) -> None:
@@ -103,7 +87,7 @@ def test_close_on_every_exit_path(nle_tmp: Path, monkeypatch: pytest.MonkeyPatch
         with LockstepEnvs.from_task(TASK, "glyph-crop", 2) as vec:
             vec.reset()
             raise RuntimeError("boom")
-    assert nle_dirs(nle_tmp) == []
+    assert not any(nle_tmp.glob("nle*"))
     vec.close()  # idempotent
     with pytest.raises(RuntimeError, match="closed"):
         vec.reset()
@@ -117,7 +101,7 @@ def test_close_on_every_exit_path(nle_tmp: Path, monkeypatch: pytest.MonkeyPatch
     envs = [make_minihack(TASK, "glyph-crop"), make_minihack(TASK, "pixel84")]
     with pytest.raises(ValueError, match="observes"):
         LockstepEnvs(envs)
-    assert all(env.closed for env in envs) and nle_dirs(nle_tmp) == []
+    assert all(env.closed for env in envs) and not any(nle_tmp.glob("nle*"))
 
     # A factory failing on the 3rd env: the two built before it are closed.
     calls = []
@@ -131,7 +115,7 @@ def test_close_on_every_exit_path(nle_tmp: Path, monkeypatch: pytest.MonkeyPatch
     monkeypatch.setitem(actors.envs._FAMILIES, "flaky-", flaky)
     with pytest.raises(OSError, match="no more envs"):
         LockstepEnvs.from_task("flaky-task", "glyph-crop", 4)
-    assert len(calls) == 3 and nle_dirs(nle_tmp) == []
+    assert len(calls) == 3 and not any(nle_tmp.glob("nle*"))
 
 
 def test_register_family_rejects_a_second_factory() -> None:

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import os
-import tempfile
 import warnings
 from pathlib import Path
 
@@ -22,23 +20,9 @@ from actors.envs.minihack import (
 )
 from actors.envs.observations import OBSERVATION_PRESETS, MAX_GLYPH, get_preset, render_glyph_crop
 
-# The public continual-RL benchmark settings the paper's hyper-parameters come from (DESIGN.md).
+# The public continual-RL benchmark settings (CORA's MiniHack rewards) the paper's hyper-parameters come from.
 CORA_KWARGS = {"reward_win": 1, "reward_lose": 0, "penalty_step": -0.001}
 ELEVEN_ACTION_TASKS = {"MiniHack-Corridor-R2-v0", "MiniHack-Corridor-R3-v0"}
-
-
-@pytest.fixture
-def nle_tmp(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
-    """Point tempfile (where NLE makes its per-env ``nle*`` dirs) at a private directory."""
-    root = tmp_path / "tmp"
-    root.mkdir()
-    monkeypatch.setattr(tempfile, "tempdir", str(root))
-    return root
-
-
-def nle_dirs(root: Path) -> list[str]:
-    """NLE's per-env temporary directories under ``root``."""
-    return sorted(name for name in os.listdir(root) if name.startswith("nle"))
 
 
 @pytest.fixture(scope="module")
@@ -77,7 +61,7 @@ def test_union_is_deterministic_first_seen_and_named(union: ActionUnion) -> None
 def test_paper_task_glyph_crop(env_id: str, union: ActionUnion, nle_tmp: Path) -> None:
     rng = np.random.default_rng(0)
     env = make_minihack(env_id, "glyph-crop", env_kwargs=CORA_KWARGS, seed=1)
-    assert len(nle_dirs(nle_tmp)) == 1
+    assert len(list(nle_tmp.glob("nle*"))) == 1
 
     # The task's real action set, read independently from the wrapped env.
     real = tuple(int(a) for a in env.gym_env.unwrapped.actions)
@@ -117,7 +101,7 @@ def test_paper_task_glyph_crop(env_id: str, union: ActionUnion, nle_tmp: Path) -
 
     env.close()
     env.close()  # idempotent
-    assert env.closed and nle_dirs(nle_tmp) == []
+    assert env.closed and not any(nle_tmp.glob("nle*"))
     with pytest.raises(RuntimeError):
         env.step(0)
 
@@ -158,7 +142,7 @@ def test_pixel84_matches_minihack_pixel_crop(env_id: str, nle_tmp: Path) -> None
                 break  # NLE blanks the screen of the final step; compared in the next test
             np.testing.assert_array_equal(obs, expected(raw))
     reference.close()
-    assert nle_dirs(nle_tmp) == []
+    assert not any(nle_tmp.glob("nle*"))
 
 
 @pytest.mark.filterwarnings("ignore::ResourceWarning")
@@ -199,7 +183,7 @@ def test_custom_id_kwargs_and_truncation_match_native_nle(nle_tmp: Path) -> None
         env.step(0)
     env.close()
     native.close()
-    assert nle_dirs(nle_tmp) == []
+    assert not any(nle_tmp.glob("nle*"))
 
 
 def test_unknown_id_lists_close_matches() -> None:
@@ -225,7 +209,7 @@ def test_bad_kwargs_name_the_task_and_key(nle_tmp: Path) -> None:
         make_minihack(env_id, "pixels")
     with pytest.raises(ValueError, match="glyph-crop, pixel84"):
         get_preset("rgb")
-    assert nle_dirs(nle_tmp) == []
+    assert not any(nle_tmp.glob("nle*"))
 
 
 def test_union_serialises_and_rejects_bad_input(union: ActionUnion) -> None:
@@ -273,4 +257,4 @@ def test_seed_makes_the_episode_stream_reproducible(nle_tmp: Path) -> None:
         assert any(not np.array_equal(x, z) for x, z in zip(stream_a, stream_c))
         assert not all(np.array_equal(stream_a[0], x) for x in stream_a[1:])  # episodes vary
         np.testing.assert_array_equal(a.reset(seed=7), stream_a[0])  # reset(seed) restarts
-    assert nle_dirs(nle_tmp) == []
+    assert not any(nle_tmp.glob("nle*"))
