@@ -7,7 +7,7 @@
 # uses): reward_win 1, reward_lose 0, penalty_step -0.001, and the 9x9 pixel crop resized to 3x84x84 RGB
 # (observation: pixel84). A uniformly random policy scores about +0.87..+0.89 on the Room tasks, +0.19 on
 # Corridor-R2, -0.23 on Corridor-R3, -0.04 on CorridorBattle, +0.03 on HideNSeek, 0.00 on HideNSeek-Lava
-# (measured here, see DESIGN.md): report results beside these.
+# (measured here with these settings; docs/FIDELITY.md): report results beside these.
 #
 # Table S1 -> this file:
 #   Num. actors 16                  actors.count (each steps one environment, as CORA's monobeast actors do;
