@@ -16,13 +16,16 @@ import queue
 import threading
 import time
 import uuid
-from typing import Any, Callable, Optional
+from typing import TYPE_CHECKING, Any, Callable, Optional
 
 import zmq
 
 from protocol.errors import ProtocolError, TransportError
 from protocol.messages import Kind, Message
 from protocol.sockets import make_socket, recv, send
+
+if TYPE_CHECKING:
+    from protocol.auth import Security
 
 log = logging.getLogger(__name__)
 
@@ -39,13 +42,16 @@ class ControlClient:
         heartbeat_s: heartbeat interval.
         liveness: heartbeats without an answer before the learner is presumed gone.
         backoff_s: ``(initial, maximum)`` reconnect delay.
+        security: CURVE client keys (``Security.client(keys)``, see :mod:`protocol.auth`); None is plain TCP.
     """
 
     def __init__(self, ctx: zmq.Context, endpoint: str, role: str, name: str,
                  hello_meta: Optional[dict[str, Any]] = None,
                  status_fn: Optional[Callable[[], dict[str, Any]]] = None,
-                 heartbeat_s: float = 1.0, liveness: int = 5, backoff_s: tuple[float, float] = (0.5, 8.0)) -> None:
+                 heartbeat_s: float = 1.0, liveness: int = 5, backoff_s: tuple[float, float] = (0.5, 8.0),
+                 security: Optional["Security"] = None) -> None:
         self._ctx = ctx
+        self._security = security
         self.endpoint = endpoint
         self.role = role
         self.name = name
@@ -87,7 +93,8 @@ class ControlClient:
     def _run(self) -> None:
         delay = self.backoff_s[0]
         while not self._stop.is_set():
-            sock = make_socket(self._ctx, zmq.DEALER, self.endpoint, bind=False, linger_ms=500)
+            sock = make_socket(self._ctx, zmq.DEALER, self.endpoint, bind=False, linger_ms=500,
+                               security=self._security)
             try:
                 got_welcome = self._session(sock)
             finally:
@@ -143,8 +150,10 @@ class ControlClient:
         return welcomed
 
 
-def request(endpoint: str, msg: Message, timeout_s: float = 10.0, ctx: Optional[zmq.Context] = None) -> Message:
-    """Send one request on a fresh DEALER socket and wait for the answer.
+def request(endpoint: str, msg: Message, timeout_s: float = 10.0, ctx: Optional[zmq.Context] = None,
+            security: Optional["Security"] = None) -> Message:
+    """Send one request on a fresh DEALER socket and wait for the answer (``security``: CURVE
+    client keys, see :mod:`protocol.auth`; None is plain TCP).
 
     Raises:
         TransportError: if no answer arrives within ``timeout_s`` (the learner is not running at
@@ -155,13 +164,15 @@ def request(endpoint: str, msg: Message, timeout_s: float = 10.0, ctx: Optional[
     ctx = ctx or zmq.Context()
     sock = None
     try:
-        sock = make_socket(ctx, zmq.DEALER, endpoint, bind=False)
+        sock = make_socket(ctx, zmq.DEALER, endpoint, bind=False, security=security)
         if not msg.sender:
             msg.sender = f"cli-{uuid.uuid4().hex[:8]}"
         send(sock, msg)
         if not sock.poll(int(timeout_s * 1000), zmq.POLLIN):
+            keys = ("; are these the learner's keys? it refuses unknown ones" if security is not None
+                    else "; does it require CURVE keys?")
             raise TransportError(f"no answer from a learner at {endpoint} within {timeout_s:g}s "
-                                 "(is `dpnet learner` running there, and is the address right?)")
+                                 f"(is `dpnet learner` running there, and is the address right{keys})")
         return recv(sock)
     finally:
         if sock is not None:

@@ -6,6 +6,7 @@ the derived endpoints, actors and CLIs connect to them, so a user only ever type
 """
 from __future__ import annotations
 
+import ipaddress
 import re
 import socket
 from dataclasses import dataclass
@@ -39,6 +40,29 @@ def derive_endpoints(address: str) -> Endpoints:
     if address.startswith("ipc://") and len(address) > len("ipc://"):
         return Endpoints(**{name: f"{address}.{name}" for name in _OFFSETS})
     raise ValueError(f"address {address!r}: expected tcp://HOST:PORT or ipc://PATH")
+
+
+def is_loopback(address: str) -> bool:
+    """Whether ``address`` (``tcp://HOST:PORT``, ``ipc://PATH``, ``inproc://NAME``) is reachable only
+    from this machine: ``127.0.0.0/8``, ``localhost``, ``[::1]``, ipc and inproc. Anything else
+    (another host name, ``*``, ``0.0.0.0``, an interface name) counts as non-local.
+
+    Used for the rule that a learner binds a non-loopback address only with keys or ``--insecure``.
+    """
+    if address.startswith(("ipc://", "inproc://")):
+        return True
+    m = re.match(r"^tcp://(?P<host>\[[^\]]+\]|[^:/]+)(:\d+)?$", address)
+    if not m:
+        return False
+    host = m.group("host").strip("[]")
+    if host.lower() == "localhost":
+        return True
+    try:
+        ip = ipaddress.ip_address(host)
+    except ValueError:
+        return False
+    mapped = getattr(ip, "ipv4_mapped", None)  # ::ffff:127.0.0.1
+    return ip.is_loopback or bool(mapped and mapped.is_loopback)
 
 
 def _ephemeral_range() -> tuple[int, int]:

@@ -8,13 +8,16 @@
 """
 from __future__ import annotations
 
-from typing import Optional
+from typing import TYPE_CHECKING, Optional
 
 import zmq
 
 from protocol.codec import decode, encode
 from protocol.errors import ProtocolError, TransportError
 from protocol.messages import DEFAULT_MAX_MESSAGE_BYTES, Message
+
+if TYPE_CHECKING:
+    from protocol.auth import Security
 
 DEFAULT_TRAJECTORY_HWM = 8
 DEFAULT_PARAMETER_HWM = 2
@@ -38,23 +41,50 @@ def recv(sock: zmq.Socket, flags: int = 0, max_bytes: int = DEFAULT_MAX_MESSAGE_
 def recv_routed(sock: zmq.Socket, max_bytes: int = DEFAULT_MAX_MESSAGE_BYTES) -> tuple[bytes, Message]:
     """Receive on a ROUTER socket: returns ``(identity, message)``; the identity survives a ProtocolError
     as the ``identity`` attribute of the raised exception so the caller can answer with an ERROR."""
+    identity, _role, msg = recv_routed_with_role(sock, max_bytes)
+    return identity, msg
+
+
+def recv_routed_with_role(sock: zmq.Socket,
+                          max_bytes: int = DEFAULT_MAX_MESSAGE_BYTES) -> tuple[bytes, Optional[str], Message]:
+    """Like :func:`recv_routed`, also returning the sender's role (``"actor"``, ``"admin"``) on a
+    CURVE-secured socket, None on a plain one; a ProtocolError carries ``identity`` and ``role``."""
+    from protocol.auth import peer_role
+
     frames = sock.recv_multipart(copy=False)
     identity = bytes(frames[0].buffer)
+    role = peer_role(frames[-1])  # content frames carry the connection's metadata
     try:
-        return identity, decode(frames[1:], max_bytes=max_bytes)
+        return identity, role, decode(frames[1:], max_bytes=max_bytes)
     except ProtocolError as exc:
         exc.identity = identity  # type: ignore[attr-defined]
+        exc.role = role  # type: ignore[attr-defined]
+        raise
+
+
+def _secure(sock: zmq.Socket, security: Optional["Security"]) -> None:
+    """Apply ``security`` before bind/connect; a failure closes the socket and propagates."""
+    if security is None:
+        return
+    try:
+        security.apply(sock)
+    except Exception:
+        sock.close(0)
         raise
 
 
 def make_socket(ctx: zmq.Context, kind: int, endpoint: str, bind: bool, hwm: Optional[int] = None,
-                linger_ms: int = 0) -> zmq.Socket:
+                linger_ms: int = 0, security: Optional["Security"] = None) -> zmq.Socket:
     """Create a socket of ``kind``, set its high-water marks and linger, and bind or connect it.
+
+    ``security`` (see :mod:`protocol.auth`) makes it a CURVE server or client; None is plain TCP.
 
     Raises:
         TransportError: if the endpoint cannot be bound (in use, bad address) or connected.
+        AuthError: if ``security`` is a server side whose authenticator is not running.
     """
     sock = ctx.socket(kind)
+    _secure(sock, security)
     sock.setsockopt(zmq.LINGER, linger_ms)
     if hwm is not None:
         sock.setsockopt(zmq.SNDHWM, hwm)
@@ -74,9 +104,12 @@ def make_socket(ctx: zmq.Context, kind: int, endpoint: str, bind: bool, hwm: Opt
     return sock
 
 
-def make_sub(ctx: zmq.Context, endpoint: str, hwm: int = DEFAULT_PARAMETER_HWM) -> zmq.Socket:
-    """A SUB socket subscribed to everything, keeping at most ``hwm`` queued messages."""
+def make_sub(ctx: zmq.Context, endpoint: str, hwm: int = DEFAULT_PARAMETER_HWM,
+             security: Optional["Security"] = None) -> zmq.Socket:
+    """A SUB socket subscribed to everything, keeping at most ``hwm`` queued messages
+    (``security``: a CURVE client, see :mod:`protocol.auth`; None is plain TCP)."""
     sock = ctx.socket(zmq.SUB)
+    _secure(sock, security)
     sock.setsockopt(zmq.LINGER, 0)
     sock.setsockopt(zmq.RCVHWM, hwm)
     sock.setsockopt(zmq.SUBSCRIBE, b"")
