@@ -8,6 +8,7 @@
     dpnet watch / report / analyze   live dashboard, figures and tables of a run, spectrum and EDD of a checkpoint
     dpnet probe CONFIG               direct-training reward of each task (for atomic-to-compositional order)
     dpnet eval-tlr CHECKPOINT        terrain level reached of a quadruped policy
+    dpnet keys generate DIR          CURVE key pairs for the learner, actors and admins
 """
 from __future__ import annotations
 
@@ -209,6 +210,20 @@ def cmd_model_info(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_keys_generate(args: argparse.Namespace) -> int:
+    """`dpnet keys generate DIR`: write the learner, actor and admin key pairs, say which files go where."""
+    from protocol.auth import AuthError, generate_keys
+
+    try:
+        out = generate_keys(args.dir, force=args.force)
+    except AuthError as exc:
+        return _fail(str(exc))
+    for f in out.files:
+        print(f"wrote {f}")
+    print(out.hint())
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every subcommand."""
     p = argparse.ArgumentParser(prog="dpnet", description="Distributed actor-learner RL with DPNet and progressive training")
@@ -265,6 +280,13 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("extra", nargs=argparse.REMAINDER,
                    help="for a model block: --obs-shape 3,84,84 --obs-dtype uint8 --discrete 8 | --continuous 12")
     m.set_defaults(fn=cmd_model_info)
+
+    k = sub.add_parser("keys", help="CURVE keys for authenticated learner connections")
+    ksub = k.add_subparsers(dest="keys_command", required=True)
+    kg = ksub.add_parser("generate", help="write learner, actor and admin key pairs into DIR")
+    kg.add_argument("dir", metavar="DIR", help="key directory (created if missing)")
+    kg.add_argument("--force", action="store_true", help="replace keys already in DIR")
+    kg.set_defaults(fn=cmd_keys_generate)
 
     from deploy import analyze, eval_tlr, probe, report, watch
 
