@@ -16,11 +16,15 @@ A curriculum has one of two styles (see :class:`CurriculumConfig`):
 from __future__ import annotations
 
 import difflib
+import functools
 from dataclasses import dataclass, field
 from typing import Any, Literal, Optional
 
 from curricula.ordering import order_tasks
-from learner.algo.losses import LossConfig
+from curricula.schema_learning import LearnerConfig, LossConfig, OptimizerConfig
+from curricula.validate import setting as _f
+from learner.models.config import DPNET_ARCHS, ModelConfig, parse_model_config
+from learner.models.errors import ModelConfigError
 
 ORDER_POLICIES = ("explicit", "by-type", "atomic-to-compositional", "compositional-to-atomic")
 
@@ -28,13 +32,6 @@ GROW_DEFAULTS: dict[str, Any] = {"span": 3, "shortcuts": True, "self_dilation": 
                                  "backbone_gating": True, "branch_gating": True}
 """Keys of the grown ``model:`` block when a stage says ``grow: dpnet`` (its ``grow_model`` is merged
 over these): the paper's locomotion DPNet, span N = 3 with all branches and gates (Sec. 4)."""
-
-
-def _f(default: Any = None, doc: str = "", factory: Any = None, **meta: Any) -> Any:
-    meta["doc"] = doc
-    if factory is not None:
-        return field(default_factory=factory, metadata=meta)
-    return field(default=default, metadata=meta)
 
 
 @dataclass(frozen=True)
@@ -89,49 +86,6 @@ class ActorsConfig:
                                           "free-running actors")
     param_wait_s: float = _f(10.0, "wait_for_new_params: the longest wait for newer parameters [s]", min=0.0)
     restart_limit: int = _f(100, "how often the supervisor restarts a dying actor before giving up", min=0)
-
-
-@dataclass(frozen=True)
-class LearnerConfig:
-    """The learner process."""
-
-    batch_size: int = _f(32, "environment trajectories (columns) per update", min=1)
-    device: str = _f("auto", "torch device: auto (a GPU when present, else CPU), cpu, cuda, cuda:N, mps")
-    threads: int = _f(1, "torch intra-op threads of the learner", min=1)
-    publish_every: int = _f(1, "broadcast parameters every K updates", min=1)
-    max_policy_lag: int = _f(50, "drop unrolls made by parameters more than this many versions old", min=0)
-    reward_clip: Optional[float] = _f(1.0, "clip rewards to [-c, c] (null: no clipping)", min=0.0)
-    checkpoint_every_s: float = _f(300.0, "seconds between checkpoints (and one at the end)", min=1.0)
-    log_every_s: float = _f(10.0, "seconds between progress lines", min=0.1)
-    epochs: int = _f(1, "passes over each batch (PPO epochs; 1 is IMPALA). With more than one gradient step "
-                        "the V-trace targets are computed once per batch, before the first step", min=1)
-    minibatches: int = _f(1, "gradient steps per pass: the batch is shuffled and split into this many "
-                             "minibatches (of steps or columns, see minibatch_unit)", min=1)
-    minibatch_unit: Literal["steps", "columns"] = _f(
-        "steps", "what a minibatch is made of: random steps of the batch (PPO's sampling; the V-trace "
-                 "targets are computed for the whole batch first) or whole columns (trajectories)")
-    episode_window: int = _f(100, "episodes in the running mean return per task", min=1)
-
-
-@dataclass(frozen=True)
-class OptimizerConfig:
-    """The optimiser (IMPALA used RMSProp)."""
-
-    name: Literal["rmsprop", "adam", "sgd"] = _f("rmsprop", "rmsprop, adam or sgd")
-    lr: float = _f(6e-4, "learning rate", min=0.0)
-    eps: float = _f(0.01, "epsilon (RMSProp: 0.01 as in IMPALA/TorchBeast; Adam: 1e-8 is usual)", min=0.0)
-    alpha: float = _f(0.99, "RMSProp smoothing constant", min=0.0, max=1.0)
-    momentum: float = _f(0.0, "RMSProp/SGD momentum", min=0.0)
-    betas: tuple[float, ...] = _f((0.9, 0.999), "Adam betas")
-    weight_decay: float = _f(0.0, "weight decay", min=0.0)
-    grad_clip: Optional[float] = _f(40.0, "clip the global gradient norm (null: no clipping)", min=0.0)
-    lr_schedule: Literal["constant", "linear", "adaptive-kl"] = _f(
-        "constant", "constant; linear decay to 0 over the budget; or adaptive-kl (rsl_rl's PPO schedule: after "
-        "each gradient step the lr is divided by 1.5 when its approximate KL exceeds 2 x desired_kl and "
-        "multiplied by 1.5 below desired_kl / 2, kept in [1e-5, 1e-2]; a stage start resets it to the stage lr)")
-    desired_kl: float = _f(0.01, "adaptive-kl: the target KL(behaviour || learner) per gradient step", min=1e-6)
-    critic_lr_scale: float = _f(1.0, "the critic's lr (separate critic trunk and value head) is lr x this; "
-                                     "> 1 lets the value function keep ahead of the policy", min=1e-6)
 
 
 # -- curriculum ------------------------------------------------------------------------------------
@@ -262,8 +216,8 @@ class StageConfig:
     weight_decay: Optional[float] = _f(None, "weight decay in this stage (null: optimizer.weight_decay)", min=0.0)
     lr: Optional[float] = _f(None, "learning rate in this stage (null: optimizer.lr)", min=0.0)
     grow: Optional[Literal["dpnet"]] = _f(None, "dpnet: add the auxiliary branches at this stage's start")
-    grow_model: dict[str, Any] = _f(doc="keys of the grown model block, merged over GROW_DEFAULTS "
-                                        "(see learner.models.growth.grow_dpnet)", factory=dict)
+    grow_model: dict[str, Any] = _f(doc="branch keys of the grown model block, merged over GROW_DEFAULTS and "
+                                        "model: (validated at load, see RunConfig.stage_models)", factory=dict)
 
     def validate(self) -> None:
         """Cross-field checks."""
@@ -354,8 +308,8 @@ class RunConfig:
     learner: LearnerConfig = _f(doc="learner process", factory=LearnerConfig)
     loss: LossConfig = _f(doc="IMPALA / V-trace loss", factory=LossConfig)
     optimizer: OptimizerConfig = _f(doc="optimiser", factory=OptimizerConfig)
-    model: dict[str, Any] = _f(doc="model block, see learner.models.build_model",
-                               factory=lambda: {"arch": "cnn"})
+    model: ModelConfig = _f(doc="model block, see learner.models.parse_model_config",
+                            factory=lambda: parse_model_config({"arch": "cnn"}))
     curriculum: CurriculumConfig = _f(doc="task sequencing", factory=CurriculumConfig)
 
     def validate(self) -> None:
@@ -374,9 +328,8 @@ class RunConfig:
         if self.learner.minibatch_unit == "columns" and self.learner.minibatches > self.learner.batch_size:
             raise ValueError(f"learner: minibatches ({self.learner.minibatches}) must not exceed batch_size "
                              f"({self.learner.batch_size}) with minibatch_unit: columns")
-        if "arch" not in self.model:
-            raise ValueError("model: expected a mapping with an 'arch' key")
         cur = self.curriculum
+        self.stage_models  # noqa: B018  every grown model block is valid (errors name its key path)
         if not cur.staged:
             try:
                 order_tasks(cur.order, [(t.label, t.type, t.direct_reward) for t in self.tasks],
@@ -401,6 +354,26 @@ class RunConfig:
         if idle:
             raise ValueError(f"curriculum: stages: tasks {idle} are not trained by any stage "
                              "(remove them from tasks or add them to a stage)")
+
+    @functools.cached_property
+    def stage_models(self) -> tuple[ModelConfig, ...]:
+        """The model block in force during each stage: ``model:``, with the branch keys of every
+        ``grow: dpnet`` stage up to and including it merged over it (``GROW_DEFAULTS``, then the stage's
+        ``grow_model``). Empty for a sequential curriculum. Computed (and so validated) at load.
+
+        Raises:
+            ModelConfigError: naming ``curriculum.stages[i].grow_model`` (and the key) when a growth
+                stage's block is invalid or the model is no DPNet.
+        """
+        out, model = [], self.model
+        for i, stage in enumerate(self.curriculum.stages):
+            if stage.grow is not None and model.arch not in DPNET_ARCHS:
+                raise ModelConfigError(f"curriculum.stages[{i}].grow: {stage.grow} needs a DPNet model "
+                                       f"(model.arch {' or '.join(DPNET_ARCHS)}), got arch {model.arch!r}")
+            if stage.grow is not None:
+                model = model.grown({**GROW_DEFAULTS, **stage.grow_model}, f"curriculum.stages[{i}].grow_model")
+            out.append(model)
+        return tuple(out)
 
     @property
     def total_steps(self) -> int:

@@ -2,8 +2,10 @@
 
 A dataclass field may carry ``metadata`` with ``min``/``max`` (inclusive bounds), ``choices`` (allowed
 values) and ``doc`` (shown in errors). Supported annotations: ``int``, ``float``, ``str``, ``bool``,
-``Optional[X]``, ``tuple[X, ...]``, ``dict[str, Any]``, ``Any``, ``Literal`` and nested dataclasses.
-Numbers written as ``1e6`` (which YAML reads as a string) are accepted for numeric fields.
+``Optional[X]``, ``tuple[X, ...]``, ``dict[str, Any]``, ``Any``, ``Literal``, nested dataclasses and
+classes with a ``from_config(value, path)`` class method (a block another package parses, such as
+``learner.models.ModelConfig``; its ValueErrors say ``key.path: problem``). Numbers written as ``1e6``
+(which YAML reads as a string) are accepted for numeric fields.
 """
 from __future__ import annotations
 
@@ -15,6 +17,21 @@ import typing
 from typing import Any, Mapping, Optional, TypeVar, Union
 
 T = TypeVar("T")
+
+
+def setting(default: Any = None, doc: str = "", factory: Any = None, **meta: Any) -> Any:
+    """A dataclass field of a config block: its default (or ``factory``), its ``doc`` (shown in errors) and
+    the checks in ``meta`` (``min``, ``max``, ``choices``) that :func:`from_mapping` applies."""
+    meta["doc"] = doc
+    if factory is not None:
+        return dataclasses.field(default_factory=factory, metadata=meta)
+    return dataclasses.field(default=default, metadata=meta)
+
+
+def _key_path(exc: ValueError) -> Optional[tuple[str, str]]:
+    """``(key path, problem)`` of an error that names its full key path (``ModelConfigError`` does)."""
+    path, problem = getattr(exc, "key_path", None), getattr(exc, "problem", None)
+    return (path, problem) if isinstance(path, str) and path and isinstance(problem, str) and problem else None
 
 
 class ConfigError(ValueError):
@@ -80,6 +97,12 @@ def convert(tp: Any, value: Any, source: str, path: str) -> Any:
             except ConfigError as exc:
                 errors.append(exc)
         raise ConfigError(source, path, f"expected {_describe(tp)}, got {value!r}")
+    if isinstance(tp, type) and callable(getattr(tp, "from_config", None)):
+        try:
+            return tp.from_config(value, path)
+        except ValueError as exc:
+            where = _key_path(exc)
+            raise ConfigError(source, *(where or (path, str(exc)))) from None
     if dataclasses.is_dataclass(tp):
         return from_mapping(tp, value, source, path)
     if origin is typing.Literal:
@@ -172,6 +195,9 @@ def from_mapping(cls: type[T], data: Any, source: str = "", path: str = "") -> T
     except ConfigError:
         raise
     except ValueError as exc:
+        where = _key_path(exc)  # an error that knows its key path below this block
+        if where is not None:
+            raise ConfigError(source, _join(path, where[0]), where[1]) from None
         # checks say "field: problem"; put the field into the key path where it belongs
         key, sep, problem = str(exc).partition(": ")
         if sep and key in fields:
@@ -186,6 +212,8 @@ def _join(path: str, key: str) -> str:
 
 def to_plain(obj: Any) -> Any:
     """Turn a (nested) config dataclass back into plain YAML-able data."""
+    if callable(getattr(obj, "to_mapping", None)):
+        return to_plain(obj.to_mapping())
     if dataclasses.is_dataclass(obj):
         return {f.name: to_plain(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
     if isinstance(obj, (list, tuple)):

@@ -14,72 +14,12 @@ about ``T * B`` times too strong for mean losses (``20 * 25 = 500`` with the pap
 """
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
 from typing import NamedTuple
 
 import torch
 
+from curricula.schema_learning import LossConfig  # the loss settings are configuration (curricula owns them)
 from learner.algo.vtrace import VTraceReturns, vtrace_from_importance_weights
-
-_REDUCTIONS = ("sum", "mean")
-_POLICY_LOSSES = ("vtrace", "ppo-clip")
-
-
-def _is_real(value: object) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
-
-
-@dataclass(frozen=True)
-class LossConfig:
-    """Settings of :func:`impala_loss`; validated on construction, immutable afterwards."""
-
-    discount: float = 0.99
-    """gamma in [0, 1]. Not read by :func:`impala_loss` (which takes ``discounts``); the learner builds
-    ``discounts = discount * (1 - terminated)`` from it and folds truncation bootstraps into the rewards."""
-    baseline_cost: float = 0.5
-    """>= 0. Weight of the (unweighted) baseline loss in ``total``."""
-    entropy_cost: float = 0.01
-    """>= 0. Weight of the entropy loss in ``total`` (paper Table S1: 0.01)."""
-    clip_rho_threshold: float | None = 1.0
-    """> 0 or None. V-trace rho-bar for the value targets; None disables clipping."""
-    clip_pg_rho_threshold: float | None = 1.0
-    """> 0 or None. Clipping of rho in the policy-gradient advantages; None disables clipping."""
-    lambda_: float = 1.0
-    """In [0, 1]. V-trace trace-cutting factor ``c_s = lambda_ * min(1, rho_s)``; 1 is IMPALA."""
-    reduction: str = "sum"
-    """"sum" over T and B (IMPALA/torchbeast; sets the scale of an EWC lambda) or "mean"."""
-    policy_loss: str = "vtrace"
-    """"vtrace" (IMPALA's policy gradient) or "ppo-clip" (clipped surrogate on the V-trace advantages)."""
-    ppo_clip: float = 0.2
-    """In (0, 1). PPO's epsilon: the ratio is clipped to [1 - ppo_clip, 1 + ppo_clip]. Only for "ppo-clip"."""
-    normalize_advantages: bool = False
-    """Standardise the pg advantages over the batch (``(A - mean) / (std + 1e-8)``) before the policy loss,
-    as PPO implementations do per minibatch (rsl_rl, CleanRL). Makes the policy step independent of the
-    reward scale (legged_gym's rewards are ~0.01 per step); the value targets are unchanged."""
-
-    def __post_init__(self) -> None:
-        if not _is_real(self.discount) or not 0.0 <= self.discount <= 1.0:
-            raise ValueError(f"discount: expected a number in [0, 1], got {self.discount!r}")
-        for name in ("baseline_cost", "entropy_cost"):
-            value = getattr(self, name)
-            if not _is_real(value) or value < 0:
-                raise ValueError(f"{name}: expected a number >= 0, got {value!r}")
-        for name in ("clip_rho_threshold", "clip_pg_rho_threshold"):
-            value = getattr(self, name)
-            if value is not None and (not _is_real(value) or value <= 0):
-                raise ValueError(f"{name}: expected a number > 0 or None, got {value!r}")
-        if not _is_real(self.lambda_) or not 0.0 <= self.lambda_ <= 1.0:
-            raise ValueError(f"lambda_: expected a number in [0, 1], got {self.lambda_!r}")
-        if self.reduction not in _REDUCTIONS:
-            raise ValueError(f"reduction: expected one of {list(_REDUCTIONS)}, got {self.reduction!r}")
-        if self.policy_loss not in _POLICY_LOSSES:
-            raise ValueError(f"policy_loss: expected one of {list(_POLICY_LOSSES)}, got {self.policy_loss!r}")
-        if not _is_real(self.ppo_clip) or not 0.0 < self.ppo_clip < 1.0:
-            raise ValueError(f"ppo_clip: expected a number in (0, 1), got {self.ppo_clip!r}")
-        if not isinstance(self.normalize_advantages, bool):
-            raise ValueError(f"normalize_advantages: expected true or false, got {self.normalize_advantages!r}")
-
 
 class LossTerms(NamedTuple):
     """The loss and its parts (0-dim tensors).

@@ -49,10 +49,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any, Mapping
 
 from learner.models.base import check_head_gain
 from learner.models.errors import ModelConfigError
+from learner.models.keys import KeyReader
+
+__all__ = ["KeyReader"]  # re-exported: it lived here before learner.models.keys
 
 GATINGS = ("full", "light")
 ACTIVATIONS = ("relu", "elu", "tanh", "silu")
@@ -100,73 +103,6 @@ class BranchConfig:
         if len(self.gate_hidden) == 1:
             return self.gate_hidden[0]
         return self.gate_hidden[target - 1]
-
-
-class KeyReader:
-    """Reads typed keys from one mapping, remembering which were used so unknown keys can be rejected."""
-
-    def __init__(self, params: Mapping[str, Any], path: str = "model") -> None:
-        if not isinstance(params, Mapping):
-            raise ModelConfigError(f"{path}: expected a mapping, got {type(params).__name__}")
-        self.params, self.path, self.used = params, path, {"arch"}
-
-    def key(self, name: str) -> str:
-        """The dotted path of key ``name``."""
-        return f"{self.path}.{name}"
-
-    def raw(self, name: str, default: Any) -> Any:
-        """The value of ``name`` (or ``default``), marking it used."""
-        self.used.add(name)
-        return self.params.get(name, default)
-
-    def boolean(self, name: str, default: bool) -> bool:
-        """A true/false key."""
-        value = self.raw(name, default)
-        if not isinstance(value, bool):
-            raise ModelConfigError(f"{self.key(name)}: expected true or false, got {value!r}")
-        return value
-
-    def integer(self, name: str, default: int | None, minimum: int = 0) -> int | None:
-        """An integer key (``None`` allowed only when it is the default)."""
-        value = self.raw(name, default)
-        if value is None and default is None:
-            return None
-        if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-            raise ModelConfigError(f"{self.key(name)}: expected an integer >= {minimum}, got {value!r}")
-        return value
-
-    def number(self, name: str, default: float, check: Callable[[float], bool], expected: str) -> float:
-        """A float key satisfying ``check``."""
-        value = self.raw(name, default)
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not check(float(value)):
-            raise ModelConfigError(f"{self.key(name)}: expected {expected}, got {value!r}")
-        return float(value)
-
-    def choice(self, name: str, default: str, options: Sequence[str]) -> str:
-        """A string key from ``options``."""
-        value = self.raw(name, default)
-        if value not in options:
-            quoted = " or ".join(repr(o) for o in options) if len(options) == 2 else f"one of {list(options)}"
-            raise ModelConfigError(f"{self.key(name)}: expected {quoted}, got {value!r}")
-        return str(value)
-
-    def int_list(self, name: str, default: Sequence[int], minimum: int = 1, allow_int: bool = False,
-                 allow_empty: bool = False) -> tuple[int, ...]:
-        """A list of integers (or one integer when ``allow_int``)."""
-        value = self.raw(name, list(default))
-        if allow_int and isinstance(value, int) and not isinstance(value, bool):
-            value = [value]
-        ok = isinstance(value, (list, tuple)) and (allow_empty or len(value) > 0) and all(
-            isinstance(v, int) and not isinstance(v, bool) and v >= minimum for v in value)
-        if not ok:
-            raise ModelConfigError(f"{self.key(name)}: expected a list of integers >= {minimum}, got {value!r}")
-        return tuple(int(v) for v in value)
-
-    def finish(self) -> None:
-        """Raise on the first key that no reader asked for."""
-        unknown = sorted(set(self.params) - self.used)
-        if unknown:
-            raise ModelConfigError(f"{self.key(unknown[0])}: unknown key; expected one of {sorted(self.used - {'arch'})}")
 
 
 def read_init(value: Any, path: str) -> InitConfig:
@@ -299,9 +235,9 @@ def _head_gain(reader: KeyReader, key: str) -> float | str | None:
     return check_head_gain(reader.raw(key, "default"), reader.key(key))
 
 
-def parse_mlp(params: Mapping[str, Any]) -> MLPConfig:
-    """Validate a ``dpnet-mlp`` block."""
-    r = KeyReader(params)
+def parse_mlp(params: Mapping[str, Any], path: str = "model") -> MLPConfig:
+    """Validate a ``dpnet-mlp`` block found at key path ``path`` (named in errors)."""
+    r = KeyReader(params, path)
     hidden = r.int_list("hidden", [256, 256])
     cfg = MLPConfig(hidden=hidden, encoders=read_encoders(r.raw("encoders", None), r.key("encoders")),
                     branches=read_branches(r, len(hidden), proc_layers=3, gate_hidden=64), **_common(r))
@@ -309,9 +245,9 @@ def parse_mlp(params: Mapping[str, Any]) -> MLPConfig:
     return cfg
 
 
-def parse_cnn(params: Mapping[str, Any], num_glyphs: int) -> CNNConfig:
-    """Validate a ``dpnet-cnn`` block."""
-    r = KeyReader(params)
+def parse_cnn(params: Mapping[str, Any], num_glyphs: int, path: str = "model") -> CNNConfig:
+    """Validate a ``dpnet-cnn`` block found at key path ``path`` (``num_glyphs``: the default vocabulary)."""
+    r = KeyReader(params, path)
     channels = r.int_list("channels", [32, 32, 32])
     pool = r.raw("pool", None)
     if pool is not None and not (isinstance(pool, (list, tuple)) and len(pool) == 2

@@ -12,3 +12,13 @@ class ModelConfigError(ValueError):
     The message starts with the key path (``model.gating: expected 'full' or 'light', got 'x'``) so a
     user can find the offending line of the YAML file.
     """
+
+    @property
+    def key_path(self) -> str:
+        """The key path the message starts with (``model.gating``)."""
+        return str(self).partition(": ")[0]
+
+    @property
+    def problem(self) -> str:
+        """The message after the key path."""
+        return str(self).partition(": ")[2]

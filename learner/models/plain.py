@@ -28,7 +28,8 @@ from torch import nn
 
 from learner.models.base import ActorCritic, ModelOutput, check_head_gain, init_heads
 from learner.models.errors import ModelConfigError
-from learner.models.inputs import NUM_GLYPHS, ObservationInput, head_for
+from learner.models.inputs import ObservationInput, head_for
+from learner.models.plain_config import CNN_DEFAULTS, MLP_DEFAULTS
 
 _ACTIVATIONS = {"elu": nn.ELU, "relu": nn.ReLU, "tanh": nn.Tanh, "silu": nn.SiLU}
 
@@ -84,10 +85,7 @@ class PlainActorCritic(ActorCritic):
 
 def build_cnn(params: Mapping[str, Any], obs_space: gym.spaces.Box, action_space: gym.Space) -> ActorCritic:
     """The plain CNN (defaults: the peers' 213k-parameter glyph model)."""
-    p = take(params, {"embedding_dim": 16, "num_embeddings": NUM_GLYPHS, "channels": [32, 32], "kernel": 3,
-                      "stride": 1, "padding": 0, "pool": None, "hidden": [128], "activation": "elu",
-                      "shared_trunk": True, "init_log_std": 0.0, "policy_head_gain": "default",
-                      "value_head_gain": "default"}, "cnn")
+    p = take(params, CNN_DEFAULTS, "cnn")
     act = activation(p["activation"])
     head, n = head_for(action_space)
 
@@ -149,9 +147,7 @@ def _obs_ranges(value: Any, key: str, in_dim: int) -> Optional[list[int]]:
 
 def build_mlp(params: Mapping[str, Any], obs_space: gym.spaces.Box, action_space: gym.Space) -> ActorCritic:
     """A plain MLP on a flat observation vector (optionally an asymmetric critic, ``actor_obs``)."""
-    p = take(params, {"hidden": [256, 256], "activation": "elu", "shared_trunk": False, "init_log_std": 0.0,
-                      "mean_limit": None, "policy_head_gain": "default", "value_head_gain": "default",
-                      "actor_obs": None, "critic_obs": None}, "mlp")
+    p = take(params, MLP_DEFAULTS, "mlp")
     if p["mean_limit"] is not None and (head_for(action_space)[0] != "gaussian" or float(p["mean_limit"]) <= 0):
         raise ModelConfigError("model.mean_limit: a positive number, for a Gaussian head only")
     act = activation(p["activation"])

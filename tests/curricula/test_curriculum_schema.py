@@ -26,7 +26,8 @@ LOCO_TASKS = """tasks:
   - {id: dpnet/Go1-Slope-v0, name: Slope, type: walking}
   - {id: dpnet/Go1-Gap-v0, name: Gap, type: parkour}
 """
-STAGED = LOCO_TASKS + """curriculum:
+GROWABLE = "model: {arch: dpnet-mlp, hidden: [8, 8], span: 0, backbone_gating: false}\n"
+STAGED = LOCO_TASKS + GROWABLE + """curriculum:
   smoothness: {weight: 0.2, epsilon: 0.25}
   regularizer: {kind: ewc, lambda_: 5}
   stages:

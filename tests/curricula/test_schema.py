@@ -257,7 +257,7 @@ actors: {{count: 3, envs_per_actor: 4, unroll_length: 10}}
 learner: {{batch_size: 8, reward_clip: null, device: cpu}}
 loss: {{discount: 0.95, lambda_: 0.9, reduction: mean}}
 optimizer: {{name: adam, lr: 1e-4, eps: 1.0e-8, betas: [0.8, 0.99], grad_clip: null}}
-model: {{arch: dpnet-cnn, blocks: [{{channels: 16}}, {{channels: 32}}], span: 2}}
+model: {{arch: dpnet-cnn, channels: [16, 32], span: 2}}
 curriculum: {{order: by-type, steps_per_task: 2e5, cycles: 2}}
 """
 
