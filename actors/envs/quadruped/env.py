@@ -20,15 +20,9 @@ import numpy as np
 
 from .batch import QuadrupedBatch
 from .config import QuadrupedConfig
+from .registration import ENV_IDS, ENV_PREFIX  # noqa: F401  (ENV_PREFIX: importable from here too)
 from .robot import NUM_JOINTS
 
-ENV_PREFIX: str = "dpnet/Go1-"
-#: gymnasium id -> terrain name
-ENV_IDS: dict[str, str] = {
-    "dpnet/Go1-Flat-v0": "flat", "dpnet/Go1-Slope-v0": "slope", "dpnet/Go1-Stairs-v0": "stairs",
-    "dpnet/Go1-Gap-v0": "gap", "dpnet/Go1-Climb-v0": "climb", "dpnet/Go1-Hurdle-v0": "hurdle",
-    "dpnet/Go1-TiltedRamp-v0": "tilted_ramp",
-}
 OBSERVATION_PRESETS: tuple[str, ...] = ("proprio-scandots",)
 _ENV_KEYS = ("difficulty", "gaps", "tiles", "tile_options")
 
