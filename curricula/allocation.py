@@ -1,0 +1,118 @@
+"""Actor allocation: which actor runs which task, in which mode.
+
+:func:`apportion` turns a segment's task shares into actor counts; :func:`allocate` applies the rule
+(evaluators first while a round is open, then the training shares, keeping actors where they are when
+the counts allow). An :class:`ActorJob` is the curriculum's decision for one actor; the learner turns
+it into the wire's task assignment.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Mapping, Optional, Sequence
+
+from curricula.schedule import Segment
+from curricula.schema import EvaluationConfig
+
+
+@dataclass(frozen=True)
+class ActorJob:
+    """What one actor should run now."""
+
+    task: str
+    mode: str  # "train" or "eval"
+    smoothness_weight: float = 0.0
+    greedy: bool = False
+
+
+Assignment = ActorJob  # the name before the wire's task assignment had its own type
+
+
+def apportion(shares: Sequence[float], n: int) -> list[int]:
+    """Turn shares into ``n`` actor counts by largest-remainder (Hamilton) rounding.
+
+    Quotas are ``n * share / sum(shares)``; each task gets the floor of its quota and the leftover actors
+    go to the largest remainders, ties to the earlier task. When ``n >= len(shares)`` every task gets at
+    least one actor: a task left at zero takes one from the task most above its quota (ties: the later
+    task). With fewer actors than tasks, the tasks with the largest shares get one each.
+    """
+    k = len(shares)
+    if k == 0 or n <= 0:
+        return [0] * k
+    total = float(sum(shares))
+    quotas = [n * s / total for s in shares]
+    counts = [math.floor(q + 1e-9) for q in quotas]
+    rest = n - sum(counts)
+    by_remainder = sorted(range(k), key=lambda i: (-round(quotas[i] - counts[i], 9), i))
+    for i in by_remainder[:rest]:
+        counts[i] += 1
+    if n >= k:
+        for i in sorted((i for i in range(k) if counts[i] == 0), key=lambda i: (-quotas[i], i)):
+            donor = max((j for j in range(k) if counts[j] > 1),
+                        key=lambda j: (round(counts[j] - quotas[j], 9), j))
+            counts[donor] -= 1
+            counts[i] += 1
+    return counts
+
+
+def _evaluators(names: list[str], prev: Mapping[str, ActorJob], pending: list[str], evaluation: EvaluationConfig,
+                done: bool) -> dict[str, ActorJob]:
+    """The evaluation jobs while a round is open (see :func:`allocate`)."""
+    n = len(names)
+    n_eval = n if done else (min(evaluation.actors, n - 1) if n > 1 else 1)
+    was_eval = [a for a in names if a in prev and prev[a].mode == "eval"]
+    evaluators = sorted((was_eval + [a for a in names if a not in was_eval])[:n_eval])
+    load = {x: 0 for x in pending}
+    cap = math.ceil(n_eval / len(pending))
+    out: dict[str, ActorJob] = {}
+    free = []
+    for a in evaluators:
+        p = prev.get(a)
+        if p is not None and p.mode == "eval" and p.task in load and load[p.task] < cap:
+            load[p.task] += 1
+            out[a] = ActorJob(p.task, "eval", 0.0, evaluation.greedy)
+        else:
+            free.append(a)
+    for a in free:
+        task = min(pending, key=lambda x: (load[x], pending.index(x)))
+        load[task] += 1
+        out[a] = ActorJob(task, "eval", 0.0, evaluation.greedy)
+    return out
+
+
+def allocate(actor_names: Sequence[str], segment: Segment, smoothness_weight: float, pending: Sequence[str],
+             evaluation: Optional[EvaluationConfig], done: bool,
+             current: Optional[Mapping[str, ActorJob]] = None) -> dict[str, ActorJob]:
+    """What every actor should run (the rule of ``Controller.assign``).
+
+    Args:
+        actor_names: the live actors.
+        segment: the schedule segment trained now (its shares become actor counts by :func:`apportion`).
+        smoothness_weight: the training jobs' smoothness weight.
+        pending: tasks the open evaluation round still needs episodes of (empty: no round open).
+        evaluation: the evaluation settings (None: no evaluation).
+        done: the budget is spent (then every actor evaluates).
+        current: the previous jobs; actors keep their mode and task where the new counts allow.
+    """
+    names = sorted(set(actor_names))
+    if not names:
+        return {}
+    prev = dict(current or {})
+    out: dict[str, ActorJob] = {}
+    if pending and evaluation is not None:
+        out = _evaluators(names, prev, list(pending), evaluation, done)
+    train = [a for a in names if a not in out]
+    labels = list(segment.labels)
+    quota = dict(zip(labels, apportion([s for _, s in segment.shares], len(train))))
+    rest = []
+    for a in train:
+        p = prev.get(a)
+        if p is not None and p.mode == "train" and quota.get(p.task, 0) > 0:
+            quota[p.task] -= 1
+            out[a] = ActorJob(p.task, "train", smoothness_weight)
+        else:
+            rest.append(a)
+    fill = [x for x in labels for _ in range(quota[x])]
+    for a, task in zip(rest, fill):
+        out[a] = ActorJob(task, "train", smoothness_weight)
+    return {a: out[a] for a in names if a in out}
