@@ -23,7 +23,7 @@ from learner.transport.batching import Batch, UnrollSpec
 from learner.run.checkpoints import CheckpointError, save_atomic
 from learner.algo.continual import ContinualLearning
 from learner.analysis.depth_stats import DepthStats
-from learner.models import build_model
+from learner.models import ModelConfig, ModelConfigError, build_model, parse_model_config
 from learner.algo.update import UpdateResult, adapt_lr_to_kl, apply_update, make_optimizer, set_base_lr
 from protocol.messages import Kind, Message
 
@@ -101,7 +101,7 @@ class Run:
         self.by_label = {t.label: t for t in self.tasks}
         self.info = describe_task_set(self.tasks, cfg.env.observation)
         self.controller = Controller(cfg)
-        self.model_config = dict(self.controller.model_config(0))
+        self.model_config: ModelConfig = self.controller.model_config(0)
         self.model_rev = 0
         self.model = build_model(self.model_config, self.info.obs_space, self.info.action_space).to(device)
         self.optimizer = self._make_optimizer()
@@ -244,9 +244,9 @@ class Run:
         from learner.models.growth import grow_dpnet
         from learner.models.normalize import NormalizedActorCritic
 
-        new_cfg = dict(self.controller.model_config(at_step))
+        new_cfg = self.controller.model_config(at_step)
         inner = self.model.inner if isinstance(self.model, NormalizedActorCritic) else self.model
-        grown = grow_dpnet(inner, {k: v for k, v in new_cfg.items() if k not in ("normalize_obs", "normalize_clip")})
+        grown = grow_dpnet(inner, {"arch": new_cfg.arch, **new_cfg.arch_params()})
         if isinstance(self.model, NormalizedActorCritic):
             wrapper = self.model
             wrapper.inner = grown
@@ -303,7 +303,8 @@ class Run:
         return {
             "format": STATE_FORMAT, "run_id": self.run_id, "version": self.version, "env_steps": self.env_steps,
             "updates": self.updates, "model": self.model.state_dict(), "optimizer": self.optimizer.state_dict(),
-            "model_config": dict(self.model_config), "model_rev": self.model_rev, "spaces": self.info.space_meta(),
+            "model_config": self.model_config.to_mapping(), "model_rev": self.model_rev,
+            "spaces": self.info.space_meta(),
             "controller": self.controller.state_dict(),
             "continual": self.continual.state_dict() if self.continual is not None else None,
             "depth": self.depth.state_dict(), "wall_s": time.time() - self.started,
@@ -318,7 +319,11 @@ class Run:
             self.controller.load_state_dict(state["controller"])
         except ValueError as exc:
             raise CheckpointError(f"the checkpoint does not belong to this curriculum: {exc}") from None
-        self.model_config, self.model_rev = dict(state["model_config"]), int(state["model_rev"])
+        try:
+            self.model_config = parse_model_config(state["model_config"])
+        except ModelConfigError as exc:
+            raise CheckpointError(f"the checkpoint's model block is invalid: {exc}") from None
+        self.model_rev = int(state["model_rev"])
         self.model = build_model(self.model_config, self.info.obs_space, self.info.action_space).to(self.device)
         try:
             self.model.load_state_dict(state["model"])
