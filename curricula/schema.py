@@ -77,8 +77,7 @@ class ActorsConfig:
     count: int = _f(2, "number of actor processes `dpnet run` starts", min=0)
     envs_per_actor: int = _f(16, "environments stepped in lockstep per actor", min=1)
     unroll_length: int = _f(20, "steps T per unroll (each unroll carries T+1 observations)", min=1)
-    threads: int = _f(1, "torch threads per actor process", min=1)
-    heartbeat_s: float = _f(1.0, "heartbeat interval on the control channel", min=0.05)
+    threads: int = _f(1, "torch threads per actor process (`dpnet run` starts its actors with it)", min=1)
     wait_for_new_params: bool = _f(False, "start each unroll only once the learner has published parameters "
                                           "newer than those of the actor's previous unroll, or re-published "
                                           "the same ones (it does when it lacks a full batch), or after "

@@ -76,7 +76,8 @@ class LearnerConfig:
     """The learner process."""
 
     batch_size: int = _f(32, "environment trajectories (columns) per update", min=1)
-    device: str = _f("auto", "torch device: auto (a GPU when present, else CPU), cpu, cuda, cuda:N, mps")
+    device: str = _f("auto", "torch device of the learner that `dpnet run` or `dpnet learner --config` starts "
+                             "(--device overrides it): auto (a GPU when present, else CPU), cpu, cuda, cuda:N, mps")
     threads: int = _f(1, "torch intra-op threads of the learner", min=1)
     publish_every: int = _f(1, "broadcast parameters every K updates", min=1)
     max_policy_lag: int = _f(50, "drop unrolls made by parameters more than this many versions old", min=0)

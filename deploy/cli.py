@@ -74,7 +74,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     n = cfg.actors.count if args.actors is None else args.actors
     log.info("run directory %s; learner at %s; %d actors x %d envs", run_dir, address, n,
              args.envs or cfg.actors.envs_per_actor)
-    sup = Supervisor(address, resolved, run_dir, n, cfg.actors.restart_limit, device=args.device,
+    sup = Supervisor(address, resolved, run_dir, n, cfg.actors.restart_limit, device=args.device or cfg.learner.device,
                      learner_threads=cfg.learner.threads, actor_threads=cfg.actors.threads, envs=args.envs,
                      resume=bool(args.resume))
     code = sup.run()
@@ -93,11 +93,7 @@ def cmd_learner(args: argparse.Namespace) -> int:
 
     setup_logging("learner", args.log_file)
     torch.set_num_threads(args.threads)
-    try:
-        service = LearnerService(args.bind, run_root=args.runs_root, device=args.device,
-                                 exit_when_done=args.exit_when_done)
-    except (TransportError, ValueError) as exc:
-        return _fail(str(exc))
+    cfg = None
     if args.config:
         try:
             cfg = _load_checked(args.config)
@@ -105,6 +101,14 @@ def cmd_learner(args: argparse.Namespace) -> int:
             return _fail(str(exc))
         if args.resume and not args.run_dir:
             return _fail("--resume needs --run-dir (the run directory to continue)")
+    # the device is the process's: --device, else the given config's learner.device, else auto
+    device = args.device or (cfg.learner.device if cfg is not None else "auto")
+    try:
+        service = LearnerService(args.bind, run_root=args.runs_root, device=device,
+                                 exit_when_done=args.exit_when_done)
+    except (TransportError, ValueError) as exc:
+        return _fail(str(exc))
+    if cfg is not None:
         service.submit(cfg, run_dir=args.run_dir, resume=args.resume)
     if args.run_dir:  # tells a supervisor that the sockets are bound and actors may connect
         os.makedirs(args.run_dir, exist_ok=True)
@@ -237,7 +241,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--run-dir", default=None, help="use this run directory")
     r.add_argument("--resume", default=None, metavar="RUN_DIR", help="continue the run in RUN_DIR from its checkpoint")
     r.add_argument("--address", default=None, help="learner address (default: a free loopback port)")
-    r.add_argument("--device", default="auto", help="learner torch device (auto, cpu, cuda, ...)")
+    r.add_argument("--device", default=None,
+                   help="learner torch device (auto, cpu, cuda, ...; default: the config's learner.device)")
     r.set_defaults(fn=cmd_run)
 
     l = sub.add_parser("learner", help="run the learner service")
@@ -245,7 +250,7 @@ def build_parser() -> argparse.ArgumentParser:
     l.add_argument("--config", default=None, help="a config to run right away")
     l.add_argument("--run-dir", default=None, help="run directory for --config")
     l.add_argument("--runs-root", default="runs", help="where run directories are made")
-    l.add_argument("--device", default="auto")
+    l.add_argument("--device", default=None, help="torch device (default: --config's learner.device, else auto)")
     l.add_argument("--threads", type=int, default=1, help="torch threads")
     l.add_argument("--exit-when-done", action="store_true", help="exit once the queue is empty")
     l.add_argument("--resume", action="store_true", help="continue --config's run in --run-dir from its checkpoint")

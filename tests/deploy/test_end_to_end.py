@@ -30,7 +30,6 @@ actors:
   count: 2
   envs_per_actor: 4
   unroll_length: 10
-  heartbeat_s: 0.5
 learner:
   batch_size: 8
   max_policy_lag: 3

@@ -30,7 +30,6 @@ actors:
   count: 1
   envs_per_actor: 8
   unroll_length: 8
-  heartbeat_s: 0.5
   wait_for_new_params: true
   param_wait_s: {wait}
 learner:

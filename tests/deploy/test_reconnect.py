@@ -19,7 +19,7 @@ pytestmark = [pytest.mark.slow, pytest.mark.timeout(240)]
 CONFIG = """
 name: reconnect
 tasks: [{id: MiniHack-Room-Random-5x5-v0}]
-actors: {envs_per_actor: 2, unroll_length: 8, heartbeat_s: 0.3}
+actors: {envs_per_actor: 2, unroll_length: 8}
 learner: {batch_size: 2, log_every_s: 0.5}
 model: {arch: cnn, channels: [4], hidden: [16]}
 curriculum: {steps_per_task: 100000000}

@@ -21,7 +21,7 @@ seed: 5
 tasks:
   - {id: MiniHack-Room-Random-5x5-v0, type: room}
   - {id: MiniHack-Room-Dark-5x5-v0, type: room}
-actors: {count: 2, envs_per_actor: 4, unroll_length: 10, heartbeat_s: 0.5}
+actors: {count: 2, envs_per_actor: 4, unroll_length: 10}
 learner: {batch_size: 8, log_every_s: 1, checkpoint_every_s: 2}
 model: {arch: cnn, channels: [4], hidden: [16]}
 curriculum:

@@ -1,0 +1,76 @@
+"""Config settings the CLI reads: learner.device picks the learner's device unless --device is given;
+actors.threads and learner.threads reach the processes `dpnet run` starts; the removed heartbeat_s is an
+unknown key."""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from curricula.loader import parse_config
+from curricula.validate import ConfigError
+from deploy.cli import build_parser
+
+CONFIG = """name: settings
+tasks: [{id: MiniHack-Room-Random-5x5-v0}]
+actors: {threads: 3}
+learner: {device: cpu, threads: 2}
+model: {arch: cnn, channels: [4], hidden: [16]}
+"""
+
+
+class _Recorder:
+    """Stands in for Supervisor / LearnerService and records how it was made."""
+
+    made: list[dict[str, Any]] = []
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        _Recorder.made.append(kwargs)
+        self.endpoints = type("E", (), {})()
+
+    def run(self) -> int:
+        return 0
+
+    def serve(self) -> int:
+        return 0
+
+    def submit(self, *args: Any, **kwargs: Any) -> None:
+        pass
+
+
+@pytest.fixture
+def config(tmp_path: Path) -> str:
+    path = tmp_path / "settings.yaml"
+    path.write_text(CONFIG, encoding="utf-8")
+    _Recorder.made = []
+    return str(path)
+
+
+@pytest.mark.parametrize("flags, device", [([], "cpu"), (["--device", "cuda:1"], "cuda:1")])
+def test_dpnet_run_takes_the_device_and_threads_from_the_config(monkeypatch, tmp_path: Path, config: str,
+                                                                flags: list[str], device: str) -> None:
+    monkeypatch.setattr("deploy.supervisor.Supervisor", _Recorder)
+    args = build_parser().parse_args(["run", config, "--run-dir", str(tmp_path / "run"), "--address",
+                                      "tcp://127.0.0.1:1", *flags])
+    assert args.fn(args) == 0
+    (made,) = _Recorder.made
+    assert made["device"] == device and made["learner_threads"] == 2 and made["actor_threads"] == 3
+
+
+@pytest.mark.parametrize("flags, device", [([], "auto"), (["--config", "CONFIG"], "cpu"),
+                                           (["--config", "CONFIG", "--device", "cuda"], "cuda")])
+def test_dpnet_learner_device(monkeypatch, config: str, flags: list[str], device: str) -> None:
+    monkeypatch.setattr("learner.service.LearnerService", _Recorder)
+    monkeypatch.setattr("signal.signal", lambda *a: None)
+    args = build_parser().parse_args(["learner", "--bind", "tcp://127.0.0.1:1",
+                                      *[config if f == "CONFIG" else f for f in flags]])
+    assert args.fn(args) == 0
+    (made,) = _Recorder.made
+    assert made["device"] == device
+
+
+def test_heartbeat_s_is_no_run_setting() -> None:
+    with pytest.raises(ConfigError) as info:
+        parse_config(CONFIG.replace("threads: 3", "threads: 3, heartbeat_s: 0.5"), "s.yaml")
+    assert str(info.value).startswith("s.yaml: actors.heartbeat_s: unknown key")
