@@ -75,3 +75,51 @@ def nle_tmp(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
     root.mkdir()
     monkeypatch.setattr(tempfile, "tempdir", str(root))
     return root
+
+
+def build_trajectory(spec, E: int = 2, *, run_id: str = "run", task: str = "t", sender: str = "s",
+                     incarnation: int = 0, seq: int = 0, version: int = 0, seed: int = 0, trunc_at=(),
+                     terminated_at=(), legal=None, episodes=(), core_state=None):
+    """A well-formed :class:`~protocol.trajectory.Trajectory` of ``E`` columns fitting ``spec``.
+
+    Observations count up from ``seed`` (so columns of different unrolls are told apart), actions are
+    drawn from ``legal`` (categorical: default all actions; the mask marks exactly those), rewards are
+    column index + ``seed``; ``trunc_at`` / ``terminated_at`` list ``(t, e)`` steps that end an episode.
+    """
+    import numpy as np
+
+    from protocol.trajectory import Trajectory
+
+    T, shape = spec.unroll_length, tuple(spec.obs_shape)
+    rng = np.random.default_rng(seed)
+    size = (T + 1) * E * int(np.prod(shape, dtype=np.int64))
+    obs = ((seed + np.arange(size)) % 100).reshape(T + 1, E, *shape).astype(spec.obs_dtype)
+    trunc, term = np.zeros((T, E), bool), np.zeros((T, E), bool)
+    for t, e in trunc_at:
+        trunc[t, e] = True
+    for t, e in terminated_at:
+        term[t, e] = True
+    mask = None
+    if spec.head == "categorical":
+        legal = list(range(spec.num_actions)) if legal is None else list(legal)
+        mask = np.zeros(spec.num_actions, bool)
+        mask[legal] = True
+        actions = rng.choice(legal, size=(T, E)).astype(np.int64)
+        logp = np.full((T, E), -np.log(len(legal)), np.float32)
+    else:
+        actions = rng.standard_normal((T, E, spec.num_actions)).astype(np.float32)
+        logp = rng.standard_normal((T, E)).astype(np.float32)
+    return Trajectory(
+        run_id=run_id, task=task, sender=sender, incarnation=incarnation, seq=seq, policy_version=version,
+        obs=obs, actions=actions, behaviour_logp=logp,
+        rewards=np.tile(np.arange(E, dtype=np.float32) + seed, (T, 1)), terminated=term, truncated=trunc,
+        trunc_obs=np.full((len(trunc_at), *shape), seed % 100, spec.obs_dtype),
+        trunc_index=np.asarray(list(trunc_at), np.int32).reshape(-1, 2), mask=mask, episodes=tuple(episodes),
+        core_state=core_state)
+
+
+@pytest.fixture
+def make_trajectory():
+    """The one builder of test unrolls: ``make_trajectory(spec, E, run_id=..., task=..., ...)`` (see
+    :func:`build_trajectory`)."""
+    return build_trajectory

@@ -1,0 +1,149 @@
+"""What the learner tells an actor to run: the ``assignment`` of WELCOME and TASK_ASSIGNMENT.
+
+``None`` on the wire means "no task now: wait". :meth:`TaskAssignment.from_wire` checks every key, so
+an actor can log and ignore a bad assignment instead of failing deep inside environment construction.
+The model block travels as the plain mapping the learner built the network from.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields
+from typing import Any, Callable, Mapping, Optional
+
+from protocol.errors import ProtocolError
+
+MODES = ("train", "eval")
+
+
+@dataclass(frozen=True)
+class EvalSpec:
+    """An evaluation job: which round, how many episodes, greedy actions or sampled."""
+
+    round: int
+    episodes: int
+    greedy: bool = False
+
+
+@dataclass(frozen=True)
+class TaskAssignment:
+    """Everything an actor needs to run one task of one run (see the module docstring)."""
+
+    run: str
+    task: str
+    env_id: str
+    env_kwargs: Mapping[str, Any]
+    max_episode_steps: Optional[int]
+    observation: str
+    envs: int
+    unroll_length: int
+    threads: int
+    model: Mapping[str, Any]
+    model_rev: int
+    spaces: Mapping[str, Any]
+    union: Optional[Mapping[str, Any]]
+    mode: str
+    seed: int
+    smoothness_weight: float
+    param_wait_s: float
+    eval: Optional[EvalSpec] = None
+
+    @property
+    def key(self) -> tuple:
+        """What identifies the environments and model this assignment needs (a change means a rebuild)."""
+        return self.run, self.task, self.mode, self.eval.round if self.eval else None, self.model_rev
+
+    def to_wire(self) -> dict[str, Any]:
+        """Plain msgpack-able data."""
+        out = asdict(self)
+        out["env_kwargs"], out["model"], out["spaces"] = dict(self.env_kwargs), dict(self.model), dict(self.spaces)
+        out["union"] = dict(self.union) if self.union is not None else None
+        return out
+
+    @classmethod
+    def from_wire(cls, data: Any) -> "TaskAssignment":
+        """Check and read :meth:`to_wire` output.
+
+        Raises:
+            ProtocolError: naming the key that is missing, unknown or of the wrong type.
+        """
+        if not isinstance(data, dict):
+            raise ProtocolError(f"assignment: expected a map, got {type(data).__name__}")
+        names = [f.name for f in fields(cls)]
+        unknown = sorted(str(k) for k in data if k not in names)
+        if unknown:
+            raise ProtocolError(f"assignment: unknown keys {unknown}")
+        values: dict[str, Any] = {}
+        for name in names:
+            if name not in data:
+                if name == "eval":
+                    values[name] = None
+                    continue
+                raise ProtocolError(f"assignment: missing key {name!r}")
+            check, want = _CHECKS[name]
+            if not check(data[name]):
+                raise ProtocolError(f"assignment: {name!r} must be {want}, got {data[name]!r}")
+            values[name] = data[name]
+        if values["mode"] == "eval" and data.get("eval") is None:
+            raise ProtocolError("assignment: 'eval' is required when mode is 'eval'")
+        if values["eval"] is not None:
+            values["eval"] = _eval_from_wire(values["eval"])
+        values["smoothness_weight"] = float(values["smoothness_weight"])
+        values["param_wait_s"] = float(values["param_wait_s"])
+        return cls(**values)
+
+
+def _is_int(v: Any) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _pos_int(v: Any) -> bool:
+    return _is_int(v) and v >= 1
+
+
+def _finite(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _nonempty_str(v: Any) -> bool:
+    return isinstance(v, str) and bool(v)
+
+
+def _str_map(v: Any) -> bool:
+    return isinstance(v, dict) and all(isinstance(k, str) for k in v)
+
+
+_CHECKS: dict[str, tuple[Callable[[Any], bool], str]] = {
+    "run": (_nonempty_str, "a non-empty string"),
+    "task": (_nonempty_str, "a non-empty string"),
+    "env_id": (_nonempty_str, "a non-empty string"),
+    "env_kwargs": (_str_map, "a map with string keys"),
+    "max_episode_steps": (lambda v: v is None or _pos_int(v), "a positive integer or null"),
+    "observation": (_nonempty_str, "a non-empty string"),
+    "envs": (_pos_int, "a positive integer"),
+    "unroll_length": (_pos_int, "a positive integer"),
+    "threads": (_pos_int, "a positive integer"),
+    "model": (_str_map, "a map with string keys"),
+    "model_rev": (lambda v: _is_int(v) and v >= 0, "a non-negative integer"),
+    "spaces": (_str_map, "a map with string keys"),
+    "union": (lambda v: v is None or _str_map(v), "a map with string keys or null"),
+    "mode": (lambda v: v in MODES, f"one of {list(MODES)}"),
+    "seed": (_is_int, "an integer"),
+    "smoothness_weight": (_finite, "a finite number"),
+    "param_wait_s": (lambda v: _finite(v) and v >= 0, "a finite non-negative number"),
+    "eval": (lambda v: v is None or isinstance(v, dict), "a map or null"),
+}
+
+
+def _eval_from_wire(data: Mapping[str, Any]) -> EvalSpec:
+    unknown = sorted(str(k) for k in data if k not in ("round", "episodes", "greedy"))
+    if unknown:
+        raise ProtocolError(f"assignment: eval has unknown keys {unknown}")
+    for key, check, want in (("round", _is_int, "an integer"), ("episodes", _pos_int, "a positive integer")):
+        if key not in data:
+            raise ProtocolError(f"assignment: eval is missing {key!r}")
+        if not check(data[key]):
+            raise ProtocolError(f"assignment: eval {key!r} must be {want}, got {data[key]!r}")
+    greedy = data.get("greedy", False)
+    if not isinstance(greedy, bool):
+        raise ProtocolError(f"assignment: eval 'greedy' must be a boolean, got {greedy!r}")
+    return EvalSpec(data["round"], data["episodes"], greedy)
