@@ -12,11 +12,17 @@ def model_info_text(path: str, task: Optional[str] = None, extra_args: Optional[
     A run config (with ``tasks:``) is described for its own task set's spaces (MiniHack: the union
     action space); a model block file uses its ``example_spaces:`` or the flags in ``extra_args``.
     """
+    from learner.models import ModelConfigError, parse_model_config
     from learner.models.info import describe, model_info_main
 
     with open(path, encoding="utf-8") as f:
         doc = yaml.safe_load(f) or {}
     if not isinstance(doc, dict) or "tasks" not in doc:
+        if isinstance(doc, dict) and "model" in doc:
+            try:  # the shape-free checks first, so an error names the file
+                parse_model_config(doc["model"])
+            except ModelConfigError as exc:
+                raise ModelConfigError(f"{path}: {exc}") from None
         return model_info_main([path, *(extra_args or [])])
     from actors.envs.tasks import describe_task_set
     from curricula.loader import load_config
@@ -29,4 +35,4 @@ def model_info_text(path: str, task: Optional[str] = None, extra_args: Optional[
         if not specs:
             raise ValueError(f"{path}: no task {task!r}; tasks are {[t.label for t in task_specs(cfg)]}")
     info = describe_task_set(specs, cfg.env.observation)
-    return describe(dict(cfg.model), info.obs_space, info.action_space)
+    return describe(cfg.model, info.obs_space, info.action_space)
