@@ -2,9 +2,11 @@
 
 Loop: wait for an assignment (WELCOME or TASK_ASSIGNMENT) and the first weights; then repeatedly
 collect an unroll of T steps (T+1 observations, the first repeating the previous unroll's last),
-send it on the PUSH socket stamped with actor id, incarnation, sequence number, task and the
-policy version that produced it, and -- only between unrolls -- swap in the newest published
-weights and apply any new assignment. If the learner goes away the control client reconnects with
+send it on the PUSH socket as a :class:`~protocol.trajectory.Trajectory` stamped with run, task, actor
+id, incarnation, sequence number and the policy version that produced it, and -- only between unrolls
+-- swap in the newest published weights and apply any new assignment (a
+:class:`~protocol.assignment.TaskAssignment`; a malformed one is logged and ignored). Every unroll
+collected is sent: whether it is still wanted is the learner's call. If the learner goes away the control client reconnects with
 back-off; the actor keeps its environments and waits instead of dying. A SHUTDOWN from the learner
 or SIGTERM/SIGINT ends it cleanly (GOODBYE with the number of unrolls sent, environments closed).
 """
@@ -26,9 +28,14 @@ from actors.envs.minihack import ActionUnion
 from actors.policy import ActorPolicy
 from actors.envs.smoothness import SmoothnessTracker
 from actors.quadruped_vector import make_vector_envs
+from actors.vector import EpisodeRecord
+from protocol.assignment import TaskAssignment
 from protocol.control import ControlClient
 from protocol.endpoints import derive_endpoints
+from protocol.episodes import EpisodeStat, EvalReport
+from protocol.errors import ProtocolError
 from protocol.messages import Kind, Message
+from protocol.trajectory import Trajectory
 from protocol.sockets import drain_latest, make_socket, make_sub, send_with_timeout
 
 log = logging.getLogger(__name__)
@@ -37,31 +44,35 @@ log = logging.getLogger(__name__)
 class _Task:
     """Everything built from one assignment: environments, policy, buffers."""
 
-    def __init__(self, asg: dict[str, Any], actor_id: int, incarnation: int, envs_override: Optional[int]) -> None:
+    def __init__(self, asg: TaskAssignment, actor_id: int, incarnation: int, envs_override: Optional[int]) -> None:
         self.asg = asg
-        self.key = task_key(asg)
-        self.mode = asg.get("mode", "train")
-        self.eval = dict(asg.get("eval") or {})
-        self.eval_episodes: list[dict[str, Any]] = []
+        self.key = asg.key
+        self.mode = asg.mode
+        self.eval = asg.eval
+        self.eval_episodes: list[EpisodeStat] = []
         self.eval_done = False
-        self.E = int(envs_override or asg["envs"])
-        if self.mode == "eval":  # no more environments than episodes to run
-            self.E = max(1, min(self.E, int(self.eval.get("episodes", self.E))))
-        self.T = int(asg["unroll_length"])
-        seed = (int(asg.get("seed", 0)) * 1_000_003 + actor_id * 10_007 + incarnation * 101) % (2**31 - 1)
-        self.policy = ActorPolicy(asg["model"], asg["spaces"], seed)
-        self.union = ActionUnion.from_dict(asg["union"]) if asg.get("union") else None
-        self.mask = self.union.mask(asg["env_id"]) if self.union is not None else None
+        self.E = int(envs_override or asg.envs)
+        if self.eval is not None:  # no more environments than episodes to run
+            self.E = max(1, min(self.E, self.eval.episodes))
+        self.T = asg.unroll_length
+        seed = (asg.seed * 1_000_003 + actor_id * 10_007 + incarnation * 101) % (2**31 - 1)
+        self.policy = ActorPolicy(dict(asg.model), dict(asg.spaces), seed)
+        self.union = ActionUnion.from_dict(asg.union) if asg.union else None
+        self.mask = self.union.mask(asg.env_id) if self.union is not None else None
         self.policy.set_mask(self.mask)
-        self.envs = make_vector_envs(asg["env_id"], asg["observation"], self.E, asg.get("env_kwargs") or {},
-                                     seed=seed, max_episode_steps=asg.get("max_episode_steps"))
+        self.envs = make_vector_envs(asg.env_id, asg.observation, self.E, dict(asg.env_kwargs),
+                                     seed=seed, max_episode_steps=asg.max_episode_steps)
         space = self.envs.observation_space
         self.obs = np.empty((self.T + 1, self.E, *space.shape), dtype=space.dtype)
         self.envs.reset(seeds=[seed + i for i in range(self.E)], out=self.obs[0])
         self.smoother: Optional[SmoothnessTracker] = None
         self.last_unroll_version = -1  # policy version of the previous training unroll (wait_for_new_params)
         self.republished_at_send = 0  # the actor's count of unchanged re-publications when it was sent
-        self.set_smoothness(float(asg.get("smoothness_weight", 0.0)))
+        self.set_smoothness(asg.smoothness_weight)
+
+    def episode(self, ep: EpisodeRecord) -> EpisodeStat:
+        """The statistics of an episode that just finished in one of this task's environments."""
+        return EpisodeStat(self.asg.task, ep.episode_return, ep.length, ep.success, self.mode, dict(ep.extras))
 
     def set_smoothness(self, weight: float) -> None:
         """Apply the stage's smoothness weight: inside the environment where it computes the reward on the
@@ -76,12 +87,21 @@ class _Task:
         self.envs.close()
 
 
-def task_key(asg: Optional[dict[str, Any]]) -> Optional[tuple]:
+def task_key(asg: Optional[TaskAssignment]) -> Optional[tuple]:
     """What identifies the environments and model an assignment needs (a change means a rebuild)."""
-    if asg is None:
+    return asg.key if asg is not None else None
+
+
+def read_assignment(data: Any, current: Optional[TaskAssignment]) -> Optional[TaskAssignment]:
+    """The assignment of a WELCOME / TASK_ASSIGNMENT (``None``: wait for one); a malformed one is logged
+    and ``current`` kept."""
+    if data is None:
         return None
-    ev = asg.get("eval") or {}
-    return (asg["run"], asg["task"], asg.get("mode", "train"), ev.get("round"), asg.get("model_rev", 0))
+    try:
+        return TaskAssignment.from_wire(data)
+    except ProtocolError as exc:
+        log.warning("ignored a malformed assignment from the learner: %s", exc)
+        return current
 
 
 class Actor:
@@ -101,18 +121,19 @@ class Actor:
         self.sub = make_sub(self.ctx, self.endpoints.parameters)
         self.stop_event = threading.Event()
         self.actor_id, self.incarnation = -1, -1
-        self.assignment: Optional[dict[str, Any]] = None
+        self.assignment: Optional[TaskAssignment] = None
         self.task: Optional[_Task] = None
         self.pending_params: Optional[Message] = None
         self.republished = 0  # how often the current weights were re-published unchanged
         self.seq = 0
         self.sent = 0
+        self.sent_by_run: dict[str, int] = {}  # unrolls sent per run (GOODBYE: the learner's accounting)
         self.steps = 0
         self.bad_params = 0
         self.t0 = time.monotonic()
 
     def _status(self) -> dict[str, Any]:
-        return {"sent": self.sent, "steps": self.steps, "task": self.task.asg["task"] if self.task else "",
+        return {"sent": self.sent, "steps": self.steps, "task": self.task.asg.task if self.task else "",
                 "version": self.task.policy.version if self.task else -1,
                 "sps": self.steps / max(1e-9, time.monotonic() - self.t0)}
 
@@ -129,9 +150,9 @@ class Actor:
                     self.actor_id, self.incarnation = int(msg.meta.get("actor_id", 0)), inc
                     self.seq = self.sent = 0
                     log.info("joined as actor %d, incarnation %d", self.actor_id, self.incarnation)
-                self.assignment = msg.meta.get("assignment")
+                self.assignment = read_assignment(msg.meta.get("assignment"), self.assignment)
             elif msg.kind == Kind.TASK_ASSIGNMENT:
-                self.assignment = msg.meta.get("assignment")
+                self.assignment = read_assignment(msg.meta.get("assignment"), self.assignment)
             elif msg.kind == Kind.SHUTDOWN:
                 log.info("learner says the run is over: shutting down")
                 self.stop_event.set()
@@ -154,7 +175,7 @@ class Actor:
 
     def _apply_params(self) -> None:
         msg, task = self.pending_params, self.task
-        if msg is None or task is None or msg.meta.get("run") != task.asg["run"]:
+        if msg is None or task is None or msg.meta.get("run") != task.asg.run:
             return
         if msg.policy_version != task.policy.version:
             try:
@@ -172,11 +193,11 @@ class Actor:
             self.task.close()
             self.task = None
         if asg is not None and self.task is None:
-            log.info("running %s (%s, run %s)", asg["task"], asg["env_id"], asg["run"])
+            log.info("running %s (%s, run %s)", asg.task, asg.env_id, asg.run)
             self.task = _Task(asg, self.actor_id, self.incarnation, self.envs_override)
         elif asg is not None and self.task is not None:
             self.task.asg = asg  # same task: pick up e.g. a new smoothness weight
-            self.task.set_smoothness(float(asg.get("smoothness_weight", 0.0)))
+            self.task.set_smoothness(asg.smoothness_weight)
 
     # -- main loop ---------------------------------------------------------------------------------
     def run(self) -> int:
@@ -206,7 +227,7 @@ class Actor:
                 elif self._await_new_params(self.task):
                     self._unroll(self.task)
         finally:
-            self.control.stop(goodbye={"sent": self.sent, "steps": self.steps})
+            self.control.stop(goodbye={"sent": self.sent, "steps": self.steps, "sent_by_run": dict(self.sent_by_run)})
             if self.task is not None:
                 self.task.close()
             self.push.close(linger=2000)
@@ -218,27 +239,25 @@ class Actor:
     def _evaluate(self, task: _Task) -> None:
         """Run T steps of evaluation episodes (nothing is sent for training) and report the episodes that
         finished, as they finish; stop after M of them (the learner reassigns this actor then)."""
-        want = int(task.eval.get("episodes", 10))
-        greedy = bool(task.eval.get("greedy", False))
+        assert task.eval is not None  # an eval assignment always carries its job (TaskAssignment.from_wire)
+        want, greedy = task.eval.episodes, task.eval.greedy
         obs = task.obs[0]
-        done_now: list[dict[str, Any]] = []
+        done_now: list[EpisodeStat] = []
         for _ in range(task.T):
             a, _lp, _out = task.policy.act(obs, greedy=greedy)
-            local = task.union.to_local(task.asg["env_id"], a) if task.union is not None else a
+            local = task.union.to_local(task.asg.env_id, a) if task.union is not None else a
             res = task.envs.step(local)
             obs = res.obs
             for ep in res.episodes:
                 if len(task.eval_episodes) + len(done_now) < want:
-                    done_now.append({"task": task.asg["task"], "return": ep.episode_return, "length": ep.length,
-                                     "success": ep.success, "mode": "eval"})
+                    done_now.append(task.episode(ep))
             self.steps += task.E
         task.obs[0] = obs
         if done_now:
             task.eval_episodes += done_now
+            report = EvalReport(task.asg.run, task.eval.round, task.asg.task, tuple(done_now))
             self.control.post(Message(Kind.METRICS, sender=self.name, incarnation=self.incarnation,
-                                      policy_version=task.policy.version,
-                                      meta={"eval": {"round": task.eval.get("round"), "task": task.asg["task"],
-                                                     "episodes": done_now}}))
+                                      policy_version=task.policy.version, meta={"eval": report.to_wire()}))
         task.eval_done = len(task.eval_episodes) >= want
 
     def _await_new_params(self, task: _Task) -> bool:
@@ -249,7 +268,7 @@ class Actor:
         mean it has been starved for more than a second, which an ordinary slower actor rarely causes),
         and after ``param_wait_s`` at the latest. False: do not unroll now (stopping, or reassigned: the main loop
         rebuilds the task first)."""
-        wait_s = float(task.asg.get("param_wait_s") or 0.0)
+        wait_s = task.asg.param_wait_s
         if wait_s <= 0 or task.last_unroll_version < 0:
             return True
         deadline = time.monotonic() + wait_s
@@ -278,7 +297,7 @@ class Actor:
         task.last_unroll_version = version
         for t in range(T):
             a, lp, out = task.policy.act(task.obs[t])
-            local = task.union.to_local(task.asg["env_id"], a) if task.union is not None else a
+            local = task.union.to_local(task.asg.env_id, a) if task.union is not None else a
             res = task.envs.step(local, out=task.obs[t + 1])
             r = res.reward
             if task.smooth_w:
@@ -292,31 +311,25 @@ class Actor:
             for e, o in res.final_obs.items():
                 trunc_obs.append(o)
                 trunc_idx.append((t, e))
-            for ep in res.episodes:
-                episodes.append({"task": task.asg["task"], "return": ep.episode_return, "length": ep.length,
-                                 "success": ep.success, "mode": task.asg.get("mode", "train"), **ep.extras})
+            episodes += [task.episode(ep) for ep in res.episodes]
         obs_shape = task.obs.shape[2:]
-        arrays = {
-            "obs": task.obs, "actions": actions, "behaviour_logp": logp, "rewards": rewards,
-            "terminated": term, "truncated": trunc,
-            "trunc_obs": np.stack(trunc_obs) if trunc_obs else np.zeros((0, *obs_shape), task.obs.dtype),
-            "trunc_index": np.asarray(trunc_idx, np.int32).reshape(-1, 2),
-        }
-        if task.mask is not None:
-            arrays["mask"] = task.mask
-        msg = Message(Kind.TRAJECTORY, sender=self.name, incarnation=self.incarnation, seq=self.seq,
-                      policy_version=version, meta={"run": task.asg["run"], "task": task.asg["task"],
-                                                    "episodes": episodes, "actor_id": self.actor_id}, arrays=arrays)
+        traj = Trajectory(
+            run_id=task.asg.run, task=task.asg.task, sender=self.name, incarnation=self.incarnation, seq=self.seq,
+            policy_version=version, obs=task.obs, actions=actions, behaviour_logp=logp, rewards=rewards,
+            terminated=term, truncated=trunc,
+            trunc_obs=np.stack(trunc_obs) if trunc_obs else np.zeros((0, *obs_shape), task.obs.dtype),
+            trunc_index=np.asarray(trunc_idx, np.int32).reshape(-1, 2), mask=task.mask, actor_id=self.actor_id,
+            episodes=tuple(episodes))
+        msg = traj.to_message()
         while not self.stop_event.is_set():
             if send_with_timeout(self.push, msg, self.send_timeout_ms):
                 task.republished_at_send = self.republished
                 self.seq += 1
                 self.sent += 1
+                self.sent_by_run[traj.run_id] = self.sent_by_run.get(traj.run_id, 0) + 1
                 self.steps += T * E
                 break
             self._events()  # learner slow or away: keep answering control while we wait
-            if task_key(self.assignment) != task.key:
-                break  # the unroll is for a task that is over: drop it
         # zmq may still be reading the buffers: start the next unroll from a fresh buffer
         nxt = np.empty_like(task.obs)
         nxt[0] = task.obs[T]

@@ -5,6 +5,11 @@ curricula (given at start or submitted over the control socket), and for each ru
 batches the trajectory thread assembles, broadcasts parameters every K updates, follows the
 curriculum, logs progress and metrics, checkpoints, and at the end tells the actors to stop (or to
 wait for the next run) and writes the run's accounting.
+
+Runs are kept apart: the trajectory receiver decides every unroll's fate against the current run
+(:mod:`learner.transport.receiver`), episode statistics and evaluation reports that name another run are
+dropped and counted, and at a run's end every per-run queue is emptied before its ``accounting.json``
+is written and the accounting starts afresh for the next run.
 """
 from __future__ import annotations
 
@@ -17,7 +22,6 @@ import time
 import uuid
 from typing import Any, Optional
 
-import numpy as np
 import zmq
 
 from curricula.loader import check_tasks, dump_config, parse_config
@@ -31,19 +35,14 @@ from curricula.results import write_results
 from learner.run.checkpoints import latest_checkpoint
 from learner.run.state import Run, resolve_device
 from learner.run.files import eval_metrics, eval_record, write_evaluations, write_schedule
+from learner.run.progress import progress_log, report
 from protocol.endpoints import derive_endpoints
+from protocol.episodes import EvalReport
+from protocol.errors import ProtocolError
 from protocol.messages import Kind, Message
 from protocol.sockets import make_socket, send
 
 log = logging.getLogger(__name__)
-progress_log = logging.getLogger("dpnet.progress")
-
-
-def _fmt_duration(s: float) -> str:
-    if not np.isfinite(s):
-        return "?"
-    s = int(max(0, s))
-    return f"{s // 3600}h{s % 3600 // 60:02d}m" if s >= 3600 else f"{s // 60}m{s % 60:02d}s"
 
 
 def make_run_dir(root: str, name: str, run_id: str) -> str:
@@ -65,8 +64,8 @@ class LearnerService:
         self.ctx = zmq.Context()
         self.acc = Accounting()
         self.gate = Gate()
-        self.batches: "queue.Queue" = queue.Queue(maxsize=2)
-        self.episodes: "queue.Queue" = queue.Queue()
+        self.batches: "queue.Queue" = queue.Queue(maxsize=2)  # Batch, from the receiver
+        self.episodes: "queue.Queue" = queue.Queue()  # (run id, EpisodeStat), from the receiver
         self.pending: list[tuple[str, RunConfig, Optional[str], bool]] = []
         self._last_alive: list[str] = []
         self.finished: list[dict[str, Any]] = []
@@ -97,7 +96,8 @@ class LearnerService:
 
     def _assignment(self, actor_name: str) -> Optional[dict[str, Any]]:
         run = self.run  # called from the control thread: the main loop sends new actors theirs shortly
-        return run.assignment(actor_name) if run is not None else None
+        asg = run.assignment(actor_name) if run is not None else None
+        return asg.to_wire() if asg is not None else None
 
     def _handle_request(self, msg: Message) -> Message:
         reply = lambda **meta: Message(Kind.REPLY, sender="learner", meta=meta)  # noqa: E731
@@ -189,6 +189,9 @@ class LearnerService:
             write_schedule(run_dir, run)
             run.start_fresh()
         self.sinks = optional_sinks(run_dir, self.metrics_pub)
+        self._drain_episodes(None)  # whatever arrived between runs is not this run's
+        self._eval_reports(None)
+        self.acc.begin(run.run_id)
         with self.gate.lock:
             self.gate.spec, self.gate.batch_size = run.spec, cfg.learner.batch_size
             self.gate.max_lag, self.gate.version = cfg.learner.max_policy_lag, run.version
@@ -211,8 +214,9 @@ class LearnerService:
         if not force and alive == self._last_alive:
             return
         self._last_alive = alive
-        for name, payload in run.reassign(alive).items():
-            self.control.send_to(name, Message(Kind.TASK_ASSIGNMENT, sender="learner", meta={"assignment": payload}))
+        for name, asg in run.reassign(alive).items():
+            self.control.send_to(name, Message(Kind.TASK_ASSIGNMENT, sender="learner",
+                                               meta={"assignment": asg.to_wire()}))
         with self.gate.lock:
             self.gate.active_tasks = run.active_tasks()
 
@@ -228,19 +232,17 @@ class LearnerService:
         window_steps, window_t = 0, time.monotonic()
         lcfg = cfg.learner
         while not run.done and not self._stop.is_set():
-            try:
-                batch = self.batches.get(timeout=0.05)
-            except queue.Empty:
-                batch = None
+            batch = self.receiver.take(0.05)  # None, or a batch the run still wants
             self._drain_episodes(run)
             now = time.monotonic()
             changed = False
-            if batch is not None and batch.tasks and set(batch.tasks) <= run.active_tasks():
+            if batch is not None:
                 model_rev = run.model_rev
                 _res, events = run.train(batch)
+                self.receiver.trained(batch)
                 window_steps += batch.steps
                 with self.gate.lock:
-                    self.gate.version = run.version
+                    self.gate.version, self.gate.active_tasks = run.version, run.active_tasks()
                 changed = run.handle_events(events)
                 if events and lcfg.checkpoint_every_s and any(type(e).__name__ == "StageStart" for e in events):
                     run.save_checkpoint()  # every stage boundary is a checkpoint
@@ -261,15 +263,25 @@ class LearnerService:
                 last_ckpt = now
         self._finish(run)
 
-    def _eval_reports(self, run: Run) -> bool:
-        """Fold evaluators' reports into the open round; log and write a round when it closes."""
+    def _eval_reports(self, run: Optional[Run]) -> bool:
+        """Fold evaluators' reports of ``run`` into the open round (others are dropped and counted); log and
+        write a round when it closes. Returns whether the set of pending evaluation jobs changed."""
         changed = False
         while True:
             try:
-                _name, msg = self.control.reports.get_nowait()
+                name, msg = self.control.reports.get_nowait()
             except queue.Empty:
                 return changed
-            moved, closed = run.record_eval(msg.meta)
+            try:
+                rep = EvalReport.from_wire(msg.meta.get("eval"))
+            except ProtocolError as exc:
+                self.control.rejected += 1
+                log.warning("ignored an evaluation report from %s: %s", name, exc)
+                continue
+            if run is None or rep.run != run.run_id:
+                self.acc.episodes_of_other_run(len(rep.episodes))
+                continue
+            moved, closed = run.record_eval(rep)
             changed |= moved
             if closed:
                 rec = eval_record(run.controller.history[-1])
@@ -280,52 +292,25 @@ class LearnerService:
                                   " ".join(f"{t} {v['return']:+.2f}" for t, v in rec["tasks"].items()
                                            if v["return"] is not None))
 
-    def _drain_episodes(self, run: Run) -> None:
+    def _drain_episodes(self, run: Optional[Run]) -> None:
+        """Move the received training episodes of ``run`` into its statistics (others: dropped, counted)."""
         while True:
             try:
-                run.episodes.add(self.episodes.get_nowait())
+                run_id, ep = self.episodes.get_nowait()
             except queue.Empty:
                 return
+            if run is not None and run_id == run.run_id:
+                run.episodes.add(ep)
+            else:
+                self.acc.episodes_of_other_run()
 
     def _report(self, run: Run, sps: float) -> None:
-        total = run.controller.total_steps
-        elapsed = time.time() - run.started
-        rate = run.env_steps / max(1e-9, elapsed)
-        eta = (total - run.env_steps) / rate if rate > 0 else float("inf")
-        ep = run.episodes.metrics(("train",))
-        actors = self.control.snapshot()
-        alive = sum(a["alive"] for a in actors)
-        lag = list(run.lag)
-        prot = self.acc.totals()
-        values: dict[str, Any] = {
-            "perf/sps": sps, "perf/avg_sps": rate, "perf/updates": run.updates, "perf/policy_version": run.version,
-            "perf/policy_lag_mean": float(np.mean(lag)) if lag else 0.0,
-            "perf/policy_lag_max": float(np.max(lag)) if lag else 0.0,
-            "perf/learner_samples_per_s": sps, "grad/norm": run.grad_norm,
-            "actors/alive": alive, "actors/restarts": sum(a["incarnation"] for a in actors),
-            "protocol/received": prot["received"], "protocol/dropped_lag": prot["dropped_lag"],
-            "protocol/dropped_task": prot["dropped_task"],
-            "protocol/rejected": prot["rejected"] + prot["malformed"] + self.control.rejected,
-            **{f"loss/{k}": v for k, v in run.last_terms.items()}, **ep, **run.controller.describe(run.env_steps),
-            **run.depth.latest,
-        }
-        self.sinks.write(run.env_steps, values)
-        self.sinks.flush()
-        task = run.current_task
-        ret = ep.get(f"train/{task}/return")
-        n = ep.get(f"train/{task}/episodes", 0)
-        ret_txt = f"{ret:+.3f} (last {min(int(n), run.episodes.window)} of {int(n)} eps)" if ret is not None else "n/a"
-        progress_log.info(
-            "steps %s/%s (%4.1f%%) | %5.0f SPS | upd %d | lag %.1f | %s return %s | actors %d | ETA %s",
-            f"{run.env_steps:,}", f"{total:,}", 100 * run.env_steps / total, sps, run.updates,
-            values["perf/policy_lag_mean"], task, ret_txt, alive, _fmt_duration(eta))
+        report(run, self.sinks, sps, self.acc.totals(), self.control.snapshot(), self.control.rejected)
 
     def _finish(self, run: Run) -> None:
         state = "cancelled" if run.cancelled else ("stopped" if self._stop.is_set() else "finished")
-        self._eval_reports(run)
-        self._report(run, 0.0)
-        with self.gate.lock:
-            self.gate.run_id, self.gate.spec, self.gate.active_tasks = None, None, frozenset()
+        with self.gate.lock:  # unrolls still arriving are received, but no task is trained any more
+            self.gate.active_tasks = frozenset()
         last_run = self.exit_when_done and not self.pending
         if last_run or self._stop.is_set():
             self._shutdown_actors()
@@ -333,7 +318,10 @@ class LearnerService:
             self.control.broadcast(lambda name: Message(Kind.TASK_ASSIGNMENT, sender="learner",
                                                         meta={"assignment": None}))
         self._await_in_flight()
-        self.receiver.finish()
+        self.receiver.end_run()  # from here on nothing is this run's: its queues are emptied
+        self._drain_episodes(run)
+        self._eval_reports(run)
+        self._report(run, 0.0)
         path = run.save_checkpoint()
         run.depth.write(run.run_dir)
         if run.run_dir:
@@ -349,6 +337,7 @@ class LearnerService:
                 json.dump(self.acc.snapshot(), f, indent=1)
             with open(os.path.join(run.run_dir, "summary.json"), "w", encoding="utf-8") as f:
                 json.dump(summary, f, indent=1)
+        self.acc.begin(None)
         if self.sinks is not None:
             self.sinks.close()
         self.finished.append({k: summary[k] for k in ("run_id", "name", "state", "env_steps", "run_dir")})
@@ -383,14 +372,20 @@ class LearnerService:
             except queue.Empty:
                 continue
             expected.discard(name)
-            if "sent" in meta:
-                self.acc.goodbye(name, inc, int(meta["sent"]))
+            self._goodbye(name, inc, meta)
         while True:  # goodbyes that raced in
             try:
                 name, inc, meta = self.control.goodbyes.get_nowait()
             except queue.Empty:
                 break
-            if "sent" in meta:
-                self.acc.goodbye(name, inc, int(meta["sent"]))
+            self._goodbye(name, inc, meta)
         if expected:
             log.warning("actors that did not say goodbye: %s", sorted(expected))
+
+    def _goodbye(self, name: str, incarnation: int, meta: dict[str, Any]) -> None:
+        """Record an actor's count of unrolls sent for the current run (``sent_by_run`` of its GOODBYE)."""
+        by_run = meta.get("sent_by_run")
+        if isinstance(by_run, dict) and self.acc.run_id is not None:
+            sent = by_run.get(self.acc.run_id, 0)
+            if isinstance(sent, int) and not isinstance(sent, bool):
+                self.acc.goodbye(name, incarnation, sent)

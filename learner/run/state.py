@@ -19,13 +19,16 @@ import torch
 from actors.envs.tasks import TaskSpecLite, describe_task_set
 from curricula.controller import Assignment, Controller, StageStart, TaskBoundary
 from curricula.schema import RunConfig
-from learner.transport.batching import Batch, UnrollSpec
+from learner.transport.batching import Batch
 from learner.run.checkpoints import CheckpointError, save_atomic
 from learner.algo.continual import ContinualLearning
 from learner.analysis.depth_stats import DepthStats
 from learner.models import ModelConfig, ModelConfigError, build_model, parse_model_config
 from learner.algo.update import UpdateResult, adapt_lr_to_kl, apply_update, make_optimizer, set_base_lr
+from protocol.assignment import EvalSpec, TaskAssignment
+from protocol.episodes import EpisodeStat, EvalReport
 from protocol.messages import Kind, Message
+from protocol.trajectory import TrajectorySpec
 
 log = logging.getLogger(__name__)
 STATE_FORMAT = 1
@@ -58,23 +61,15 @@ class EpisodeStats:
         self.count: dict[tuple[str, str], int] = defaultdict(int)
         self.extras: dict[tuple[str, str, str], deque] = defaultdict(lambda: deque(maxlen=window))
 
-    def add(self, ep: dict[str, Any]) -> None:
-        """Record one finished episode ``{"task", "return", "length", "success", "mode"}``."""
-        try:
-            key = (str(ep.get("mode", "train")), str(ep["task"]))
-            ret, length = float(ep["return"]), int(ep["length"])
-        except (KeyError, TypeError, ValueError, OverflowError):
-            return
-        if not np.isfinite(ret):
-            return
-        self.returns[key].append(ret)
-        self.lengths[key].append(length)
-        self.success[key].append(bool(ep.get("success", False)))
+    def add(self, ep: EpisodeStat) -> None:
+        """Record one finished episode (checked on the way in: :meth:`EpisodeStat.from_wire`)."""
+        key = (ep.mode, ep.task)
+        self.returns[key].append(float(ep.episode_return))
+        self.lengths[key].append(int(ep.length))
+        self.success[key].append(bool(ep.success))
         self.count[key] += 1
-        for name, value in ep.items():  # reward components and progress the environment reported
-            if (name.startswith("reward/") or name == "progress") and isinstance(value, (int, float)) \
-                    and np.isfinite(value):
-                self.extras[(key[0], key[1], name)].append(float(value))
+        for name, value in ep.extras.items():  # reward components and progress the environment reported
+            self.extras[(key[0], key[1], name)].append(float(value))
 
     def metrics(self, modes: Sequence[str] = ("train",)) -> dict[str, float]:
         """``<mode>/<task>/{return,success,length,episodes}`` for every task seen in ``modes``."""
@@ -105,7 +100,7 @@ class Run:
         self.model_rev = 0
         self.model = build_model(self.model_config, self.info.obs_space, self.info.action_space).to(device)
         self.optimizer = self._make_optimizer()
-        self.spec = UnrollSpec(cfg.actors.unroll_length, tuple(self.info.obs_space.shape),
+        self.spec = TrajectorySpec(cfg.actors.unroll_length, tuple(self.info.obs_space.shape),
                                np.dtype(self.info.obs_space.dtype), self.model.head, int(self.model.num_actions))
         reg = cfg.curriculum.regularizer
         stage_regs = [s.regularizer for s in (cfg.curriculum.stages or ()) if s.regularizer.enabled]
@@ -125,7 +120,7 @@ class Run:
         self.depth = DepthStats(seed=cfg.seed)
         self.record_every = 10  # updates between recorded (EDD) forwards
         self.assignments: dict[str, Assignment] = {}
-        self._sent: dict[str, dict[str, Any]] = {}
+        self._sent: dict[str, TaskAssignment] = {}
         self.eval_timeout_s = 600.0
         if run_dir:
             os.makedirs(os.path.join(run_dir, "checkpoints"), exist_ok=True)
@@ -167,7 +162,7 @@ class Run:
         """Events at step 0 (an evaluation before training, the first stage's settings)."""
         self.handle_events(self.controller.advance(-1, 0))
 
-    def reassign(self, alive: Sequence[str]) -> dict[str, dict[str, Any]]:
+    def reassign(self, alive: Sequence[str]) -> dict[str, TaskAssignment]:
         """New assignments for ``alive`` actors; returns the payloads of those that changed."""
         new = self.controller.assign(self.env_steps, list(alive), current=self.assignments)
         self.assignments = new
@@ -177,46 +172,40 @@ class Run:
         self._sent = payloads
         return changed
 
-    def assignment(self, actor_name: str) -> Optional[dict[str, Any]]:
+    def assignment(self, actor_name: str) -> Optional[TaskAssignment]:
         """The current assignment payload of ``actor_name`` (None until one was made)."""
         a = self.assignments.get(actor_name)
         return self.payload(a) if a is not None else None
 
-    def payload(self, a: Assignment) -> dict[str, Any]:
-        """Everything an actor needs to run ``a`` (plain data for WELCOME / TASK_ASSIGNMENT)."""
+    def payload(self, a: Assignment) -> TaskAssignment:
+        """Everything an actor needs to run ``a`` (``to_wire()`` of it goes in WELCOME / TASK_ASSIGNMENT)."""
         t = self.by_label[a.task]
         acfg = self.cfg.actors
-        ev = self.cfg.curriculum.evaluation
-        out = {
-            "run": self.run_id, "task": t.label, "env_id": t.env_id, "env_kwargs": dict(t.env_kwargs),
-            "max_episode_steps": t.max_episode_steps, "observation": self.cfg.env.observation,
-            "envs": acfg.envs_per_actor, "unroll_length": acfg.unroll_length, "threads": acfg.threads,
-            "model": dict(self.model_config), "model_rev": self.model_rev, "spaces": self.info.space_meta(),
-            "union": self.info.union.to_dict() if self.info.union is not None else None,
-            "mode": a.mode, "seed": self.cfg.seed, "smoothness_weight": float(a.smoothness_weight),
-            "param_wait_s": float(acfg.param_wait_s) if acfg.wait_for_new_params else 0.0,
-        }
+        ev = None
         if a.mode == "eval":
-            out["eval"] = {"round": self.controller.eval_round_step, "episodes": ev.episodes, "greedy": bool(a.greedy)}
-        return out
+            ev = EvalSpec(int(self.controller.eval_round_step), int(self.cfg.curriculum.evaluation.episodes),
+                          bool(a.greedy))
+        return TaskAssignment(
+            run=self.run_id, task=t.label, env_id=t.env_id, env_kwargs=dict(t.env_kwargs),
+            max_episode_steps=t.max_episode_steps, observation=self.cfg.env.observation,
+            envs=int(acfg.envs_per_actor), unroll_length=int(acfg.unroll_length), threads=int(acfg.threads),
+            model=dict(self.model_config), model_rev=self.model_rev, spaces=self.info.space_meta(),
+            union=self.info.union.to_dict() if self.info.union is not None else None, mode=a.mode,
+            seed=int(self.cfg.seed), smoothness_weight=float(a.smoothness_weight),
+            param_wait_s=float(acfg.param_wait_s) if acfg.wait_for_new_params else 0.0, eval=ev)
 
-    def record_eval(self, meta: Mapping[str, Any]) -> tuple[bool, bool]:
-        """Fold an evaluator's report into the open round: (pending set changed, round closed)."""
-        ev = meta.get("eval")
+    def record_eval(self, rep: EvalReport) -> tuple[bool, bool]:
+        """Fold an evaluator's report of this run into the open round: (pending set changed, round closed).
+
+        A report of another round (a late one) changes nothing."""
         step = self.controller.eval_round_step
-        if not isinstance(ev, dict) or step is None or ev.get("round") != step:
+        if rep.run != self.run_id or step is None or rep.round != step:
             return False, False
         closed_before = len(self.controller.history)
         changed = False
-        for ep in ev.get("episodes", ()) if isinstance(ev.get("episodes"), list) else ():
-            try:
-                ret = float(ep["return"])
-            except (KeyError, TypeError, ValueError):
-                continue
-            if not np.isfinite(ret):
-                continue
-            self.episodes.add({**ep, "mode": "eval"})
-            changed |= self.controller.record_eval(str(ev.get("task")), ret, bool(ep.get("success", False)))
+        for ep in rep.episodes:
+            self.episodes.add(EpisodeStat(rep.task, ep.episode_return, ep.length, ep.success, "eval", ep.extras))
+            changed |= self.controller.record_eval(rep.task, ep.episode_return, ep.success)
         return changed, len(self.controller.history) > closed_before
 
     def handle_events(self, events: Sequence[Any]) -> bool:

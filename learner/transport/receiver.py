@@ -1,9 +1,15 @@
-"""The trajectory thread: PULL socket -> validated unrolls -> batches of B columns.
+"""The trajectory thread: PULL socket -> validated unrolls -> batches of B columns; the one judge of fates.
 
-It decodes every message (a malformed one is counted and dropped, never fatal), checks it against
-the current run (:class:`Gate`), drops unrolls whose policy is more than ``max_policy_lag`` versions
-behind the learner or whose task is no longer trained, and cuts full batches onto ``batches``. The
-learner's main loop only ever sees ready batches, so socket work overlaps the gradient step.
+It decodes every message (a malformed one is counted and dropped, never fatal) and decides each
+unroll's fate (see :mod:`learner.transport.accounting`), in this order: an unroll that names another run
+than the current one is not this run's (counted apart, with its episodes); one that does not fit the run
+is ``rejected``; one whose task is not trained now is ``dropped_task``; one whose policy is more than
+``max_policy_lag`` versions behind the learner is ``dropped_lag``; the rest are cut into full batches
+onto ``batches``. The learner's main loop takes batches with :meth:`TrajectoryReceiver.take`, which
+discards one whose task stopped being trained while it was queued, and reports each trained batch with
+:meth:`TrajectoryReceiver.trained`; :meth:`TrajectoryReceiver.end_run` closes a run (what still waits is
+``leftover``). Episode statistics of this run's unrolls go onto ``episodes`` as ``(run_id, EpisodeStat)``
+whatever the unroll's fate (they describe the actor's episodes, not the training data).
 """
 from __future__ import annotations
 
@@ -12,16 +18,18 @@ import queue
 import threading
 import time
 from dataclasses import dataclass, field
-from typing import Any, Optional
+from typing import Optional
 
 import zmq
 
 from learner.transport.accounting import Accounting
-from learner.transport.batching import Batch, ColumnQueue, UnrollError, UnrollSpec, check_unroll
+from learner.transport.batching import Batch, ColumnQueue
 from protocol.codec import decode
+from protocol.episodes import EpisodeStat
 from protocol.errors import ProtocolError
 from protocol.messages import DEFAULT_MAX_MESSAGE_BYTES, Kind
 from protocol.sockets import make_socket
+from protocol.trajectory import Trajectory, TrajectoryError, TrajectorySpec
 
 log = logging.getLogger(__name__)
 
@@ -31,31 +39,31 @@ class Gate:
     """What the receiver accepts right now; updated by the learner's main thread."""
 
     run_id: Optional[str] = None
-    spec: Optional[UnrollSpec] = None
+    spec: Optional[TrajectorySpec] = None
     active_tasks: frozenset = frozenset()
     version: int = 0
     max_lag: int = 50
     batch_size: int = 32
     lock: threading.Lock = field(default_factory=threading.Lock)
 
-    def view(self) -> tuple[Optional[str], Optional[UnrollSpec], frozenset, int, int]:
+    def view(self) -> tuple[Optional[str], Optional[TrajectorySpec], frozenset, int, int]:
         """A consistent copy of the fields."""
         with self.lock:
             return self.run_id, self.spec, self.active_tasks, self.version, self.max_lag
 
 
 class TrajectoryReceiver(threading.Thread):
-    """Receives unrolls and assembles batches in the background."""
+    """Receives unrolls, decides their fates and assembles batches in the background."""
 
     def __init__(self, ctx: zmq.Context, endpoint: str, gate: Gate, accounting: Accounting,
-                 batches: "queue.Queue[Batch]", episodes: "queue.Queue[dict[str, Any]]", hwm: int = 8,
+                 batches: "queue.Queue[Batch]", episodes: "queue.Queue[tuple[str, EpisodeStat]]", hwm: int = 8,
                  max_bytes: int = DEFAULT_MAX_MESSAGE_BYTES) -> None:
         super().__init__(name="trajectories", daemon=True)
         self.sock = make_socket(ctx, zmq.PULL, endpoint, bind=True, hwm=hwm)
         self.gate, self.acc, self.batches, self.episodes = gate, accounting, batches, episodes
         self.max_bytes = max_bytes
         self.columns: Optional[ColumnQueue] = None
-        self._run_id: Optional[str] = None
+        self._run_id: Optional[str] = None  # the run whose columns this thread queues (its view of the gate)
         self._stop_evt = threading.Event()
         self._last_warn = 0.0
 
@@ -72,6 +80,7 @@ class TrajectoryReceiver(threading.Thread):
     def run(self) -> None:
         try:
             while not self._stop_evt.is_set():
+                self._sync_run()
                 if not self.sock.poll(100, zmq.POLLIN):
                     continue
                 frames = self.sock.recv_multipart(copy=False)
@@ -81,6 +90,16 @@ class TrajectoryReceiver(threading.Thread):
             raise
         finally:
             self.sock.close(0)
+
+    def _sync_run(self) -> tuple[Optional[str], Optional[TrajectorySpec], frozenset, int, int]:
+        """Follow the gate to a new run: the previous run's queued columns are left over."""
+        view = self.gate.view()
+        if view[0] != self._run_id:
+            if self.columns is not None:
+                self._leftover(self.columns.drain())
+            self._run_id = view[0]
+            self.columns = ColumnQueue(self.gate.batch_size) if view[0] else None
+        return view
 
     def _handle(self, frames: list) -> None:
         try:
@@ -93,48 +112,87 @@ class TrajectoryReceiver(threading.Thread):
             self.acc.malformed_message()
             self._warn(f"rejected a {msg.kind.name} message on the trajectory socket")
             return
-        self.acc.received(msg.sender, msg.incarnation, msg.seq, msg.policy_version)
-        for ep in msg.meta.get("episodes", ()) if isinstance(msg.meta.get("episodes"), list) else ():
-            if isinstance(ep, dict):
-                self.episodes.put(ep)
-        run_id, spec, active, version, max_lag = self.gate.view()
-        if run_id != self._run_id:  # a new run: forget the previous run's partial columns
-            if self.columns is not None:
-                self._leftover()
-            self._run_id = run_id
-            self.columns = ColumnQueue(self.gate.batch_size) if run_id else None
-        if spec is None or msg.meta.get("run") != run_id:
-            self.acc.fate(msg.sender, msg.incarnation, "dropped_task")
+        run_id, spec, active, version, max_lag = self._sync_run()
+        ours = spec is not None and msg.meta.get("run") == run_id
+        # None never is the accounting's run: another run's unroll is counted apart, not per sender
+        if not self.acc.received(run_id if ours else None, msg.sender, msg.incarnation, msg.seq, msg.policy_version):
+            episodes = msg.meta.get("episodes")
+            self.acc.episodes_of_other_run(len(episodes) if isinstance(episodes, list) else 0)
             return
         try:
-            num_cols = check_unroll(msg, spec)
-        except UnrollError as exc:
-            self.acc.fate(msg.sender, msg.incarnation, "rejected")
+            traj = Trajectory.from_message(msg, spec)
+        except TrajectoryError as exc:
+            self.acc.fate(run_id, msg.sender, msg.incarnation, "rejected")
             self._warn(f"rejected an unroll from {msg.sender}#{msg.incarnation}: {exc}")
             return
-        if msg.meta.get("task") not in active:
-            self.acc.fate(msg.sender, msg.incarnation, "dropped_task")
-            return
-        if version - msg.policy_version > max_lag:
-            self.acc.fate(msg.sender, msg.incarnation, "dropped_lag")
-            return
-        self.columns.add(msg, num_cols)
-        while self.columns.ready():
-            batch, used = self.columns.pop_batch()
-            for m in used:
-                self.acc.fate(m.sender, m.incarnation, "batched")
-            while not self._stop_evt.is_set():
-                try:
-                    self.batches.put(batch, timeout=0.1)
-                    break
-                except queue.Full:
-                    continue
+        for ep in traj.episodes:
+            self.episodes.put((run_id, ep))
+        if traj.task not in active:
+            self.acc.fate(run_id, traj.sender, traj.incarnation, "dropped_task")
+        elif version - traj.policy_version > max_lag:
+            self.acc.fate(run_id, traj.sender, traj.incarnation, "dropped_lag")
+        else:
+            self.columns.add(traj)
+            while self.columns.ready():
+                self._put(self.columns.pop_batch())
 
-    def _leftover(self) -> None:
-        for m in self.columns.drain_messages():
-            self.acc.fate(m.sender, m.incarnation, "leftover")
+    def _put(self, batch: Batch) -> None:
+        while True:
+            try:
+                self.batches.put(batch, timeout=0.1)
+                return
+            except queue.Full:
+                if self._stop_evt.is_set() or self.gate.view()[0] != batch.run_id:
+                    self.settle(batch, "leftover")  # the run ended while the learner was busy
+                    return
 
-    def finish(self) -> None:
-        """Count the unrolls still waiting for a batch as leftover (call after the thread stopped)."""
-        if self.columns is not None:
-            self._leftover()
+    def _leftover(self, trajs: list[Trajectory]) -> None:
+        for t in trajs:
+            self.acc.fate(t.run_id, t.sender, t.incarnation, "leftover")
+
+    # -- called from the learner's main thread -----------------------------------------------------
+    def settle(self, batch: Batch, fate: str) -> None:
+        """Give every unroll whose last columns are in ``batch`` the fate ``fate``."""
+        for sender, incarnation in batch.sources:
+            self.acc.fate(batch.run_id, sender, incarnation, fate)
+
+    def take(self, timeout_s: float) -> Optional[Batch]:
+        """The next batch still wanted by the current run, or None (waits up to ``timeout_s``).
+
+        A batch of another run is left over; one with a column of a task that is no longer trained
+        (it changed while the batch was queued) is discarded.
+        """
+        try:
+            batch = self.batches.get(timeout=timeout_s)
+        except queue.Empty:
+            return None
+        run_id, _spec, active, _version, _lag = self.gate.view()
+        if batch.run_id != run_id:
+            self.settle(batch, "leftover")
+            return None
+        if not set(batch.tasks) <= active:
+            self.settle(batch, "discarded")
+            return None
+        return batch
+
+    def trained(self, batch: Batch) -> None:
+        """Record that ``batch`` was trained on: its unrolls are ``batched``."""
+        self.settle(batch, "batched")
+
+    def end_run(self, timeout_s: float = 5.0) -> None:
+        """Close the current run: accept nothing more for it, and count what still waits as leftover.
+
+        Waits (up to ``timeout_s``) for the thread to drop its queued columns, then empties ``batches``.
+        """
+        with self.gate.lock:
+            self.gate.run_id, self.gate.spec, self.gate.active_tasks = None, None, frozenset()
+        deadline = time.monotonic() + timeout_s
+        while self._run_id is not None and self.is_alive() and time.monotonic() < deadline:
+            time.sleep(0.01)
+        if self._run_id is not None and not self.is_alive():  # the thread is gone: drop its columns here
+            self._sync_run()
+        while True:
+            try:
+                self.settle(self.batches.get_nowait(), "leftover")
+            except queue.Empty:
+                return

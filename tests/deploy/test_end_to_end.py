@@ -16,6 +16,8 @@ from pathlib import Path
 
 import pytest
 
+from learner.transport.accounting import FATES
+
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(300)]
 
 CONFIG = """
@@ -108,7 +110,7 @@ def test_run_survives_sigkill_and_accounts_for_every_unroll(tmp_path: Path) -> N
     assert acc["malformed"] == 0
     # the killed actor's first incarnation and its restart both reported unrolls
     assert "actor-0#0" in senders and "actor-0#1" in senders and "actor-1#0" in senders
-    fates = ("batched", "dropped_lag", "dropped_task", "rejected", "leftover")
+    fates = FATES  # batched, discarded, dropped_lag, dropped_task, rejected, leftover
     for key, s in senders.items():
         assert s["received"] == sum(s[f] for f in fates), (key, s)
         assert s["rejected"] == 0, (key, s)

@@ -6,6 +6,7 @@ that a well-formed unroll is still trained on afterwards.
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import random
@@ -20,7 +21,9 @@ import zmq
 
 from curricula.loader import parse_config
 from learner.service import LearnerService
+from learner.transport.accounting import FATES
 from protocol.codec import decode, encode
+from protocol.episodes import EpisodeStat
 from protocol.control import request
 from protocol.endpoints import free_tcp_base
 from protocol.messages import PROTOCOL_VERSION, Kind, Message
@@ -117,27 +120,12 @@ def service(tmp_path) -> Iterator[Service]:
         s.stop()
 
 
-def _unroll(spec, run_id: str, task: str, seq: int, obs_shape=None) -> Message:
-    """A well-formed TRAJECTORY of ``E`` columns for the run's spec (obs shape overridable)."""
-    rng = np.random.default_rng(seq)
-    shape = tuple(obs_shape) if obs_shape is not None else spec.obs_shape
-    obs = rng.integers(0, 100, size=(T + 1, E, *shape)).astype(spec.obs_dtype)
-    return Message(
-        Kind.TRAJECTORY, sender="fake-actor", incarnation=0, seq=seq, policy_version=0,
-        meta={"run": run_id, "task": task, "episodes": [{"task": task, "return": 0.5, "length": 3, "success": True},
-                                                        "not an episode", {"task": task}]},
-        arrays={
-            "obs": obs,
-            "actions": rng.integers(0, spec.num_actions, size=(T, E)).astype(np.int64),
-            "behaviour_logp": np.full((T, E), -np.log(spec.num_actions), np.float32),
-            "rewards": rng.standard_normal((T, E)).astype(np.float32),
-            "terminated": np.zeros((T, E), bool),
-            "truncated": np.zeros((T, E), bool),
-            "trunc_obs": np.zeros((0, *shape), spec.obs_dtype),
-            "trunc_index": np.zeros((0, 2), np.int32),
-            "mask": np.ones(spec.num_actions, bool),
-        },
-    )
+def _unroll(make_trajectory, spec, run_id: str, task: str, seq: int, obs_shape=None) -> Message:
+    """A well-formed TRAJECTORY of ``E`` columns for the run's spec (obs shape overridable), with one episode."""
+    if obs_shape is not None:
+        spec = dataclasses.replace(spec, obs_shape=tuple(obs_shape))
+    return make_trajectory(spec, E, run_id=run_id, task=task, sender="fake-actor", seq=seq, seed=seq,
+                           episodes=[EpisodeStat(task, 0.5, 3, True)]).to_message()
 
 
 def _raw_header(**overrides: Any) -> bytes:
@@ -147,7 +135,7 @@ def _raw_header(**overrides: Any) -> bytes:
     return msgpack.packb(head, use_bin_type=True)
 
 
-def test_learner_survives_bad_trajectories_and_control_garbage(service: Service) -> None:
+def test_learner_survives_bad_trajectories_and_control_garbage(service: Service, make_trajectory) -> None:
     svc = service.svc
     current = _wait_for("the run to start", lambda: service.status()["current"])
     assert current["run_id"] == service.run_id and current["name"] == "robustness"
@@ -158,7 +146,7 @@ def test_learner_survives_bad_trajectories_and_control_garbage(service: Service)
     assert before["malformed"] == 0 and before["rejected"] == 0
 
     # -- the trajectory socket ------------------------------------------------------------------------
-    good = [bytes(f) for f in encode(_unroll(spec, service.run_id, task, seq=1))]
+    good = [bytes(f) for f in encode(_unroll(make_trajectory, spec, service.run_id, task, seq=1))]
     rng = random.Random(5)
     hostile = [
         [bytes(rng.getrandbits(8) for _ in range(64))],  # random bytes
@@ -172,20 +160,22 @@ def test_learner_survives_bad_trajectories_and_control_garbage(service: Service)
     ]
     for frames in hostile:
         service.push.send_multipart(frames)
-    wrong_shape = _unroll(spec, service.run_id, task, seq=2, obs_shape=(spec.obs_shape[0] + 2, *spec.obs_shape[1:]))
+    wrong_shape = _unroll(make_trajectory, spec, service.run_id, task, seq=2,
+                          obs_shape=(spec.obs_shape[0] + 2, *spec.obs_shape[1:]))
     send(service.push, wrong_shape)  # decodes, but does not fit the run
-    send(service.push, _unroll(spec, "some-other-run", task, seq=3))  # fits, but for another run
+    send(service.push, _unroll(make_trajectory, spec, "some-other-run", task, seq=3))  # fits, but for another run
 
     def counted() -> dict[str, int]:
         p = service.status()["protocol"]
         return p if p["malformed"] - before["malformed"] >= len(hostile) and p["rejected"] > before["rejected"] \
-            and p["dropped_task"] > before["dropped_task"] else {}
+            and p["unrolls_other_run"] > before["unrolls_other_run"] else {}
 
     after = _wait_for("the learner to count the hostile messages", counted)
     assert after["malformed"] - before["malformed"] == len(hostile)
     assert after["rejected"] - before["rejected"] == 1
-    assert after["dropped_task"] - before["dropped_task"] == 1
-    assert after["received"] - before["received"] == 2  # only the two decodable TRAJECTORYs are "received"
+    assert after["unrolls_other_run"] - before["unrolls_other_run"] == 1  # not this run's: counted apart
+    assert after["episodes_dropped_run"] - before["episodes_dropped_run"] == 1  # with its episode
+    assert after["received"] - before["received"] == 1  # only the decodable TRAJECTORY of this run is "received"
     assert service.thread.is_alive() and svc.receiver.is_alive()
 
     # -- the control socket ---------------------------------------------------------------------------
@@ -196,7 +186,8 @@ def test_learner_survives_bad_trajectories_and_control_garbage(service: Service)
             ([b"\xc1garbage"], "malformed message"),
             ([_raw_header(v=PROTOCOL_VERSION + 7, k=int(Kind.STATUS))], "protocol version"),
             ([b"", b"two frames, empty header"], "malformed message"),
-            ([bytes(f) for f in encode(_unroll(spec, service.run_id, task, seq=4))], "does not accept TRAJECTORY"),
+            ([bytes(f) for f in encode(_unroll(make_trajectory, spec, service.run_id, task, seq=4))],
+             "does not accept TRAJECTORY"),
         ]:
             dealer.send_multipart(frames)
             assert dealer.poll(10_000, zmq.POLLIN), f"no answer to {frames[0][:16]!r}"
@@ -215,7 +206,7 @@ def test_learner_survives_bad_trajectories_and_control_garbage(service: Service)
     # -- still alive, still learning ------------------------------------------------------------------
     assert service.thread.is_alive()
     updates_before = service.status()["current"]["updates"]
-    send(service.push, _unroll(spec, service.run_id, task, seq=5))  # one unroll = one batch of E columns
+    send(service.push, _unroll(make_trajectory, spec, service.run_id, task, seq=5))  # one unroll = one batch
     status = _wait_for("an update on a good unroll after the garbage",
                        lambda: (s := service.status())["current"]["updates"] > updates_before and s)
     assert status["current"]["run_id"] == service.run_id
@@ -228,15 +219,15 @@ def test_learner_survives_bad_trajectories_and_control_garbage(service: Service)
     service.stop()
     with open(os.path.join(run_dir, "accounting.json"), encoding="utf-8") as f:
         acc = json.load(f)
-    assert acc["malformed"] == len(hostile)
+    assert acc["malformed"] == len(hostile) and acc["unrolls_other_run"] == 1 and acc["run_id"] == service.run_id
     fake = acc["senders"]["fake-actor#0"]
-    assert (fake["received"], fake["rejected"], fake["dropped_task"], fake["batched"]) == (3, 1, 1, 1)
-    assert fake["received"] == sum(fake[k] for k in ("batched", "dropped_lag", "dropped_task", "rejected", "leftover"))
+    assert (fake["received"], fake["rejected"], fake["batched"]) == (2, 1, 1)
+    assert fake["received"] == sum(fake[k] for k in FATES)
     with open(os.path.join(run_dir, "summary.json"), encoding="utf-8") as f:
         assert json.load(f)["state"] == "stopped"
 
 
-def test_status_and_submit_errors_are_answered(service: Service) -> None:
+def test_status_and_submit_errors_are_answered(service: Service, make_trajectory) -> None:
     _wait_for("the run to start", lambda: service.status()["current"])
     endpoint = service.svc.endpoints.control
     bad_yaml = request(endpoint, Message(Kind.SUBMIT, meta={"config": "tasks: [{type: room}]\n", "source": "x.yaml"}),
@@ -252,12 +243,13 @@ def test_status_and_submit_errors_are_answered(service: Service) -> None:
     status = service.status()
     assert status["current"]["run_id"] == service.run_id and status["queued"] == []
     assert service.thread.is_alive()
-    _train_one(service)
+    _train_one(service, make_trajectory)
 
 
-def _train_one(service: Service) -> None:
+def _train_one(service: Service, make_trajectory) -> None:
     before = service.svc.run.updates
-    send(service.push, _unroll(service.svc.gate.spec, service.run_id, service.cfg.tasks[0].label, seq=100))
+    send(service.push, _unroll(make_trajectory, service.svc.gate.spec, service.run_id, service.cfg.tasks[0].label,
+                               seq=100))
     _wait_for("an update", lambda: not service.thread.is_alive() or service.svc.run.updates > before)
 
 
@@ -268,11 +260,14 @@ def test_stopping_a_run_before_its_first_update_is_clean(service: Service) -> No
         assert json.load(f)["state"] == "stopped"
 
 
-def test_an_episode_record_with_infinite_length_is_ignored(service: Service) -> None:
+def test_an_unroll_with_a_malformed_episode_is_rejected_not_fatal(service: Service, make_trajectory) -> None:
     _wait_for("the run to start", lambda: service.status()["current"])
-    msg = _unroll(service.svc.gate.spec, service.run_id, service.cfg.tasks[0].label, seq=1)
-    msg.meta["episodes"] = [{"task": service.cfg.tasks[0].label, "return": 1.0, "length": float("inf")}]
+    task = service.cfg.tasks[0].label
+    msg = _unroll(make_trajectory, service.svc.gate.spec, service.run_id, task, seq=1)
+    msg.meta["episodes"] = [{"task": task, "return": 1.0, "length": float("inf")}]
     send(service.push, msg)
-    _wait_for("an update or the learner's death",
-              lambda: not service.thread.is_alive() or service.svc.run.updates > 0)
+    _wait_for("the rejection", lambda: not service.thread.is_alive() or service.status()["protocol"]["rejected"])
+    assert service.svc.run.episodes.count == {}  # nothing of the malformed unroll was recorded
+    _train_one(service, make_trajectory)  # a good unroll after it still trains
+    assert service.svc.run.updates == 1
     service.stop()  # re-raises what killed serve()

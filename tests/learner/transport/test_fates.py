@@ -1,0 +1,116 @@
+"""The real TrajectoryReceiver over a real PUSH socket on loopback gives every unroll one true fate.
+
+The learner's side of the receiver (``take`` / ``trained`` / ``end_run``) is driven by hand here, the
+way the service's loop drives it, so the order of events -- a task switch while batches are queued --
+is exact and so are the expected fates.
+"""
+from __future__ import annotations
+
+import queue
+import time
+from typing import Any, Callable
+
+import numpy as np
+import pytest
+import zmq
+
+from learner.transport.accounting import FATES, Accounting
+from learner.transport.receiver import Gate, TrajectoryReceiver
+from protocol.endpoints import derive_endpoints, free_tcp_base
+from protocol.episodes import EpisodeStat
+from protocol.sockets import make_socket, send
+from protocol.trajectory import TrajectorySpec
+
+pytestmark = pytest.mark.timeout(60)
+
+T, A, E = 3, 4, 3
+SPEC = TrajectorySpec(T, (2,), np.dtype(np.float32), "categorical", A)
+
+
+def _wait_for(what: str, cond: Callable[[], Any], timeout_s: float = 20.0) -> Any:
+    deadline = time.monotonic() + timeout_s
+    while not (value := cond()):
+        assert time.monotonic() < deadline, f"timed out waiting for {what}"
+        time.sleep(0.01)
+    return value
+
+
+@pytest.fixture
+def wire():
+    """A started receiver for run ``r1`` (batches of 2 columns, task ``A`` trained) and a PUSH socket to it."""
+    ctx = zmq.Context()
+    endpoint = derive_endpoints(free_tcp_base()).trajectories
+    gate = Gate(run_id="r1", spec=SPEC, active_tasks=frozenset({"A"}), version=10, max_lag=3, batch_size=2)
+    acc = Accounting("r1")
+    batches: queue.Queue = queue.Queue(maxsize=2)
+    episodes: queue.Queue = queue.Queue()
+    rx = TrajectoryReceiver(ctx, endpoint, gate, acc, batches, episodes)
+    rx.start()
+    push = make_socket(ctx, zmq.PUSH, endpoint, bind=False, hwm=100)
+    try:
+        yield rx, push
+    finally:
+        push.close(0)
+        rx.stop()
+        rx.join(5)
+        ctx.term()
+
+
+def test_task_switch_while_batches_are_queued(wire, make_trajectory) -> None:
+    rx, push = wire
+    acc = rx.acc
+    def mk(sender: str, task: str = "A", version: int = 10, **kw: Any):
+        return make_trajectory(SPEC, E, run_id="r1", task=task, sender=sender, version=version, **kw)
+
+    # a0, a1: 6 columns -> b1 = a0[0:2], b2 = a0[2] + a1[0], b3 = a1[1:3]; b3 waits for room in the queue
+    send(push, mk("a", seq=0, episodes=[EpisodeStat("A", 1.0, 2)]).to_message())
+    send(push, mk("a", seq=1).to_message())
+    _wait_for("two batches queued", lambda: rx.batches.full() and acc.totals()["received"] == 2)
+    b1 = rx.take(1.0)
+    assert b1 is not None and b1.sources == () and b1.tasks == ["A", "A"]
+    rx.trained(b1)  # a0's first columns were trained on, but its last are in b2: b2 decides a0's fate
+    _wait_for("b3 queued", lambda: rx.batches.full())
+    with rx.gate.lock:  # the curriculum moved on while b2 and b3 sat in the queue
+        rx.gate.active_tasks = frozenset({"B"})
+    send(push, mk("b", seq=0).to_message())  # task A: no longer trained
+    send(push, mk("c", task="B", seq=0).to_message())  # 3 columns: one batch, its last column waits
+    send(push, mk("l", task="B", seq=0, version=6).to_message())  # 4 versions behind, max lag 3
+    bad = mk("d", task="B", seq=0).to_message()
+    bad.arrays["rewards"] = np.full((T, E), np.nan, np.float32)
+    send(push, bad)
+    send(push, make_trajectory(SPEC, E, run_id="r0", task="B", sender="e",
+                               episodes=[EpisodeStat("B", 9.0, 1)] * 2).to_message())  # another run's
+    assert rx.take(1.0) is None and rx.take(1.0) is None  # b2, b3: task A stopped being trained -> discarded
+    c = _wait_for("the B batch", lambda: rx.take(0.1))
+    assert c.tasks == ["B", "B"] and c.sources == ()
+    rx.trained(c)
+    _wait_for("every unroll counted", lambda: acc.totals()["received"] == 6 and acc.totals()["unrolls_other_run"])
+    rx.end_run()  # c's last column is still queued: left over
+    snap = acc.snapshot()
+    fates = {k: {f: s[f] for f in FATES if s[f]} for k, s in snap["senders"].items()}
+    assert fates == {
+        "a#0": {"discarded": 2},  # by the last-columns rule: b2 (a0) and b3 (a1) were discarded
+        "b#0": {"dropped_task": 1},
+        "c#0": {"leftover": 1},
+        "l#0": {"dropped_lag": 1},
+        "d#0": {"rejected": 1},
+    }
+    for key, s in snap["senders"].items():
+        assert s["received"] == sum(s[f] for f in FATES), (key, s)
+    assert "e#0" not in snap["senders"] and snap["unrolls_other_run"] == 1 and snap["episodes_dropped_run"] == 2
+    # this run's episodes went to the learner, whatever their unroll's fate; the other run's did not
+    assert [rx.episodes.get_nowait() for _ in range(rx.episodes.qsize())] == [("r1", EpisodeStat("A", 1.0, 2))]
+    assert rx.batches.empty()
+
+
+def test_run_end_while_the_receiver_waits_for_room(wire, make_trajectory) -> None:
+    rx, push = wire
+    for seq in range(4):  # 12 columns: 6 batches, 2 fit the queue, the third waits in the receiver
+        send(push, make_trajectory(SPEC, E, run_id="r1", task="A", sender="a", seq=seq, version=10).to_message())
+    _wait_for("a full queue", lambda: rx.batches.full() and rx.acc.totals()["received"] >= 2)
+    rx.end_run()
+    _wait_for("the rest counted", lambda: rx.acc.totals()["received"] + rx.acc.totals()["unrolls_other_run"] == 4)
+    time.sleep(0.2)  # nothing more may arrive for r1 once the run ended
+    s = rx.acc.snapshot()["senders"]["a#0"]
+    assert s["received"] == sum(s[f] for f in FATES) and s["leftover"] == s["received"]
+    assert rx.batches.empty()
