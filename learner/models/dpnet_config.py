@@ -1,7 +1,8 @@
 """The ``model:`` keys of DPNet-MLP and DPNet-CNN, validated into frozen dataclasses.
 
 Every error names the key path and what was expected (``model.gating: expected 'full' or 'light',
-got 'x'``), so a bad YAML block fails when the model is built, not mid-run.
+got 'x'``); config loading runs these parsers (``learner.models.parse_model_config``), so a bad YAML block
+fails at load, not at run start.
 
 Keys shared by both architectures (defaults in brackets):
     gating ['full']            'full' (eq. 2-4: a gate per branch) or 'light' (eq. 8-10: one gate per layer).
