@@ -11,7 +11,7 @@ import logging
 import os
 import time
 from collections import defaultdict, deque
-from typing import Any, Mapping, Optional, Sequence
+from typing import Any, Callable, Mapping, Optional, Sequence
 
 import numpy as np
 import torch
@@ -24,7 +24,8 @@ from learner.run.checkpoints import CheckpointError, save_atomic
 from learner.algo.continual import ContinualLearning
 from learner.analysis.depth_stats import DepthStats
 from learner.models import ModelConfig, ModelConfigError, build_model, parse_model_config
-from learner.algo.update import UpdateResult, adapt_lr_to_kl, apply_update, make_optimizer, set_base_lr
+from learner.algo.algorithm import Algorithm
+from learner.algo.update import UpdateResult
 from protocol.assignment import EvalSpec, TaskAssignment
 from protocol.episodes import EpisodeStat, EvalReport
 from protocol.messages import Kind, Message
@@ -98,8 +99,8 @@ class Run:
         self.controller = Controller(cfg)
         self.model_config: ModelConfig = self.controller.model_config(0)
         self.model_rev = 0
-        self.model = build_model(self.model_config, self.info.obs_space, self.info.action_space).to(device)
-        self.optimizer = self._make_optimizer()
+        self.algo = Algorithm(build_model(self.model_config, self.info.obs_space, self.info.action_space).to(device),
+                              cfg.loss, cfg.optimizer, cfg.learner, cfg.seed)
         self.spec = TrajectorySpec(cfg.actors.unroll_length, tuple(self.info.obs_space.shape),
                                np.dtype(self.info.obs_space.dtype), self.model.head, int(self.model.num_actions))
         reg = cfg.curriculum.regularizer
@@ -109,7 +110,6 @@ class Run:
         self.version = 0
         self.env_steps = 0
         self.updates = 0
-        self.shuffle = torch.Generator().manual_seed(int(cfg.seed))  # minibatch order (learner.minibatches)
         self.started = time.time()
         self.training_done_at: Optional[float] = None
         self.episodes = EpisodeStats(cfg.learner.episode_window)
@@ -122,13 +122,20 @@ class Run:
         self.assignments: dict[str, Assignment] = {}
         self._sent: dict[str, TaskAssignment] = {}
         self.eval_timeout_s = 600.0
+        self.metrics_mark: Optional[Callable[[], Optional[int]]] = None  # metrics.jsonl length, for checkpoints
+        self.metrics_bytes: Optional[int] = None  # that length in the checkpoint resumed from
         if run_dir:
             os.makedirs(os.path.join(run_dir, "checkpoints"), exist_ok=True)
 
-    def _make_optimizer(self) -> torch.optim.Optimizer:
-        o = self.cfg.optimizer
-        return make_optimizer(self.model, o.name, o.lr, o.eps, o.alpha, o.momentum, o.betas, o.weight_decay,
-                              o.critic_lr_scale)
+    @property
+    def model(self) -> torch.nn.Module:
+        """The network being trained (owned by :attr:`algo`)."""
+        return self.algo.model
+
+    @property
+    def optimizer(self) -> torch.optim.Optimizer:
+        """The network's optimiser (owned by :attr:`algo`)."""
+        return self.algo.optimizer
 
     # -- curriculum --------------------------------------------------------------------------------
     @property
@@ -225,9 +232,7 @@ class Run:
         return bool(events)
 
     def _apply_settings(self, settings: Any) -> None:
-        for g in self.optimizer.param_groups:
-            g["weight_decay"] = settings.weight_decay
-        set_base_lr(self.optimizer, settings.lr)
+        self.algo.apply_stage(settings.weight_decay, settings.lr)
 
     def _grow(self, at_step: int) -> None:
         from learner.models.growth import grow_dpnet
@@ -240,9 +245,8 @@ class Run:
             wrapper = self.model
             wrapper.inner = grown
             grown = wrapper
-        self.model = grown.to(self.device)
+        self.algo.rebuild(grown.to(self.device))
         self.model_config, self.model_rev = new_cfg, self.model_rev + 1
-        self.optimizer = self._make_optimizer()
         n = sum(p.numel() for p in self.model.parameters())
         log.info("grew the network into a DPNet at step %s (%d parameters); optimiser rebuilt", f"{at_step:,}", n)
 
@@ -257,13 +261,7 @@ class Run:
             self.continual.observe(batch)
             if self.controller.regularizer_active(self.env_steps):
                 extra = (self.continual.extra_loss(),)
-        ocfg, lcfg = self.cfg.optimizer, self.cfg.learner
-        adapt = None
-        if ocfg.lr_schedule == "adaptive-kl":  # rsl_rl adapts after every gradient step (minibatch)
-            adapt = lambda terms: adapt_lr_to_kl(self.optimizer, terms["approx_kl"], ocfg.desired_kl)  # noqa: E731
-        res = apply_update(self.model, self.optimizer, batch, self.cfg.loss, lcfg.reward_clip, ocfg.grad_clip,
-                           extra_losses=extra, record=record, epochs=lcfg.epochs, minibatches=lcfg.minibatches,
-                           after_step=adapt, generator=self.shuffle, minibatch_unit=lcfg.minibatch_unit)
+        res = self.algo.update(batch, extra_losses=extra, record=record)
         if record and res.output is not None:
             if not self.depth.add(res.output.record, batch.tasks, batch.obs.shape[0]):
                 self.record_every = 0  # a plain network records nothing: stop asking
@@ -274,10 +272,9 @@ class Run:
         self.last_terms, self.grad_norm = res.terms, res.grad_norm
         if "ewc" not in self.last_terms and self.continual is not None:
             self.last_terms["ewc"] = 0.0
-        if self.cfg.optimizer.lr_schedule == "linear":
-            frac = max(0.0, 1.0 - self.env_steps / self.controller.total_steps)
-            set_base_lr(self.optimizer, self.controller.stage_settings(self.env_steps).lr * frac)
-        self.last_terms["lr"] = float(self.optimizer.param_groups[0]["lr"])
+        self.algo.schedule(self.env_steps / self.controller.total_steps,
+                           self.controller.stage_settings(self.env_steps).lr)
+        self.last_terms["lr"] = self.algo.lr
         return res, self.controller.advance(before, self.env_steps)
 
     def parameters_message(self) -> Message:
@@ -292,11 +289,13 @@ class Run:
         return {
             "format": STATE_FORMAT, "run_id": self.run_id, "version": self.version, "env_steps": self.env_steps,
             "updates": self.updates, "model": self.model.state_dict(), "optimizer": self.optimizer.state_dict(),
+            "shuffle": self.algo.shuffle.get_state(),
             "model_config": self.model_config.to_mapping(), "model_rev": self.model_rev,
             "spaces": self.info.space_meta(),
             "controller": self.controller.state_dict(),
             "continual": self.continual.state_dict() if self.continual is not None else None,
             "depth": self.depth.state_dict(), "wall_s": time.time() - self.started,
+            "metrics_bytes": self.metrics_mark() if self.metrics_mark is not None else None,
             "rng": {"torch": torch.get_rng_state()},
         }
 
@@ -313,17 +312,18 @@ class Run:
         except ModelConfigError as exc:
             raise CheckpointError(f"the checkpoint's model block is invalid: {exc}") from None
         self.model_rev = int(state["model_rev"])
-        self.model = build_model(self.model_config, self.info.obs_space, self.info.action_space).to(self.device)
+        model = build_model(self.model_config, self.info.obs_space, self.info.action_space).to(self.device)
         try:
-            self.model.load_state_dict(state["model"])
+            model.load_state_dict(state["model"])
         except RuntimeError as exc:
             raise CheckpointError(f"the checkpoint's weights do not fit the model: {exc}") from None
-        self.optimizer = self._make_optimizer()
-        self.optimizer.load_state_dict(state["optimizer"])
+        self.algo.rebuild(model)
+        self.algo.load_state_dict(state)
         self.version, self.env_steps, self.updates = int(state["version"]), int(state["env_steps"]), int(state["updates"])
         if self.continual is not None and state.get("continual"):
             self.continual.load_state_dict(state["continual"])
         self.depth.load_state_dict(state.get("depth") or {})
+        self.metrics_bytes = state.get("metrics_bytes")  # learner.run.resume cuts metrics.jsonl back to it
         self.started = time.time() - float(state.get("wall_s", 0.0))
         rng = state.get("rng") or {}
         if "torch" in rng:
