@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Mapping, Optional, Sequence
+from typing import Collection, Mapping, Optional, Sequence
 
 from curricula.schedule import Segment
 from curricula.schema import EvaluationConfig
@@ -56,12 +56,15 @@ def apportion(shares: Sequence[float], n: int) -> list[int]:
 
 
 def _evaluators(names: list[str], prev: Mapping[str, ActorJob], pending: list[str], evaluation: EvaluationConfig,
-                done: bool) -> dict[str, ActorJob]:
+                done: bool, barred: Collection[str] = ()) -> dict[str, ActorJob]:
     """The evaluation jobs while a round is open (see :func:`allocate`)."""
     n = len(names)
     n_eval = n if done else (min(evaluation.actors, n - 1) if n > 1 else 1)
-    was_eval = [a for a in names if a in prev and prev[a].mode == "eval"]
-    evaluators = sorted((was_eval + [a for a in names if a not in was_eval])[:n_eval])
+    able = [a for a in names if a not in barred]
+    was_eval = [a for a in able if a in prev and prev[a].mode == "eval"]
+    evaluators = sorted((was_eval + [a for a in able if a not in was_eval])[:n_eval])
+    if not evaluators:
+        return {}
     load = {x: 0 for x in pending}
     cap = math.ceil(n_eval / len(pending))
     out: dict[str, ActorJob] = {}
@@ -82,7 +85,8 @@ def _evaluators(names: list[str], prev: Mapping[str, ActorJob], pending: list[st
 
 def allocate(actor_names: Sequence[str], segment: Segment, smoothness_weight: float, pending: Sequence[str],
              evaluation: Optional[EvaluationConfig], done: bool,
-             current: Optional[Mapping[str, ActorJob]] = None) -> dict[str, ActorJob]:
+             current: Optional[Mapping[str, ActorJob]] = None, barred: Collection[str] = (),
+             at_step: int = 0) -> dict[str, ActorJob]:
     """What every actor should run (the rule of ``Controller.assign``).
 
     Args:
@@ -93,6 +97,9 @@ def allocate(actor_names: Sequence[str], segment: Segment, smoothness_weight: fl
         evaluation: the evaluation settings (None: no evaluation).
         done: the budget is spent (then every actor evaluates).
         current: the previous jobs; actors keep their mode and task where the new counts allow.
+        barred: actors that may not evaluate in this round (they timed out on an evaluation job); they
+            train, and the evaluators are chosen from the others (none: the round gets no evaluator).
+        at_step: the step count (selects the window of tasks of a rotating segment).
     """
     names = sorted(set(actor_names))
     if not names:
@@ -100,10 +107,17 @@ def allocate(actor_names: Sequence[str], segment: Segment, smoothness_weight: fl
     prev = dict(current or {})
     out: dict[str, ActorJob] = {}
     if pending and evaluation is not None:
-        out = _evaluators(names, prev, list(pending), evaluation, done)
+        out = _evaluators(names, prev, list(pending), evaluation, done, barred)
     train = [a for a in names if a not in out]
     labels = list(segment.labels)
-    quota = dict(zip(labels, apportion([s for _, s in segment.shares], len(train))))
+    if segment.rotate_every and 0 < len(train) < len(labels):
+        # round-robin over the stage's tasks: rotation r trains the window of len(train) tasks after
+        # the r previous windows, one actor each
+        k, n, r = len(labels), len(train), segment.rotation(at_step)
+        window = {labels[(r * n + j) % k] for j in range(n)}
+        quota = {x: int(x in window) for x in labels}
+    else:
+        quota = dict(zip(labels, apportion([s for _, s in segment.shares], len(train))))
     rest = []
     for a in train:
         p = prev.get(a)

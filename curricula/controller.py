@@ -29,7 +29,7 @@ What the learner calls, and when:
 """
 from __future__ import annotations
 
-from typing import Any, Mapping, Optional, Sequence
+from typing import Any, Collection, Mapping, Optional, Sequence
 
 from curricula.allocation import ActorJob, Assignment, allocate, apportion
 from curricula.evaluation import EvaluationRounds
@@ -156,6 +156,10 @@ class Controller:
         """Tasks of the open round that still need episodes, in task-list order."""
         return self.rounds.pending_tasks()
 
+    def abandon_eval(self, reason: str) -> None:
+        """Close the open evaluation round now, incomplete, saying ``reason`` (no actor can finish it)."""
+        self.rounds.abandon(reason)
+
     def record_eval(self, task: str, episode_return: float, success: Optional[bool] = None) -> bool:
         """Count one finished evaluation episode; True when the set of pending tasks changed.
 
@@ -170,7 +174,7 @@ class Controller:
 
     # -- actors ------------------------------------------------------------------------------------
     def assign(self, env_steps: int, actor_names: Sequence[str],
-               current: Optional[Mapping[str, ActorJob]] = None) -> dict[str, ActorJob]:
+               current: Optional[Mapping[str, ActorJob]] = None, barred: Collection[str] = ()) -> dict[str, ActorJob]:
         """What every actor should run at ``env_steps``.
 
         While an evaluation round is open, ``evaluation.actors`` actors evaluate (all of them once the
@@ -180,10 +184,12 @@ class Controller:
         sorted actor list alone: evaluators are the first names, then each task takes a contiguous block
         of names in the segment's task order. With ``current`` (the previous assignment), actors keep
         their mode and task where the new counts allow, and only the surplus moves, so an actor joining
-        or leaving moves as few others as possible; the result is still deterministic.
+        or leaving moves as few others as possible; the result is still deterministic. ``barred`` actors
+        (timed out on an evaluation job this round) do not evaluate; see :func:`curricula.allocation.allocate`.
         """
         return allocate(actor_names, self.segment_at(env_steps), self.stage_settings(env_steps).smoothness_weight,
-                        self.pending_eval_tasks(), self.evaluation, env_steps >= self.total_steps, current)
+                        self.pending_eval_tasks(), self.evaluation, env_steps >= self.total_steps, current, barred,
+                        at_step=env_steps)
 
     # -- status and persistence --------------------------------------------------------------------
     def describe(self, env_steps: int) -> dict[str, Any]:

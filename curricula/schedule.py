@@ -30,6 +30,13 @@ class Segment:
     cycle: int
     shares: tuple[tuple[str, float], ...]  # (task label, share), shares sum to 1
     stage: Optional[int]  # index into curriculum.stages; None for sequential curricula
+    rotate_every: Optional[int] = None  # steps between task rotations when actors are fewer than tasks
+
+    def rotation(self, env_steps: int) -> int:
+        """How many rotations have happened in this segment by ``env_steps`` (0 without rotation)."""
+        if not self.rotate_every:
+            return 0
+        return max(0, min(env_steps, self.end - 1) - self.start) // self.rotate_every
 
     @property
     def labels(self) -> tuple[str, ...]:
@@ -113,8 +120,15 @@ class EvalDue:
     at_step: int
 
 
-Event = Union[TaskBoundary, StageStart, EvalDue]
-_EVENT_RANK = {TaskBoundary: 0, StageStart: 1, EvalDue: 2}  # same step: snapshot, then grow, then evaluate
+@dataclass(frozen=True)
+class Rotate:
+    """The actors of a rotating stage move on to the next tasks at ``at_step`` (re-send assignments)."""
+
+    at_step: int
+
+
+Event = Union[TaskBoundary, StageStart, EvalDue, Rotate]
+_EVENT_RANK = {TaskBoundary: 0, StageStart: 1, EvalDue: 2, Rotate: 3}  # same step: snapshot, grow, evaluate
 
 
 def build_segments(cfg: RunConfig) -> tuple[tuple[Segment, ...], list[TaskConfig], list[TaskConfig]]:
@@ -126,7 +140,8 @@ def build_segments(cfg: RunConfig) -> tuple[tuple[Segment, ...], list[TaskConfig
     start = 0
     if cur.staged:
         for i, stage in enumerate(cur.stages):
-            segments.append(Segment(i, stage.name, start, start + stage.steps, 0, tuple(stage.shares.items()), i))
+            segments.append(Segment(i, stage.name, start, start + stage.steps, 0, tuple(stage.shares.items()), i,
+                                    stage.rotate_every_steps))
             start += stage.steps
         seen: list[str] = []
         for seg in segments:
@@ -268,6 +283,12 @@ class Schedule:
                 out.append(TaskBoundary(seg.end, seg.index, seg.labels, nxt, self.next_regularizer(seg.index)))
             if seg.stage is not None and before < seg.start <= after:
                 out.append(StageStart(seg.start, seg.stage, seg.name, self.grow(seg), self.settings[seg.index]))
+            if seg.rotate_every:
+                first = max(seg.start, before + 1)
+                k = -(-(first - seg.start) // seg.rotate_every)  # the first rotation step >= first
+                for s in range(seg.start + max(1, k) * seg.rotate_every, min(after, seg.end - 1) + 1,
+                               seg.rotate_every):
+                    out.append(Rotate(s))
         out += [EvalDue(s) for s in self.eval_steps(before, after)]
         return sorted(out, key=lambda e: (e.at_step, _EVENT_RANK[type(e)]))
 

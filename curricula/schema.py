@@ -20,8 +20,11 @@ import functools
 from dataclasses import dataclass, field
 from typing import Any, Literal, Optional
 
+from curricula.limits import (MAX_COUNT, MAX_ENVS_PER_ACTOR, MAX_EPISODE_STEPS, MAX_LR, MAX_REWARD, MAX_STEPS,
+                              MAX_THREADS, MAX_TOTAL_STEPS, MAX_UNROLL_LENGTH, MAX_WEIGHT)
 from curricula.ordering import order_tasks
 from curricula.schema_learning import LearnerConfig, LossConfig, OptimizerConfig
+from curricula.validate import RUN_NAME_DOC, RUN_NAME_PATTERN
 from curricula.validate import setting as _f
 from learner.models.config import DPNET_ARCHS, ModelConfig, parse_model_config
 from learner.models.errors import ModelConfigError
@@ -41,12 +44,14 @@ class TaskConfig:
     id: str = field(metadata={"doc": "environment id, e.g. MiniHack-Room-Random-5x5-v0 or dpnet/Go1-Flat-v0"})
     name: Optional[str] = _f(None, "short name used in metrics (default: the id without its prefix and -v0)")
     type: str = _f("default", "task type (room, corridor, hide-and-seek, walking, parkour) for ordering")
-    direct_reward: Optional[float] = _f(None, "reward of this task trained alone (for reward-based ordering)")
+    direct_reward: Optional[float] = _f(None, "reward of this task trained alone (for reward-based ordering)",
+                                        min=-MAX_REWARD, max=MAX_REWARD)
     env_kwargs: dict[str, Any] = _f(doc="keyword arguments for this task's environment (override env.env_kwargs)",
                                     factory=dict)
-    max_episode_steps: Optional[int] = _f(None, "time limit (truncation) for this task", min=1)
+    max_episode_steps: Optional[int] = _f(None, "time limit (truncation) for this task", min=1,
+                                          max=MAX_EPISODE_STEPS)
     steps: Optional[int] = _f(None, "sequential curricula: steps of each visit of this task (default: "
-                                    "curriculum.steps_per_task); not used with stages", min=1)
+                                    "curriculum.steps_per_task); not used with stages", min=1, max=MAX_STEPS)
 
     @property
     def label(self) -> str:
@@ -67,24 +72,29 @@ class EnvConfig:
                                         "pixels) or proprio-scandots (quadruped)")
     env_kwargs: dict[str, Any] = _f(doc="keyword arguments for every environment (reward_win, penalty_step, ...)",
                                     factory=dict)
-    max_episode_steps: Optional[int] = _f(None, "time limit (truncation) for every task", min=1)
+    max_episode_steps: Optional[int] = _f(None, "time limit (truncation) for every task", min=1,
+                                          max=MAX_EPISODE_STEPS)
 
 
 @dataclass(frozen=True)
 class ActorsConfig:
     """Actor processes."""
 
-    count: int = _f(2, "number of actor processes `dpnet run` starts", min=0)
-    envs_per_actor: int = _f(16, "environments stepped in lockstep per actor", min=1)
-    unroll_length: int = _f(20, "steps T per unroll (each unroll carries T+1 observations)", min=1)
-    threads: int = _f(1, "torch threads per actor process (`dpnet run` starts its actors with it)", min=1)
+    count: int = _f(2, "number of actor processes `dpnet run` starts", min=0, max=MAX_COUNT)
+    envs_per_actor: int = _f(16, "environments stepped in lockstep per actor", min=1, max=MAX_ENVS_PER_ACTOR)
+    unroll_length: int = _f(20, "steps T per unroll (each unroll carries T+1 observations)", min=1,
+                            max=MAX_UNROLL_LENGTH)
+    threads: int = _f(1, "torch threads per actor process (`dpnet run` starts its actors with it)", min=1,
+                      max=MAX_THREADS)
     wait_for_new_params: bool = _f(False, "start each unroll only once the learner has published parameters "
                                           "newer than those of the actor's previous unroll, or re-published "
                                           "the same ones (it does when it lacks a full batch), or after "
                                           "param_wait_s: near on-policy batches for PPO epochs. Off: IMPALA's "
                                           "free-running actors")
-    param_wait_s: float = _f(10.0, "wait_for_new_params: the longest wait for newer parameters [s]", min=0.0)
-    restart_limit: int = _f(100, "how often the supervisor restarts a dying actor before giving up", min=0)
+    param_wait_s: float = _f(10.0, "wait_for_new_params: the longest wait for newer parameters [s]", min=0.0,
+                             max=3600.0)
+    restart_limit: int = _f(100, "how often the supervisor restarts a dying actor before giving up", min=0,
+                            max=1_000_000)
 
 
 # -- curriculum ------------------------------------------------------------------------------------
@@ -115,9 +125,10 @@ class RegularizerConfig:
 
     kind: Literal["none", "ewc"] = field(metadata={"doc": "ewc, or none (no regulariser)"})
     lambda_: float = _f(100.0, "EWC lambda: weight of the penalty against the loss (its scale depends on "
-                               "loss.reduction: sum over T and B, as in Table S1's IMPALA, or mean)", min=0.0)
+                               "loss.reduction: sum over T and B, as in Table S1's IMPALA, or mean)", min=0.0,
+                       max=MAX_WEIGHT)
     fisher_samples: int = _f(100, "states from the finished task's recent data used to estimate the "
-                                  "diagonal Fisher at each snapshot", min=1)
+                                  "diagonal Fisher at each snapshot", min=1, max=1_000_000)
     fisher_estimator: Literal["expected", "sampled"] = _f(
         "expected", "expected: exact E_a~pi over the actions; sampled: one action a~pi per state")
     normalize_fisher: bool = _f(False, "normalise each snapshot's Fisher (Table S1: no)")
@@ -126,7 +137,8 @@ class RegularizerConfig:
     online: bool = _f(False, "online EWC: one running snapshot, older Fisher decayed by online_decay")
     online_decay: float = _f(1.0, "online EWC's gamma in [0, 1] (only with online: true)", min=0.0, max=1.0)
     min_task_steps: int = _f(0, "the penalty applies once the task trained now has trained at least this "
-                                "many steps, counted per min_task_steps_scope (see RegularizerConfig)", min=0)
+                                "many steps, counted per min_task_steps_scope (see RegularizerConfig)", min=0,
+                         max=MAX_STEPS)
     min_task_steps_scope: Literal["total", "visit"] = _f(
         "total", "total: the task's steps over the whole run, earlier cycles included (CORA); visit: steps "
                  "since the current visit of the task began")
@@ -154,7 +166,7 @@ class SmoothnessConfig:
     """
 
     weight: float = _f(0.0, "alpha_smooth: per-step weight of the smoothness reward on atomic stages "
-                            "(MiniHack: 0, Sec. 4)", min=0.0)
+                            "(MiniHack: 0, Sec. 4)", min=0.0, max=MAX_WEIGHT)
     epsilon: float = _f(1.0, "epsilon of eq. 6: compositional stages use epsilon * weight", min=0.0, max=1.0)
 
 
@@ -163,14 +175,20 @@ class EvaluationConfig:
     """Periodic evaluation of every task (Appendix D: all tasks every 1e5 steps). Evaluation episodes are
     run by ``actors`` actors (the others keep training) and reported apart from training episodes."""
 
-    episodes: int = field(metadata={"doc": "episodes per task per evaluation (M; 0: no evaluation)", "min": 0})
+    episodes: int = field(metadata={"doc": "episodes per task per evaluation (M; 0: no evaluation)", "min": 0,
+                                    "max": MAX_COUNT})
     every_steps: Optional[int] = _f(None, "evaluate every N environment steps (null: only at start and end)",
-                                    min=1)
+                                    min=1, max=MAX_STEPS)
     actors: int = _f(1, "actors that run evaluation episodes during an evaluation (at least one actor keeps "
-                        "training when there are two or more; after the budget is spent all evaluate)", min=1)
+                        "training when there are two or more; after the budget is spent all evaluate)", min=1,
+                    max=MAX_COUNT)
     greedy: bool = _f(False, "act greedily (argmax) in evaluation episodes instead of sampling")
     at_start: bool = _f(True, "evaluate at step 0 (the untrained policy; forward transfer needs it)")
     at_end: bool = _f(True, "evaluate when the budget is spent (the final rewards of eq. 7)")
+    actor_timeout_s: float = _f(60.0, "an evaluating actor that reports no evaluation episode for this long "
+                                      "loses its evaluation job to another actor for the rest of the round (a "
+                                      "round no actor can finish closes incomplete, with a reason) [s]",
+                                min=0.1, max=86400.0)
 
     def validate(self) -> None:
         """Cross-field checks."""
@@ -188,7 +206,8 @@ class StageTaskConfig:
     """One task of a stage and its share of the training actors."""
 
     task: str = field(metadata={"doc": "label of a task of the top-level tasks list"})
-    share: float = _f(1.0, "relative share of the stage's training actors (> 0; normalised over the stage)")
+    share: float = _f(1.0, "relative share of the stage's training actors (> 0; normalised over the stage)",
+                      min=0.0, max=MAX_WEIGHT)
 
     def validate(self) -> None:
         """Cross-field checks."""
@@ -201,20 +220,26 @@ class StageConfig:
     """One stage of a staged curriculum: its tasks train in parallel for ``steps`` steps."""
 
     name: str = field(metadata={"doc": "stage name (unique; used in metrics)"})
-    steps: int = field(metadata={"doc": "environment steps of this stage", "min": 1})
+    steps: int = field(metadata={"doc": "environment steps of this stage", "min": 1, "max": MAX_STEPS})
     tasks: tuple[StageTaskConfig, ...] = field(metadata={"doc": "the stage's tasks: [{task: LABEL, share: S}, ...]"})
     role: Literal["atomic", "compositional"] = _f(
         "atomic", "atomic: smoothness weight curriculum.smoothness.weight (eq. 5); compositional: "
                   "epsilon * weight (eq. 6)")
     smoothness_weight: Optional[float] = _f(None, "explicit smoothness weight for this stage (overrides role)",
-                                            min=0.0)
+                                            min=0.0, max=MAX_WEIGHT)
     regularize: Optional[bool] = _f(None, "train with the regulariser (this stage's block, else "
                                           "curriculum.regularizer); null: on iff this stage has a block")
     regularizer: RegularizerConfig = _f(doc="this stage's regulariser settings (kind: ewc)",
                                         factory=lambda: RegularizerConfig("none"))
-    weight_decay: Optional[float] = _f(None, "weight decay in this stage (null: optimizer.weight_decay)", min=0.0)
-    lr: Optional[float] = _f(None, "learning rate in this stage (null: optimizer.lr)", min=0.0)
+    weight_decay: Optional[float] = _f(None, "weight decay in this stage (null: optimizer.weight_decay)", min=0.0,
+                                       max=MAX_LR)
+    lr: Optional[float] = _f(None, "learning rate in this stage (null: optimizer.lr)", min=0.0, max=MAX_LR)
     grow: Optional[Literal["dpnet"]] = _f(None, "dpnet: add the auxiliary branches at this stage's start")
+    rotate_every_steps: Optional[int] = _f(
+        None, "with fewer training actors than tasks: every N steps the actors move on to the next tasks in "
+              "the stage's order (round-robin; each task gets the same time, shares are not used then), so all "
+              "tasks train over the stage (multi-task training on few actors); null: the largest shares keep "
+              "the actors", min=1, max=MAX_STEPS)
     grow_model: dict[str, Any] = _f(doc="branch keys of the grown model block, merged over GROW_DEFAULTS and "
                                         "model: (validated at load, see RunConfig.stage_models)", factory=dict)
 
@@ -254,8 +279,8 @@ class CurriculumConfig:
     """
 
     order: str = _f("explicit", "task order: " + ", ".join(ORDER_POLICIES), choices=ORDER_POLICIES)
-    steps_per_task: int = _f(1_000_000, "environment steps per task per cycle", min=1)
-    cycles: int = _f(1, "how many times the task sequence is iterated", min=1)
+    steps_per_task: int = _f(1_000_000, "environment steps per task per cycle", min=1, max=MAX_STEPS)
+    cycles: int = _f(1, "how many times the task sequence is iterated", min=1, max=MAX_COUNT)
     type_order: tuple[str, ...] = _f((), "order: by-type: the order of the task types (default: first seen)")
     interleave: Literal["zipper", "spread"] = _f(
         "zipper", "reward-based orders: how the types are interleaved (curricula.ordering)")
@@ -299,8 +324,10 @@ class CurriculumConfig:
 class RunConfig:
     """A whole run."""
 
-    name: str = _f("run", "run name (used for the run directory)")
-    seed: int = _f(1, "base random seed (actors derive theirs from it)")
+    name: str = _f("run", "run name: the run directory is RUNS_ROOT/<name>-<time>-<id>; a name that is not "
+                          "a safe directory name is refused, not rewritten", pattern=RUN_NAME_PATTERN,
+                   pattern_doc=RUN_NAME_DOC)
+    seed: int = _f(1, "base random seed (actors derive theirs from it)", min=0, max=2**32 - 1)
     tasks: tuple[TaskConfig, ...] = _f(doc="the task set (at least one task)", factory=tuple)
     env: EnvConfig = _f(doc="settings shared by all tasks", factory=EnvConfig)
     actors: ActorsConfig = _f(doc="actor processes", factory=ActorsConfig)
@@ -320,6 +347,8 @@ class RunConfig:
         """
         if not self.tasks:
             raise ValueError("tasks: at least one task is required")
+        if self.total_steps > MAX_TOTAL_STEPS:
+            raise ValueError(f"curriculum: the run's budget of {self.total_steps:,} steps exceeds {MAX_TOTAL_STEPS:,}")
         labels = [t.label for t in self.tasks]
         dup = sorted({x for x in labels if labels.count(x) > 1})
         if dup:
