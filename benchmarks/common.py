@@ -94,3 +94,157 @@ def save_results(name: str, data: dict[str, Any]) -> str:
 
 
 PEER_MODEL = {"arch": "cnn"}  # Embedding(5977,16) -> 2 x conv3x3(32) -> FC 128 -> heads: the peers' 213k model
+
+
+# -- helpers of the robustness benchmarks (chaos.py, fuzz.py) ---------------------------------------
+
+
+class Progress:
+    """A periodic progress line: ``label done/total (pct) | rate/s | ETA`` at most every ``every_s`` seconds."""
+
+    def __init__(self, label: str, total: float, every_s: float = 10.0, unit: str = "") -> None:
+        self.label, self.total, self.every_s, self.unit = label, float(total), every_s, unit
+        self.t0 = self._last = time.monotonic()
+
+    def update(self, done: float, extra: str = "", force: bool = False) -> None:
+        """Print a line if ``every_s`` passed since the last one (or ``force``)."""
+        now = time.monotonic()
+        if not force and now - self._last < self.every_s:
+            return
+        self._last = now
+        rate = done / max(1e-9, now - self.t0)
+        eta = max(0.0, self.total - done) / rate if rate > 0 else float("inf")
+        eta_txt = f"{int(eta) // 60}m{int(eta) % 60:02d}s" if eta != float("inf") else "?"
+        pct = 100.0 * done / self.total if self.total else 100.0
+        print(f"  [{self.label}] {done:,.0f}/{self.total:,.0f}{self.unit} ({pct:4.1f}%) | {rate:,.1f}{self.unit}/s"
+              f" | ETA {eta_txt}{' | ' + extra if extra else ''}", flush=True)
+
+
+def read_json(path: str) -> Optional[Any]:
+    """The JSON content of ``path``, or None if it is missing or (half-)written."""
+    try:
+        with open(path, encoding="utf-8") as f:
+            return json.load(f)
+    except (OSError, ValueError):
+        return None
+
+
+def pid_alive(pid: int) -> bool:
+    """Whether process ``pid`` exists and is not a zombie."""
+    try:
+        with open(f"/proc/{pid}/stat", encoding="utf-8") as f:
+            return f.read().rsplit(")", 1)[-1].split()[0] != "Z"
+    except (OSError, IndexError):
+        return False
+
+
+def parent_pid(pid: int) -> Optional[int]:
+    """The parent of ``pid`` (None if it is gone): guards against signalling a recycled pid."""
+    try:
+        with open(f"/proc/{pid}/stat", encoding="utf-8") as f:
+            return int(f.read().rsplit(")", 1)[-1].split()[1])
+    except (OSError, IndexError, ValueError):
+        return None
+
+
+def rss_kb(pid: int) -> Optional[int]:
+    """VmRSS of ``pid`` in KiB (None if it is gone)."""
+    try:
+        with open(f"/proc/{pid}/status", encoding="utf-8") as f:
+            for line in f:
+                if line.startswith("VmRSS:"):
+                    return int(line.split()[1])
+    except (OSError, ValueError, IndexError):
+        pass
+    return None
+
+
+def start_group(argv: list[str], log_path: str) -> subprocess.Popen:
+    """Start ``argv`` in ROOT as the leader of a new session/process group, output appended to ``log_path``.
+
+    Everything it starts (learner, actors) shares the group, so :func:`stop_group` reaches all of it.
+    """
+    os.makedirs(os.path.dirname(os.path.abspath(log_path)), exist_ok=True)
+    with open(log_path, "ab") as out:
+        return subprocess.Popen(argv, cwd=ROOT, stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                start_new_session=True)
+
+
+def signal_group(pgid: int, sig: int) -> bool:
+    """Send ``sig`` to process group ``pgid``; False if the group is gone."""
+    try:
+        os.killpg(pgid, sig)
+        return True
+    except (ProcessLookupError, PermissionError):
+        return False
+
+
+def stop_group(proc: subprocess.Popen, grace_s: float = 10.0) -> None:
+    """Stop the process group led by ``proc``: SIGCONT (a stopped member cannot exit), SIGTERM, then
+    SIGKILL whatever is left after ``grace_s``. Safe to call twice."""
+    pgid = proc.pid
+    signal_group(pgid, signal.SIGCONT)
+    if proc.poll() is None:
+        signal_group(pgid, signal.SIGTERM)
+    deadline = time.monotonic() + grace_s
+    while time.monotonic() < deadline:
+        try:
+            os.killpg(pgid, 0)
+        except (ProcessLookupError, PermissionError):
+            break
+        proc.poll()
+        time.sleep(0.1)
+    signal_group(pgid, signal.SIGKILL)
+    try:
+        proc.wait(5)
+    except subprocess.TimeoutExpired:
+        pass
+
+
+def scaled_config(path: str, steps: Optional[int], overrides: Optional[dict[str, Any]] = None) -> dict[str, Any]:
+    """The YAML config at ``path`` as a dict, with its total budget scaled to ``steps`` (None: unchanged).
+
+    Sequential curricula only: ``curriculum.steps_per_task`` is scaled by ``steps / (steps_per_task x
+    tasks x cycles)``, and so are the step counts tied to it (``evaluation.every_steps``,
+    ``regularizer.min_task_steps``), so that evaluations still fall on the same task boundaries.
+    ``overrides`` maps ``"section.key"`` to a value set afterwards (e.g. ``learner.checkpoint_every_s``).
+    """
+    with open(path, encoding="utf-8") as f:
+        cfg = yaml.safe_load(f)
+    cur = cfg.setdefault("curriculum", {})
+    if steps is not None:
+        if cur.get("stages"):
+            raise ValueError(f"{path}: --steps scales sequential curricula only (this one has stages)")
+        per_task = int(cur.get("steps_per_task", 1_000_000))
+        total = per_task * len(cfg.get("tasks", [])) * int(cur.get("cycles", 1))
+        factor = steps / total
+        cur["steps_per_task"] = max(1, int(round(per_task * factor)))
+        ev = cur.get("evaluation")
+        if isinstance(ev, dict) and ev.get("every_steps"):
+            ev["every_steps"] = max(1, int(round(int(ev["every_steps"]) * factor)))
+        reg = cur.get("regularizer")
+        if isinstance(reg, dict) and reg.get("min_task_steps"):
+            reg["min_task_steps"] = int(round(int(reg["min_task_steps"]) * factor))
+    for key, value in (overrides or {}).items():
+        section, _, name = key.partition(".")
+        cfg.setdefault(section, {})[name] = value
+    return cfg
+
+
+def learner_status(control: str, timeout_s: float = 10.0, security: Any = None) -> tuple[Optional[dict[str, Any]], float, str]:
+    """Ask the learner at ``control`` for STATUS as ``dpnet status`` does.
+
+    Returns ``(meta or None, seconds until the answer, error text or "")``.
+    """
+    from protocol.control import request
+    from protocol.errors import ProtocolError, TransportError
+    from protocol.messages import Kind, Message
+
+    t0 = time.monotonic()
+    try:
+        reply = request(control, Message(Kind.STATUS, meta={}), timeout_s=timeout_s, security=security)
+    except (TransportError, ProtocolError, ValueError) as exc:
+        return None, time.monotonic() - t0, str(exc)
+    if reply.kind != Kind.REPLY:
+        return None, time.monotonic() - t0, f"answer of kind {reply.kind.name}: {reply.meta.get('error')}"
+    return reply.meta, time.monotonic() - t0, ""
