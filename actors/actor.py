@@ -30,6 +30,7 @@ from actors.envs.smoothness import SmoothnessTracker
 from actors.quadruped_vector import make_vector_envs
 from actors.vector import EpisodeRecord
 from protocol.assignment import TaskAssignment
+from protocol.auth import Security, load_client_keys
 from protocol.control import ControlClient
 from protocol.endpoints import derive_endpoints
 from protocol.episodes import EpisodeStat, EvalReport
@@ -108,7 +109,10 @@ class Actor:
     """One actor process (see the module docstring)."""
 
     def __init__(self, address: str, name: Optional[str] = None, envs: Optional[int] = None,
-                 threads: int = 1, heartbeat_s: float = 1.0, send_timeout_s: float = 1.0) -> None:
+                 threads: int = 1, heartbeat_s: float = 1.0, send_timeout_s: float = 1.0,
+                 keys: Optional[str] = None) -> None:
+        # keys: a directory with actor.key_secret and learner.key: CURVE on every socket (AuthError if unusable)
+        sec = Security.client(load_client_keys(keys, "actor")) if keys else None
         self.endpoints = derive_endpoints(address)
         self.name = name or f"{socket.gethostname()}-{os.getpid()}"
         self.envs_override = envs
@@ -116,9 +120,10 @@ class Actor:
         self.send_timeout_ms = int(send_timeout_s * 1000)
         self.ctx = zmq.Context()
         self.control = ControlClient(self.ctx, self.endpoints.control, "actor", self.name,
-                                     status_fn=self._status, heartbeat_s=heartbeat_s)
-        self.push = make_socket(self.ctx, zmq.PUSH, self.endpoints.trajectories, bind=False, hwm=4, linger_ms=2000)
-        self.sub = make_sub(self.ctx, self.endpoints.parameters)
+                                     status_fn=self._status, heartbeat_s=heartbeat_s, security=sec)
+        self.push = make_socket(self.ctx, zmq.PUSH, self.endpoints.trajectories, bind=False, hwm=4, linger_ms=2000,
+                                security=sec)
+        self.sub = make_sub(self.ctx, self.endpoints.parameters, security=sec)
         self.stop_event = threading.Event()
         self.actor_id, self.incarnation = -1, -1
         self.assignment: Optional[TaskAssignment] = None

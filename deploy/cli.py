@@ -69,6 +69,15 @@ def cmd_run(args: argparse.Namespace) -> int:
         resolved = os.path.join(run_dir, "config.yaml")
         with open(resolved, "w", encoding="utf-8") as f:
             f.write(dump_config(cfg))
+    keys = None
+    if not args.insecure:  # throw-away CURVE keys of this run (a resumed run reuses its own)
+        from deploy.supervisor import ensure_run_keys
+        from protocol.auth import AuthError
+
+        try:
+            keys = ensure_run_keys(run_dir)
+        except AuthError as exc:
+            return _fail(str(exc))
     setup_logging("supervisor", os.path.join(run_dir, "logs", "supervisor.log"))
     address = args.address or free_tcp_base()
     n = cfg.actors.count if args.actors is None else args.actors
@@ -76,7 +85,7 @@ def cmd_run(args: argparse.Namespace) -> int:
              args.envs or cfg.actors.envs_per_actor)
     sup = Supervisor(address, resolved, run_dir, n, cfg.actors.restart_limit, device=args.device or cfg.learner.device,
                      learner_threads=cfg.learner.threads, actor_threads=cfg.actors.threads, envs=args.envs,
-                     resume=bool(args.resume))
+                     resume=bool(args.resume), keys=keys)
     code = sup.run()
     log.info("done: %s", run_dir)
     return code
@@ -103,9 +112,14 @@ def cmd_learner(args: argparse.Namespace) -> int:
             return _fail("--resume needs --run-dir (the run directory to continue)")
     # the device is the process's: --device, else the given config's learner.device, else auto
     device = args.device or (cfg.learner.device if cfg is not None else "auto")
+    from learner.transport.security import check_bind
+
+    refusal = check_bind(args.bind, args.keys, args.insecure)  # non-loopback needs --keys or --insecure
+    if refusal:
+        return _fail(refusal)
     try:
         service = LearnerService(args.bind, run_root=args.runs_root, device=device,
-                                 exit_when_done=args.exit_when_done)
+                                 exit_when_done=args.exit_when_done, keys=args.keys)
     except (TransportError, ValueError) as exc:
         return _fail(str(exc))
     if cfg is not None:
@@ -124,10 +138,12 @@ def cmd_actor(args: argparse.Namespace) -> int:
     from actors.actor import Actor
     from deploy.logs import setup_logging
 
+    from protocol.errors import TransportError
+
     setup_logging(args.name or "actor", args.log_file)
     try:
-        actor = Actor(args.connect, name=args.name, envs=args.envs, threads=args.threads)
-    except ValueError as exc:
+        actor = Actor(args.connect, name=args.name, envs=args.envs, threads=args.threads, keys=args.keys)
+    except (ValueError, TransportError) as exc:  # a bad address, or unusable --keys (AuthError)
         return _fail(str(exc))
     return actor.run()
 
@@ -138,8 +154,12 @@ def _client_request(args: argparse.Namespace, kind, meta: dict) -> Optional[dict
     from protocol.errors import ProtocolError, TransportError
     from protocol.messages import Kind, Message
 
+    from protocol.auth import Security, load_client_keys
+
     try:
-        reply = request(derive_endpoints(args.learner).control, Message(kind, meta=meta), timeout_s=args.timeout)
+        security = Security.client(load_client_keys(args.keys, "admin")) if args.keys else None
+        reply = request(derive_endpoints(args.learner).control, Message(kind, meta=meta), timeout_s=args.timeout,
+                        security=security)
     except (TransportError, ProtocolError, ValueError) as exc:
         _fail(str(exc))
         return None
@@ -243,6 +263,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--address", default=None, help="learner address (default: a free loopback port)")
     r.add_argument("--device", default=None,
                    help="learner torch device (auto, cpu, cuda, ...; default: the config's learner.device)")
+    r.add_argument("--insecure", action="store_true",
+                   help="plain TCP: no CURVE keys (default: throw-away keys in RUN_DIR/keys encrypt and authenticate)")
     r.set_defaults(fn=cmd_run)
 
     l = sub.add_parser("learner", help="run the learner service")
@@ -254,6 +276,9 @@ def build_parser() -> argparse.ArgumentParser:
     l.add_argument("--threads", type=int, default=1, help="torch threads")
     l.add_argument("--exit-when-done", action="store_true", help="exit once the queue is empty")
     l.add_argument("--resume", action="store_true", help="continue --config's run in --run-dir from its checkpoint")
+    l.add_argument("--keys", default=None, metavar="DIR",
+                   help="CURVE: learner.key_secret plus actor.key/admin.key from `dpnet keys generate DIR`")
+    l.add_argument("--insecure", action="store_true", help="allow a non-loopback --bind without --keys (plain TCP)")
     l.add_argument("--log-file", default=None)
     l.set_defaults(fn=cmd_learner)
 
@@ -262,6 +287,7 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--name", default=None, help="stable actor name (default: host-pid)")
     a.add_argument("--envs", type=int, default=None, help="override the run's environments per actor")
     a.add_argument("--threads", type=int, default=1, help="torch threads (keep 1)")
+    a.add_argument("--keys", default=None, metavar="DIR", help="CURVE: actor.key_secret and learner.key are in DIR")
     a.add_argument("--log-file", default=None)
     a.set_defaults(fn=cmd_actor)
 
@@ -277,6 +303,7 @@ def build_parser() -> argparse.ArgumentParser:
             s.add_argument("--json", action="store_true")
         s.add_argument("--learner", required=True, help="the learner's address")
         s.add_argument("--timeout", type=float, default=10.0)
+        s.add_argument("--keys", default=None, metavar="DIR", help="CURVE: admin.key_secret and learner.key are in DIR")
         s.set_defaults(fn=fn)
 
     m = sub.add_parser("model-info", help="parameters, FLOPs and structure of a model")

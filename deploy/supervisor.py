@@ -1,6 +1,7 @@
 """`dpnet run`: the local supervisor.
 
-Starts the learner and N actor processes on loopback, restarts an actor that dies (the learner
+Starts the learner and N actor processes on loopback (CURVE-secured with the run's throw-away keys in
+``RUN_DIR/keys`` unless ``--insecure``), restarts an actor that dies (the learner
 gives the new process a new incarnation), and shuts everything down cleanly on Ctrl-C / SIGTERM or
 when the learner finishes the budget. Children get ``PR_SET_PDEATHSIG`` so that even a killed
 supervisor leaves no orphans behind.
@@ -95,12 +96,28 @@ class Child:
         return None if self.proc is None else self.proc.poll()
 
 
+def ensure_run_keys(run_dir: str) -> str:
+    """The run's throw-away CURVE keys, ``RUN_DIR/keys`` (generated on first use, reused on --resume).
+
+    Raises:
+        protocol.auth.AuthError: if the directory holds only some of the files, or cannot be written.
+    """
+    from protocol.auth import generate_keys, load_client_keys, load_server_keys
+
+    path = os.path.join(run_dir, "keys")
+    if not os.path.isfile(os.path.join(path, "learner.key_secret")):
+        generate_keys(path)
+    load_server_keys(path)  # fail here, naming the file, rather than in a child process
+    load_client_keys(path, "actor")
+    return path
+
+
 class Supervisor:
     """Starts, watches and stops the learner and actors of one local run."""
 
     def __init__(self, address: str, config_path: str, run_dir: str, num_actors: int, restart_limit: int,
                  device: str = "auto", learner_threads: int = 1, actor_threads: int = 1,
-                 envs: Optional[int] = None, resume: bool = False) -> None:
+                 envs: Optional[int] = None, resume: bool = False, keys: Optional[str] = None) -> None:
         self.address, self.run_dir = address, run_dir
         self.restart_limit = restart_limit
         py = [sys.executable, "-m", "deploy.cli"]
@@ -111,12 +128,15 @@ class Supervisor:
                       "--log-file", os.path.join(logs, "learner.log")]
         if resume:
             largv.append("--resume")
+        largv += ["--keys", keys] if keys else ["--insecure"]  # keys: CURVE on every connection
         self.learner = Child("learner", largv, None, learner_threads)
         self.actors = []
         for i in range(num_actors):
             argv = py + ["actor", "--connect", address, "--name", f"actor-{i}", "--threads", str(actor_threads)]
             if envs:
                 argv += ["--envs", str(envs)]
+            if keys:
+                argv += ["--keys", keys]
             self.actors.append(Child(f"actor-{i}", argv, os.path.join(logs, f"actor-{i}.log"), actor_threads,
                                      tmp_root=os.path.join(run_dir, "tmp")))
         self._stopping = False

@@ -3,6 +3,8 @@
 ``ADDR`` (``tcp://HOST:PORT`` or ``ipc://PATH``): subscribe to the learner's metrics PUB socket and,
 every ``--status-every`` seconds, ask it for STATUS (run name, budget, curriculum, actors). A watcher
 that joins late sees the records published from then on (PUB/SUB), plus the STATUS numbers at once.
+A learner started with ``--keys`` needs ``--keys DIR`` here too (the admin pair and ``learner.key``);
+without them every STATUS goes unanswered and the dashboard says the learner may require CURVE keys.
 
 ``RUN_DIR``: replay ``metrics.jsonl`` (and ``evaluations.json`` when recorded) to the run's final
 state, then exit; with ``--follow``, keep reading what the learner appends until the run ends.
@@ -116,16 +118,20 @@ class RunDirSource:
 class SocketSource:
     """Records from a learner's metrics PUB socket, plus periodic STATUS requests on its control socket."""
 
-    def __init__(self, address: str, status_every_s: float = 5.0, status_timeout_s: float = 1.0) -> None:
+    def __init__(self, address: str, status_every_s: float = 5.0, status_timeout_s: float = 1.0,
+                 keys: Optional[str] = None) -> None:
         import zmq
 
+        from protocol.auth import Security, load_client_keys
         from protocol.endpoints import derive_endpoints
         from protocol.sockets import make_sub
 
         self.endpoints = derive_endpoints(address)
         self.status_every_s, self.status_timeout_s = status_every_s, status_timeout_s
+        # keys: a directory with admin.key_secret and learner.key: CURVE on both sockets (AuthError if unusable)
+        self.security = Security.client(load_client_keys(keys, "admin")) if keys else None
         self.ctx = zmq.Context()
-        self.sub = make_sub(self.ctx, self.endpoints.metrics, hwm=1000)
+        self.sub = make_sub(self.ctx, self.endpoints.metrics, hwm=1000, security=self.security)
         self._next_status = 0.0
 
     def prime(self, state: WatchState) -> None:
@@ -138,9 +144,11 @@ class SocketSource:
 
         try:
             reply = request(self.endpoints.control, Message(Kind.STATUS), timeout_s=self.status_timeout_s,
-                            ctx=self.ctx)
+                            ctx=self.ctx, security=self.security)
         except (TransportError, ProtocolError) as exc:
-            return ("error", f"learner not answering STATUS ({str(exc).split(' (')[0]})")
+            hint = ("; are these the learner's keys?" if self.security is not None
+                    else "; does it require CURVE keys? pass --keys DIR")
+            return ("error", f"learner not answering STATUS ({str(exc).split(' (')[0]}{hint})")
         return ("status", reply.meta) if reply.kind == Kind.REPLY else ("error", str(reply.meta.get("error")))
 
     def events(self, state: WatchState, poll_s: float = 0.25) -> Iterator[Event]:
@@ -204,7 +212,7 @@ def _on_sigint(flag: threading.Event) -> Any:
 
 def watch(target: str, out: Optional[TextIO] = None, plain: Optional[bool] = None, follow: bool = False,
           duration_s: Optional[float] = None, max_records: Optional[int] = None, status_every_s: float = 5.0,
-          refresh_hz: float = 4.0) -> int:
+          refresh_hz: float = 4.0, keys: Optional[str] = None) -> int:
     """Watch ``target`` (an address or a run directory) until it ends, a limit is hit, or Ctrl-C.
 
     ``out`` defaults to ``sys.stdout``. Returns the exit code: 0, or 2 when ``target`` is neither an
@@ -217,9 +225,11 @@ def watch(target: str, out: Optional[TextIO] = None, plain: Optional[bool] = Non
     if os.path.isdir(target):
         source: Any = RunDirSource(target, follow)
     elif target.startswith(("tcp://", "ipc://")):
+        from protocol.errors import TransportError
+
         try:
-            source = SocketSource(target, status_every_s)
-        except ValueError as exc:
+            source = SocketSource(target, status_every_s, keys=keys)
+        except (ValueError, TransportError) as exc:  # a bad address, or unusable --keys
             print(f"dpnet watch: error: {exc}", file=sys.stderr)
             return 2
     else:
@@ -272,7 +282,8 @@ def watch(target: str, out: Optional[TextIO] = None, plain: Optional[bool] = Non
 def cmd_watch(args: argparse.Namespace) -> int:
     """`dpnet watch`."""
     return watch(args.target, plain=True if args.plain else None, follow=args.follow, duration_s=args.duration,
-                 max_records=args.max_records, status_every_s=args.status_every, refresh_hz=args.refresh)
+                 max_records=args.max_records, status_every_s=args.status_every, refresh_hz=args.refresh,
+                 keys=args.keys)
 
 
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
@@ -286,6 +297,8 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--status-every", type=float, default=5.0, metavar="S",
                    help="ADDR: ask the learner for STATUS every S seconds (0: never; default %(default)s)")
     p.add_argument("--refresh", type=float, default=4.0, metavar="HZ", help="dashboard redraws per second")
+    p.add_argument("--keys", default=None, metavar="DIR",
+                   help="ADDR: CURVE keys (admin.key_secret and learner.key in DIR) of a learner started with --keys")
     p.set_defaults(fn=cmd_watch)
     return p
 

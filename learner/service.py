@@ -31,6 +31,7 @@ from learner.transport.accounting import Accounting
 from learner.transport.control_server import ControlServer
 from learner.run.metrics import MultiSink, optional_sinks
 from learner.transport.receiver import Gate, TrajectoryReceiver
+from learner.transport.security import LearnerAuth
 from curricula.results import write_results
 from learner.run.checkpoints import latest_checkpoint
 from learner.run.state import Run, resolve_device
@@ -56,12 +57,13 @@ class LearnerService:
     """The learner process's top level."""
 
     def __init__(self, address: str, run_root: str = "runs", device: str = "auto",
-                 exit_when_done: bool = False, heartbeat_s: float = 1.0) -> None:
+                 exit_when_done: bool = False, heartbeat_s: float = 1.0, keys: Optional[str] = None) -> None:
         self.endpoints = derive_endpoints(address)
         self.run_root = run_root
         self.device_name = device
         self.exit_when_done = exit_when_done
         self.ctx = zmq.Context()
+        self.auth = LearnerAuth(self.ctx, keys)  # keys: CURVE on all four sockets, roles checked
         self.acc = Accounting()
         self.gate = Gate()
         self.batches: "queue.Queue" = queue.Queue(maxsize=2)  # Batch, from the receiver
@@ -75,11 +77,12 @@ class LearnerService:
         self._stop = threading.Event()
         self._actors_shut_down = False
         self.control = ControlServer(self.ctx, self.endpoints.control, self._handle_request, self._assignment,
-                                     lambda: self.gate.version, liveness_s=5 * heartbeat_s)
+                                     lambda: self.gate.version, liveness_s=5 * heartbeat_s, auth=self.auth)
         self.receiver = TrajectoryReceiver(self.ctx, self.endpoints.trajectories, self.gate, self.acc,
-                                           self.batches, self.episodes)
-        self.params_pub = make_socket(self.ctx, zmq.PUB, self.endpoints.parameters, bind=True, hwm=2)
-        self.metrics_pub = make_socket(self.ctx, zmq.PUB, self.endpoints.metrics, bind=True, hwm=100)
+                                           self.batches, self.episodes, auth=self.auth)
+        sec = self.auth.security
+        self.params_pub = make_socket(self.ctx, zmq.PUB, self.endpoints.parameters, bind=True, hwm=2, security=sec)
+        self.metrics_pub = make_socket(self.ctx, zmq.PUB, self.endpoints.metrics, bind=True, hwm=100, security=sec)
 
     # -- requests (called from the control thread) ------------------------------------------------
     def submit(self, cfg: RunConfig, run_dir: Optional[str] = None, resume: bool = False) -> str:
@@ -140,7 +143,7 @@ class LearnerService:
         with self.lock:
             queued = [{"run_id": rid, "name": cfg.name} for rid, cfg, _d, _r in self.pending]
         return {"current": cur, "queued": queued, "finished": list(self.finished),
-                "actors": self.control.snapshot(), "protocol": self.acc.totals()}
+                "actors": self.control.snapshot(), "protocol": {**self.acc.totals(), **self.auth.counts()}}
 
     # -- main loop ---------------------------------------------------------------------------------
     def serve(self) -> int:
@@ -170,6 +173,7 @@ class LearnerService:
             self.control.join(2)
             self.params_pub.close(0)
             self.metrics_pub.close(0)
+            self.auth.stop()  # its ZAP and monitor sockets live on this context
             self.ctx.term()
         return code
 
@@ -305,7 +309,8 @@ class LearnerService:
                 self.acc.episodes_of_other_run()
 
     def _report(self, run: Run, sps: float) -> None:
-        report(run, self.sinks, sps, self.acc.totals(), self.control.snapshot(), self.control.rejected)
+        report(run, self.sinks, sps, {**self.acc.totals(), **self.auth.counts()}, self.control.snapshot(),
+               self.control.rejected)
 
     def _finish(self, run: Run) -> None:
         state = "cancelled" if run.cancelled else ("stopped" if self._stop.is_set() else "finished")

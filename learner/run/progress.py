@@ -29,7 +29,8 @@ def report(run: Any, sinks: MetricsSink, sps: float, protocol: Mapping[str, int]
            actors: Sequence[Mapping[str, Any]], control_rejected: int = 0) -> dict[str, Any]:
     """Write one metrics record for ``run`` (a :class:`learner.run.state.Run`) and log the progress line.
 
-    ``protocol`` is :meth:`Accounting.totals` of this run, ``actors`` the control server's actor table.
+    ``protocol`` is :meth:`Accounting.totals` of this run (with the learner's CURVE counts ``unauthenticated``
+    and ``denied`` when given), ``actors`` the control server's actor table.
     Returns the record's values.
     """
     total = run.controller.total_steps
@@ -49,6 +50,8 @@ def report(run: Any, sinks: MetricsSink, sps: float, protocol: Mapping[str, int]
         "protocol/dropped_task": protocol["dropped_task"], "protocol/discarded": protocol["discarded"],
         "protocol/rejected": protocol["rejected"] + protocol["malformed"] + control_rejected,
         "protocol/other_run": protocol["unrolls_other_run"],
+        "protocol/unauthenticated": protocol.get("unauthenticated", 0),  # refused CURVE handshakes
+        "protocol/denied": protocol.get("denied", 0),  # requests refused for the key's role
         **{f"loss/{k}": v for k, v in run.last_terms.items()}, **ep, **run.controller.describe(run.env_steps),
         **run.depth.latest,
     }

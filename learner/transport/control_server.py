@@ -3,8 +3,10 @@
 Actors say HELLO and get WELCOME (their id, incarnation, current task assignment and parameter
 version); they send HEARTBEATs (answered, so both sides can count liveness) and a GOODBYE with their
 final sent count. Command-line clients send SUBMIT / STATUS / CANCEL, answered through a handler the
-learner service provides. Anything malformed is answered with ERROR and counted; nothing here can
-stop the learner.
+learner service provides. With CURVE (``auth``) every message carries its key's role, and a request
+the role may not make (an actor key's SUBMIT or CANCEL) is answered with ERROR and counted
+(:func:`learner.transport.security.denied`). Anything malformed is answered with ERROR and counted;
+nothing here can stop the learner.
 """
 from __future__ import annotations
 
@@ -19,7 +21,8 @@ import zmq
 
 from protocol.errors import ProtocolError
 from protocol.messages import Kind, Message
-from protocol.sockets import make_socket, recv_routed, send_routed
+from learner.transport.security import LearnerAuth, denied
+from protocol.sockets import make_socket, recv_routed_with_role, send_routed
 
 log = logging.getLogger(__name__)
 
@@ -44,9 +47,11 @@ class ControlServer(threading.Thread):
     """Runs the ROUTER socket in its own thread; other threads talk to it through thread-safe methods."""
 
     def __init__(self, ctx: zmq.Context, endpoint: str, handler: RequestHandler, assignment_fn: AssignmentFn,
-                 version_fn: Callable[[], int], liveness_s: float = 5.0) -> None:
+                 version_fn: Callable[[], int], liveness_s: float = 5.0, auth: Optional[LearnerAuth] = None) -> None:
         super().__init__(name="control", daemon=True)
-        self.sock = make_socket(ctx, zmq.ROUTER, endpoint, bind=True, linger_ms=200)
+        self.auth = auth  # CURVE: every message carries its key's role, checked in _dispatch
+        self.sock = make_socket(ctx, zmq.ROUTER, endpoint, bind=True, linger_ms=200,
+                                security=auth.security if auth is not None else None)
         self.sock.setsockopt(zmq.ROUTER_MANDATORY, 0)
         self.handler, self.assignment_fn, self.version_fn = handler, assignment_fn, version_fn
         self.liveness_s = liveness_s
@@ -119,7 +124,7 @@ class ControlServer(threading.Thread):
 
     def _receive(self) -> None:
         try:
-            identity, msg = recv_routed(self.sock)
+            identity, role, msg = recv_routed_with_role(self.sock)
         except ProtocolError as exc:
             ident = getattr(exc, "identity", None)
             log.warning("control: rejected a malformed message: %s", exc)
@@ -129,12 +134,19 @@ class ControlServer(threading.Thread):
                 self.rejected += 1
             return
         try:
-            self._dispatch(identity, msg)
+            self._dispatch(identity, msg, role)
         except Exception as exc:  # a handler bug must not take the learner down
             log.exception("control: failed to handle %s from %s", msg.kind.name, msg.sender)
             self._error(identity, f"learner failed to handle {msg.kind.name}: {type(exc).__name__}: {exc}")
 
-    def _dispatch(self, identity: bytes, msg: Message) -> None:
+    def _dispatch(self, identity: bytes, msg: Message, role: Optional[str] = None) -> None:
+        refusal = denied(role, msg.kind)
+        if refusal is not None:  # an actor key asking for SUBMIT / CANCEL
+            log.warning("control: refused %s from %s: %s", msg.kind.name, msg.sender, refusal)
+            if self.auth is not None:
+                self.auth.denied_request()
+            self._error(identity, refusal)
+            return
         now = time.monotonic()
         if msg.kind == Kind.HELLO:
             self._hello(identity, msg, now)

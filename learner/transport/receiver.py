@@ -24,6 +24,8 @@ import zmq
 
 from learner.transport.accounting import Accounting
 from learner.transport.batching import Batch, ColumnQueue
+from learner.transport.security import TRAJECTORY_ROLES, LearnerAuth
+from protocol.auth import peer_role
 from protocol.codec import decode
 from protocol.episodes import EpisodeStat
 from protocol.errors import ProtocolError
@@ -57,9 +59,11 @@ class TrajectoryReceiver(threading.Thread):
 
     def __init__(self, ctx: zmq.Context, endpoint: str, gate: Gate, accounting: Accounting,
                  batches: "queue.Queue[Batch]", episodes: "queue.Queue[tuple[str, EpisodeStat]]", hwm: int = 8,
-                 max_bytes: int = DEFAULT_MAX_MESSAGE_BYTES) -> None:
+                 max_bytes: int = DEFAULT_MAX_MESSAGE_BYTES, auth: Optional[LearnerAuth] = None) -> None:
         super().__init__(name="trajectories", daemon=True)
-        self.sock = make_socket(ctx, zmq.PULL, endpoint, bind=True, hwm=hwm)
+        self.auth = auth  # CURVE: only actor and admin keys' unrolls reach the accounting
+        self.sock = make_socket(ctx, zmq.PULL, endpoint, bind=True, hwm=hwm,
+                                security=auth.security if auth is not None else None)
         self.gate, self.acc, self.batches, self.episodes = gate, accounting, batches, episodes
         self.max_bytes = max_bytes
         self.columns: Optional[ColumnQueue] = None
@@ -102,6 +106,10 @@ class TrajectoryReceiver(threading.Thread):
         return view
 
     def _handle(self, frames: list) -> None:
+        if self.auth is not None and self.auth.enabled and peer_role(frames[-1]) not in TRAJECTORY_ROLES:
+            self.auth.refused_unroll()  # the ZAP handler admits no other role: this is a second lock
+            self._warn("dropped an unroll from a key whose role may not send trajectories")
+            return
         try:
             msg = decode(frames, max_bytes=self.max_bytes)
         except ProtocolError as exc:
