@@ -35,6 +35,7 @@ from protocol.control import ControlClient
 from protocol.endpoints import derive_endpoints
 from protocol.episodes import EpisodeStat, EvalReport
 from protocol.errors import ProtocolError
+from protocol.limits import PARAMETER_FRAME_BYTES
 from protocol.messages import Kind, Message
 from protocol.trajectory import Trajectory
 from protocol.sockets import drain_latest, make_socket, make_sub, send_with_timeout
@@ -123,16 +124,18 @@ class Actor:
                                      status_fn=self._status, heartbeat_s=heartbeat_s, security=sec)
         self.push = make_socket(self.ctx, zmq.PUSH, self.endpoints.trajectories, bind=False, hwm=4, linger_ms=2000,
                                 security=sec)
-        self.sub = make_sub(self.ctx, self.endpoints.parameters, security=sec)
+        self.sub = make_sub(self.ctx, self.endpoints.parameters, security=sec, max_frame_bytes=PARAMETER_FRAME_BYTES)
         self.stop_event = threading.Event()
         self.actor_id, self.incarnation = -1, -1
         self.assignment: Optional[TaskAssignment] = None
         self.task: Optional[_Task] = None
         self.pending_params: Optional[Message] = None
         self.republished = 0  # how often the current weights were re-published unchanged
-        self.seq = 0
+        self.learner_token = ""  # the learner process that gave us our id and incarnation (WELCOME's "learner")
         self.sent = 0
-        self.sent_by_run: dict[str, int] = {}  # unrolls sent per run (GOODBYE: the learner's accounting)
+        # unrolls sent per run by this incarnation (GOODBYE: the learner's accounting); an unroll's sequence number
+        # is this count before it, so the learner counts the ones lost in flight as last seq + 1 - received
+        self.sent_by_run: dict[str, int] = {}
         self.steps = 0
         self.bad_params = 0
         self.t0 = time.monotonic()
@@ -150,11 +153,14 @@ class Actor:
             except queue.Empty:
                 return
             if msg.kind == Kind.WELCOME:
-                inc = int(msg.meta.get("incarnation", 0))
-                if (msg.meta.get("actor_id"), inc) != (self.actor_id, self.incarnation):
-                    self.actor_id, self.incarnation = int(msg.meta.get("actor_id", 0)), inc
-                    self.seq = self.sent = 0
+                inc, learner = int(msg.meta.get("incarnation", 0)), str(msg.meta.get("learner", ""))
+                if (msg.meta.get("actor_id"), inc, learner) != (self.actor_id, self.incarnation, self.learner_token):
+                    # a new incarnation, or a restarted learner that knows nothing of our earlier unrolls
+                    self.actor_id, self.incarnation, self.learner_token = int(msg.meta.get("actor_id", 0)), inc, learner
+                    self.sent, self.sent_by_run = 0, {}
                     log.info("joined as actor %d, incarnation %d", self.actor_id, self.incarnation)
+                else:
+                    log.info("reconnected as actor %d, incarnation %d", self.actor_id, self.incarnation)
                 self.assignment = read_assignment(msg.meta.get("assignment"), self.assignment)
             elif msg.kind == Kind.TASK_ASSIGNMENT:
                 self.assignment = read_assignment(msg.meta.get("assignment"), self.assignment)
@@ -252,6 +258,7 @@ class Actor:
             a, _lp, _out = task.policy.act(obs, greedy=greedy)
             local = task.union.to_local(task.asg.env_id, a) if task.union is not None else a
             res = task.envs.step(local)
+            task.policy.episodes_ended(res.terminated | res.truncated)  # a recurrent core restarts there
             obs = res.obs
             for ep in res.episodes:
                 if len(task.eval_episodes) + len(done_now) < want:
@@ -300,10 +307,12 @@ class Actor:
         trunc_obs, trunc_idx, episodes = [], [], []
         version = task.policy.version
         task.last_unroll_version = version
+        core = task.policy.core_state(E)  # a recurrent core's state before obs[0] (None: feed-forward)
         for t in range(T):
             a, lp, out = task.policy.act(task.obs[t])
             local = task.union.to_local(task.asg.env_id, a) if task.union is not None else a
             res = task.envs.step(local, out=task.obs[t + 1])
+            task.policy.episodes_ended(res.terminated | res.truncated)  # obs[t + 1] starts a new episode there
             r = res.reward
             if task.smooth_w:
                 if task.smoother is None:
@@ -319,17 +328,17 @@ class Actor:
             episodes += [task.episode(ep) for ep in res.episodes]
         obs_shape = task.obs.shape[2:]
         traj = Trajectory(
-            run_id=task.asg.run, task=task.asg.task, sender=self.name, incarnation=self.incarnation, seq=self.seq,
+            run_id=task.asg.run, task=task.asg.task, sender=self.name, incarnation=self.incarnation,
+            seq=self.sent_by_run.get(task.asg.run, 0),
             policy_version=version, obs=task.obs, actions=actions, behaviour_logp=logp, rewards=rewards,
             terminated=term, truncated=trunc,
             trunc_obs=np.stack(trunc_obs) if trunc_obs else np.zeros((0, *obs_shape), task.obs.dtype),
             trunc_index=np.asarray(trunc_idx, np.int32).reshape(-1, 2), mask=task.mask, actor_id=self.actor_id,
-            episodes=tuple(episodes))
+            episodes=tuple(episodes), core_state=core)
         msg = traj.to_message()
         while not self.stop_event.is_set():
             if send_with_timeout(self.push, msg, self.send_timeout_ms):
                 task.republished_at_send = self.republished
-                self.seq += 1
                 self.sent += 1
                 self.sent_by_run[traj.run_id] = self.sent_by_run.get(traj.run_id, 0) + 1
                 self.steps += T * E

@@ -2,8 +2,9 @@
 
 A round opens when an evaluation is due (:meth:`EvaluationRounds.begin`), collects ``episodes``
 returns per task from the evaluating actors (:meth:`EvaluationRounds.record`) and closes into
-``history`` when every task has them, or when the next round opens first (then its entry says
-``"complete": false``). The state is plain data (:meth:`EvaluationRounds.state_dict`) so a resumed
+``history`` when every task has them, or when the next round opens first, or when the learner gives up on
+it (:meth:`EvaluationRounds.abandon`: no actor could run it); an incomplete round's entry says
+``"complete": false`` and why (``"reason"``). The state is plain data (:meth:`EvaluationRounds.state_dict`) so a resumed
 run continues the round it was in.
 """
 from __future__ import annotations
@@ -26,7 +27,7 @@ class EvaluationRounds:
     def begin(self, at_step: int) -> None:
         """Open the evaluation round of ``at_step`` (closing any open one)."""
         if self._round is not None:
-            self._close()
+            self._close("the next evaluation was due before this one completed")
         labels = self.labels
         self._round = {"step": int(at_step), "returns": {x: [] for x in labels}, "success": {x: [] for x in labels}}
         self.last_step = int(at_step)
@@ -67,17 +68,25 @@ class EvaluationRounds:
             self._close()
         return True
 
-    def _close(self) -> None:
+    def abandon(self, reason: str) -> None:
+        """Close the open round now with the episodes it has (``"complete": false`` and ``reason``)."""
+        if self._round is not None:
+            self._close(reason)
+
+    def _close(self, reason: str = "") -> None:
         rnd, m = self._round, self.evaluation.episodes if self.evaluation else 0
         assert rnd is not None
         rets = rnd["returns"]
-        self.history.append({
+        entry = {
             "step": rnd["step"],
             "tasks": {x: sum(r) / len(r) for x, r in rets.items() if r},
             "success": {x: sum(s) / len(s) for x, s in rnd["success"].items() if s},
             "episodes": {x: len(r) for x, r in rets.items()},
             "complete": all(len(r) >= m for r in rets.values()),
-        })
+        }
+        if not entry["complete"]:
+            entry["reason"] = reason or "closed before every task had its episodes"
+        self.history.append(entry)
         self._round = None
 
     def final_done(self, total_steps: int) -> bool:

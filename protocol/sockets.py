@@ -74,10 +74,13 @@ def _secure(sock: zmq.Socket, security: Optional["Security"]) -> None:
 
 
 def make_socket(ctx: zmq.Context, kind: int, endpoint: str, bind: bool, hwm: Optional[int] = None,
-                linger_ms: int = 0, security: Optional["Security"] = None) -> zmq.Socket:
+                linger_ms: int = 0, security: Optional["Security"] = None,
+                max_frame_bytes: Optional[int] = None) -> zmq.Socket:
     """Create a socket of ``kind``, set its high-water marks and linger, and bind or connect it.
 
     ``security`` (see :mod:`protocol.auth`) makes it a CURVE server or client; None is plain TCP.
+    ``max_frame_bytes`` sets ``ZMQ_MAXMSGSIZE``: a peer sending a larger frame is disconnected before
+    the frame is read (see :mod:`protocol.limits`); None: no cap.
 
     Raises:
         TransportError: if the endpoint cannot be bound (in use, bad address) or connected.
@@ -86,6 +89,8 @@ def make_socket(ctx: zmq.Context, kind: int, endpoint: str, bind: bool, hwm: Opt
     sock = ctx.socket(kind)
     _secure(sock, security)
     sock.setsockopt(zmq.LINGER, linger_ms)
+    if max_frame_bytes is not None:
+        sock.setsockopt(zmq.MAXMSGSIZE, int(max_frame_bytes))
     if hwm is not None:
         sock.setsockopt(zmq.SNDHWM, hwm)
         sock.setsockopt(zmq.RCVHWM, hwm)
@@ -105,12 +110,15 @@ def make_socket(ctx: zmq.Context, kind: int, endpoint: str, bind: bool, hwm: Opt
 
 
 def make_sub(ctx: zmq.Context, endpoint: str, hwm: int = DEFAULT_PARAMETER_HWM,
-             security: Optional["Security"] = None) -> zmq.Socket:
+             security: Optional["Security"] = None, max_frame_bytes: Optional[int] = None) -> zmq.Socket:
     """A SUB socket subscribed to everything, keeping at most ``hwm`` queued messages
-    (``security``: a CURVE client, see :mod:`protocol.auth`; None is plain TCP)."""
+    (``security``: a CURVE client, see :mod:`protocol.auth`; None is plain TCP; ``max_frame_bytes``:
+    ``ZMQ_MAXMSGSIZE``, None: no cap)."""
     sock = ctx.socket(zmq.SUB)
     _secure(sock, security)
     sock.setsockopt(zmq.LINGER, 0)
+    if max_frame_bytes is not None:
+        sock.setsockopt(zmq.MAXMSGSIZE, int(max_frame_bytes))
     sock.setsockopt(zmq.RCVHWM, hwm)
     sock.setsockopt(zmq.SUBSCRIBE, b"")
     sock.setsockopt(zmq.RECONNECT_IVL, 100)

@@ -2,7 +2,8 @@
 
 ``curriculum.json`` = ``{"schedule": [{"task", "type", "start_step", "end_step", "cycle", "segment",
 "share"}, ...]}`` (one row per task per segment); ``evaluations.json`` = a list of rounds
-``{"step", "tasks": {task: {"return", "success", "episodes"}}, "avg_return", "complete"}``.
+``{"step", "tasks": {task: {"return", "success", "episodes"}}, "avg_return", "complete"}``, and ``"reason"``
+(why it closed early) when ``complete`` is false.
 """
 from __future__ import annotations
 
@@ -36,8 +37,11 @@ def eval_record(entry: Mapping[str, Any]) -> dict[str, Any]:
         ret = entry.get("tasks", {}).get(task)
         tasks[task] = {"return": ret, "success": entry.get("success", {}).get(task), "episodes": episodes}
     vals = [v["return"] for v in tasks.values() if v["return"] is not None]
-    return {"step": entry["step"], "tasks": tasks, "avg_return": sum(vals) / len(vals) if vals else None,
-            "complete": bool(entry.get("complete", True))}
+    rec = {"step": entry["step"], "tasks": tasks, "avg_return": sum(vals) / len(vals) if vals else None,
+           "complete": bool(entry.get("complete", True))}
+    if not rec["complete"]:
+        rec["reason"] = str(entry.get("reason") or "closed before every task had its episodes")
+    return rec
 
 
 def eval_metrics(rec: Mapping[str, Any]) -> dict[str, float]:

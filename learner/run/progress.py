@@ -30,7 +30,8 @@ def report(run: Any, sinks: MetricsSink, sps: float, protocol: Mapping[str, int]
     """Write one metrics record for ``run`` (a :class:`learner.run.state.Run`) and log the progress line.
 
     ``protocol`` is :meth:`Accounting.totals` of this run (with the learner's CURVE counts ``unauthenticated``
-    and ``denied`` when given), ``actors`` the control server's actor table.
+    and ``denied``, and the control server's registry counts, when given), ``actors`` the control server's
+    actor table.
     Returns the record's values.
     """
     total = run.controller.total_steps
@@ -50,8 +51,13 @@ def report(run: Any, sinks: MetricsSink, sps: float, protocol: Mapping[str, int]
         "protocol/dropped_task": protocol["dropped_task"], "protocol/discarded": protocol["discarded"],
         "protocol/rejected": protocol["rejected"] + protocol["malformed"] + control_rejected,
         "protocol/other_run": protocol["unrolls_other_run"],
+        "protocol/lost": protocol.get("lost", 0),  # unrolls lost in flight by ended incarnations (sequence numbers)
         "protocol/unauthenticated": protocol.get("unauthenticated", 0),  # refused CURVE handshakes
         "protocol/denied": protocol.get("denied", 0),  # requests refused for the key's role
+        # the bounds on what peers can make the learner hold (learner.transport.registry, .accounting)
+        **{f"protocol/{k}": protocol.get(k, 0) for k in ("registry_size", "registry_evicted", "registry_full",
+                                                         "reports_dropped", "senders_overflow", "episodes_overflow")},
+        "protocol/eval_timeouts": getattr(getattr(run, "evaluators", None), "timed_out", 0),
         **{f"loss/{k}": v for k, v in run.last_terms.items()}, **ep, **run.controller.describe(run.env_steps),
         **run.depth.latest,
     }

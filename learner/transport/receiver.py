@@ -24,16 +24,21 @@ import zmq
 
 from learner.transport.accounting import Accounting
 from learner.transport.batching import Batch, ColumnQueue
+from learner.transport.ratelog import RateLimitedLog
 from learner.transport.security import TRAJECTORY_ROLES, LearnerAuth
 from protocol.auth import peer_role
 from protocol.codec import decode
 from protocol.episodes import EpisodeStat
-from protocol.errors import ProtocolError
+from protocol.errors import ProtocolError, TransportError
 from protocol.messages import DEFAULT_MAX_MESSAGE_BYTES, Kind
+from protocol.limits import IDLE_FRAME_BYTES, bind_retrying
 from protocol.sockets import make_socket
 from protocol.trajectory import Trajectory, TrajectoryError, TrajectorySpec
 
 log = logging.getLogger(__name__)
+#: Seconds without a run before the trajectory socket's frame cap returns to IDLE_FRAME_BYTES (the next
+#: run of a queue usually starts at once, and often with the same cap: no re-bind, no reconnects).
+IDLE_AFTER_S = 5.0
 
 
 @dataclass
@@ -46,6 +51,7 @@ class Gate:
     version: int = 0
     max_lag: int = 50
     batch_size: int = 32
+    max_frame_bytes: int = IDLE_FRAME_BYTES  # the run's trajectory frame cap (protocol.limits.trajectory_frame_cap)
     lock: threading.Lock = field(default_factory=threading.Lock)
 
     def view(self) -> tuple[Optional[str], Optional[TrajectorySpec], frozenset, int, int]:
@@ -62,29 +68,41 @@ class TrajectoryReceiver(threading.Thread):
                  max_bytes: int = DEFAULT_MAX_MESSAGE_BYTES, auth: Optional[LearnerAuth] = None) -> None:
         super().__init__(name="trajectories", daemon=True)
         self.auth = auth  # CURVE: only actor and admin keys' unrolls reach the accounting
-        self.sock = make_socket(ctx, zmq.PULL, endpoint, bind=True, hwm=hwm,
-                                security=auth.security if auth is not None else None)
+        sec = auth.security if auth is not None else None
+        self._make = lambda cap: make_socket(ctx, zmq.PULL, endpoint, bind=True, hwm=hwm,  # noqa: E731
+                                             security=sec, max_frame_bytes=cap)
+        self.sock = self._make(gate.max_frame_bytes)
+        self.frame_cap = gate.max_frame_bytes  # applied to every connection now (changed by re-making the socket)
+        self.rejects = RateLimitedLog(log)
+        self._idle_since = time.monotonic()
         self.gate, self.acc, self.batches, self.episodes = gate, accounting, batches, episodes
         self.max_bytes = max_bytes
         self.columns: Optional[ColumnQueue] = None
         self._run_id: Optional[str] = None  # the run whose columns this thread queues (its view of the gate)
         self._stop_evt = threading.Event()
-        self._last_warn = 0.0
 
     def stop(self) -> None:
         """Ask the thread to finish; it closes its socket."""
         self._stop_evt.set()
 
-    def _warn(self, text: str) -> None:
-        now = time.monotonic()
-        if now - self._last_warn > 5.0:
-            self._last_warn = now
-            log.warning(text)
+    def _warn(self, text: str, kind: str = "messages on the trajectory socket") -> None:
+        """Log a rejected message: at most one line per kind per second, with a count (RateLimitedLog)."""
+        self.rejects.reject(kind, text)
+
+    def wait_synced(self, run_id: Optional[str], timeout_s: float = 5.0) -> bool:
+        """Wait until the thread follows the gate's run ``run_id`` (its frame cap is applied then)."""
+        deadline = time.monotonic() + timeout_s
+        while self._run_id != run_id and self.is_alive() and time.monotonic() < deadline:
+            time.sleep(0.005)
+        return self._run_id == run_id
 
     def run(self) -> None:
         try:
             while not self._stop_evt.is_set():
                 self._sync_run()
+                self.rejects.flush()
+                if self._run_id is None and time.monotonic() - self._idle_since > IDLE_AFTER_S:
+                    self._apply_cap(IDLE_FRAME_BYTES)  # no run for a while: the modest cap
                 if not self.sock.poll(100, zmq.POLLIN):
                     continue
                 frames = self.sock.recv_multipart(copy=False)
@@ -99,11 +117,30 @@ class TrajectoryReceiver(threading.Thread):
         """Follow the gate to a new run: the previous run's queued columns are left over."""
         view = self.gate.view()
         if view[0] != self._run_id:
+            if view[0] is not None:  # before the run's first unroll can arrive (the service waits for it)
+                self._apply_cap(self.gate.max_frame_bytes)
+            self._idle_since = time.monotonic()
             if self.columns is not None:
                 self._leftover(self.columns.drain())
             self._run_id = view[0]
             self.columns = ColumnQueue(self.gate.batch_size) if view[0] else None
         return view
+
+    def _apply_cap(self, cap: int) -> None:
+        """Close and re-make the socket with frame cap ``cap`` when it changed (what it had queued is
+        dropped: the run changed; the peers reconnect, with the new cap; see protocol.limits)."""
+        if cap == self.frame_cap:
+            return
+        self.sock.close(0)
+        try:
+            self.sock = bind_retrying(lambda: self._make(cap))
+        except TransportError as exc:  # the port was taken meanwhile: the old cap is bound again
+            log.error("could not re-bind the trajectory socket with a frame cap of %d bytes: %s", cap, exc)
+            self.sock = bind_retrying(lambda: self._make(self.frame_cap), timeout_s=30.0)
+            self._idle_since = time.monotonic()  # the idle cap is tried again after IDLE_AFTER_S
+            return
+        self.frame_cap = cap
+        log.debug("trajectory socket: frames over %d bytes are refused", cap)
 
     def _handle(self, frames: list) -> None:
         if self.auth is not None and self.auth.enabled and peer_role(frames[-1]) not in TRAJECTORY_ROLES:
@@ -114,11 +151,11 @@ class TrajectoryReceiver(threading.Thread):
             msg = decode(frames, max_bytes=self.max_bytes)
         except ProtocolError as exc:
             self.acc.malformed_message()
-            self._warn(f"rejected a malformed message on the trajectory socket: {exc}")
+            self._warn(str(exc), "malformed messages on the trajectory socket")
             return
         if msg.kind != Kind.TRAJECTORY:
             self.acc.malformed_message()
-            self._warn(f"rejected a {msg.kind.name} message on the trajectory socket")
+            self._warn(f"a {msg.kind.name} message", "malformed messages on the trajectory socket")
             return
         run_id, spec, active, version, max_lag = self._sync_run()
         ours = spec is not None and msg.meta.get("run") == run_id
@@ -131,10 +168,13 @@ class TrajectoryReceiver(threading.Thread):
             traj = Trajectory.from_message(msg, spec)
         except TrajectoryError as exc:
             self.acc.fate(run_id, msg.sender, msg.incarnation, "rejected")
-            self._warn(f"rejected an unroll from {msg.sender}#{msg.incarnation}: {exc}")
+            self._warn(f"from {msg.sender}#{msg.incarnation}: {exc}", "unrolls that do not fit the run")
             return
         for ep in traj.episodes:
-            self.episodes.put((run_id, ep))
+            try:
+                self.episodes.put_nowait((run_id, ep))
+            except queue.Full:  # the learner is behind: the statistics are bounded, not the unroll's fate
+                self.acc.episode_overflow()
         if traj.task not in active:
             self.acc.fate(run_id, traj.sender, traj.incarnation, "dropped_task")
         elif version - traj.policy_version > max_lag:

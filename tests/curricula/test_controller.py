@@ -315,7 +315,7 @@ def test_a_new_evaluation_closes_an_unfinished_one_and_jumps_record_skips() -> N
     ctl.record_eval("A", 1.0)
     ctl.advance(0, 100)
     assert ctl.history[-1] == {"step": 0, "tasks": {"A": 1.0}, "success": {}, "episodes": {"A": 1, "B": 0, "C": 0},
-                               "complete": False}
+                               "complete": False, "reason": "the next evaluation was due before this one completed"}
     ctl.advance(100, 350)  # 200 and 300 due in one jump: 100 closes empty, 200 skipped, 300 is open
     assert [h["step"] for h in ctl.history] == [0, 100, 200]
     assert ctl.history[-1]["tasks"] == {} and ctl.pending_eval_tasks() == ["A", "B", "C"]
