@@ -1,48 +1,43 @@
 """Load a run/curriculum YAML file into a validated :class:`RunConfig`."""
 from __future__ import annotations
 
-import os
 from typing import Any
 
 import yaml
 
 from curricula.schema import RunConfig
+from curricula.source import check_wire_safe, load_yaml, read_config_text
 from curricula.validate import ConfigError, from_mapping, to_plain
 
 
 def parse_config(text: str, source: str = "<string>") -> RunConfig:
     """Parse YAML ``text`` (from ``source``, used in error messages) into a RunConfig.
 
+    The one way text becomes a configuration (``run``, ``submit``, ``check``, ``learner --config`` and the
+    learner's SUBMIT handler): bounded YAML (:func:`curricula.source.load_yaml`), the schema, and a
+    check that the result can travel to the actors (:func:`curricula.source.check_wire_safe`).
+
     Raises:
-        ConfigError: on a YAML syntax error (with line and column) or any invalid key or value.
+        ConfigError: on text that is too large, binary, not YAML (with line and column), nested or
+            aliased beyond the limits, or any invalid key or value.
     """
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f"line {mark.line + 1}, column {mark.column + 1}" if mark is not None else "?"
-        raise ConfigError(source, "", f"not valid YAML at {where}: {getattr(exc, 'problem', exc)}") from None
+    data = load_yaml(text, source)
     if data is None:
         raise ConfigError(source, "", "the file is empty")
     if not isinstance(data, dict):
         raise ConfigError(source, "", f"expected a mapping at the top level, got {type(data).__name__}")
-    return from_mapping(RunConfig, data, source)
+    cfg = from_mapping(RunConfig, data, source)
+    check_wire_safe(to_plain(cfg), source)
+    return cfg
 
 
 def load_config(path: str) -> RunConfig:
     """Read and validate the YAML file at ``path``.
 
     Raises:
-        ConfigError: if the file is missing, unreadable or invalid.
+        ConfigError: naming ``path`` if the file is missing, unreadable, binary, too large or invalid.
     """
-    if not os.path.isfile(path):
-        raise ConfigError(path, "", "no such file")
-    try:
-        with open(path, encoding="utf-8") as f:
-            text = f.read()
-    except OSError as exc:
-        raise ConfigError(path, "", f"cannot read: {exc}") from None
-    return parse_config(text, path)
+    return parse_config(read_config_text(path), path)
 
 
 def dump_config(cfg: RunConfig) -> str:

@@ -1,9 +1,10 @@
 """Validate plain YAML data into frozen dataclasses, with errors that say file, key path and what was expected.
 
-A dataclass field may carry ``metadata`` with ``min``/``max`` (inclusive bounds), ``choices`` (allowed
-values) and ``doc`` (shown in errors). Supported annotations: ``int``, ``float``, ``str``, ``bool``,
-``Optional[X]``, ``tuple[X, ...]``, ``dict[str, Any]``, ``Any``, ``Literal``, nested dataclasses and
-classes with a ``from_config(value, path)`` class method (a block another package parses, such as
+A dataclass field may carry ``metadata`` with ``min``/``max`` (inclusive bounds, applied to each item
+of a list), ``choices`` (allowed values), ``pattern`` (a compiled regular expression a string must match
+in full, described by ``pattern_doc``) and ``doc`` (shown in errors). Supported annotations: ``int``,
+``float``, ``str``, ``bool``, ``Optional[X]``, ``tuple[X, ...]``, ``dict[str, Any]``, ``Any``,
+``Literal``, nested dataclasses and classes with a ``from_config(value, path)`` class method (a block another package parses, such as
 ``learner.models.ModelConfig``; its ValueErrors say ``key.path: problem``). Numbers written as ``1e6``
 (which YAML reads as a string) are accepted for numeric fields.
 """
@@ -12,16 +13,31 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import math
+import re
 import types
 import typing
 from typing import Any, Mapping, Optional, TypeVar, Union
 
 T = TypeVar("T")
 
+RUN_NAME_MAX = 64
+RUN_NAME_PATTERN = re.compile(r"[A-Za-z0-9_-][A-Za-z0-9._-]{0,%d}" % (RUN_NAME_MAX - 1))
+RUN_NAME_DOC = (f"a run name of letters, digits, '-', '_' and '.' (not first), at most {RUN_NAME_MAX} "
+                "characters (it names the run directory)")
+"""A run's ``name`` is a single safe directory name: no ``/``, no ``..``, no hidden directory. A name that
+does not match is refused (not rewritten), so the directory is always the one the name says."""
+
+
+def check_run_name(name: Any) -> str:
+    """``name`` if it is a safe run name (:data:`RUN_NAME_PATTERN`), else ValueError saying what is allowed."""
+    if not isinstance(name, str) or not RUN_NAME_PATTERN.fullmatch(name):
+        raise ValueError(f"name: expected {RUN_NAME_DOC}, got {name!r}")
+    return name
+
 
 def setting(default: Any = None, doc: str = "", factory: Any = None, **meta: Any) -> Any:
     """A dataclass field of a config block: its default (or ``factory``), its ``doc`` (shown in errors) and
-    the checks in ``meta`` (``min``, ``max``, ``choices``) that :func:`from_mapping` applies."""
+    the checks in ``meta`` (``min``, ``max``, ``choices``, ``pattern``) that :func:`from_mapping` applies."""
     meta["doc"] = doc
     if factory is not None:
         return dataclasses.field(default_factory=factory, metadata=meta)
@@ -148,15 +164,33 @@ def convert(tp: Any, value: Any, source: str, path: str) -> Any:
     raise TypeError(f"unsupported annotation {tp!r} at {path}")
 
 
+def _bound(value: Any) -> str:
+    """A bound as an error shows it: ``4096``, ``1_000_000_000_000``, ``0.5``, ``1e+09``."""
+    if isinstance(value, int) and not isinstance(value, bool):
+        return f"{value:_}" if abs(value) >= 100_000 else str(value)
+    if isinstance(value, float) and value != 0 and not 1e-4 <= abs(value) < 1e6:
+        return f"{value:g}"
+    return repr(value)
+
+
 def _check_meta(meta: Mapping[str, Any], value: Any, source: str, path: str) -> None:
+    """Apply a field's ``choices``, ``min``/``max`` (to each item of a list) and ``pattern`` checks."""
     if value is None:
+        return
+    if isinstance(value, tuple) and ("min" in meta or "max" in meta):
+        for i, item in enumerate(value):
+            _check_meta(meta, item, source, f"{path}[{i}]")
         return
     if "choices" in meta and value not in meta["choices"]:
         raise ConfigError(source, path, f"expected one of {list(meta['choices'])}, got {value!r}")
-    if "min" in meta and value < meta["min"]:
-        raise ConfigError(source, path, f"expected a value >= {meta['min']}, got {value!r}")
-    if "max" in meta and value > meta["max"]:
-        raise ConfigError(source, path, f"expected a value <= {meta['max']}, got {value!r}")
+    lo, hi = meta.get("min"), meta.get("max")
+    if (lo is not None and value < lo) or (hi is not None and value > hi):
+        want = (f"a value in [{_bound(lo)}, {_bound(hi)}]" if lo is not None and hi is not None
+                else f"a value >= {_bound(lo)}" if lo is not None else f"a value <= {_bound(hi)}")
+        raise ConfigError(source, path, f"expected {want}, got {value!r}")
+    pattern = meta.get("pattern")
+    if pattern is not None and not pattern.fullmatch(value):
+        raise ConfigError(source, path, f"expected {meta.get('pattern_doc') or pattern.pattern}, got {value!r}")
 
 
 def from_mapping(cls: type[T], data: Any, source: str = "", path: str = "") -> T:

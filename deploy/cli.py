@@ -4,6 +4,7 @@
     dpnet learner --bind ADDR        the learner service (idle until a curriculum is submitted)
     dpnet actor --connect ADDR       one actor process
     dpnet submit CONFIG --learner ADDR / dpnet status --learner ADDR / dpnet cancel RUN_ID --learner ADDR
+    dpnet check CONFIG               validate a config completely (schema, tasks, model) without training
     dpnet model-info CONFIG          parameter count, FLOPs and structure of a model block
     dpnet watch / report / analyze   live dashboard, figures and tables of a run, spectrum and EDD of a checkpoint
     dpnet probe CONFIG               direct-training reward of each task (for atomic-to-compositional order)
@@ -174,11 +175,12 @@ def cmd_submit(args: argparse.Namespace) -> int:
     from curricula.validate import ConfigError
     from protocol.messages import Kind
 
+    from curricula.source import read_config_text
+
     try:
+        text = read_config_text(args.config)  # the text checked is the text sent
         _load_checked(args.config)
-        with open(args.config, encoding="utf-8") as f:
-            text = f.read()
-    except (ConfigError, OSError) as exc:
+    except ConfigError as exc:
         return _fail(str(exc))
     meta = _client_request(args, Kind.SUBMIT, {"config": text, "source": os.path.basename(args.config)})
     if meta is None:
@@ -320,8 +322,9 @@ def build_parser() -> argparse.ArgumentParser:
     kg.add_argument("--force", action="store_true", help="replace keys already in DIR")
     kg.set_defaults(fn=cmd_keys_generate)
 
-    from deploy import analyze, eval_tlr, probe, report, watch
+    from deploy import analyze, check, eval_tlr, probe, report, watch
 
+    check.add_parser(sub)
     watch.add_parser(sub)
     report.add_parser(sub)
     analyze.add_parser(sub)

@@ -34,6 +34,7 @@ from learner.transport.receiver import Gate, TrajectoryReceiver
 from learner.transport.security import LearnerAuth
 from curricula.results import write_results
 from learner.run.checkpoints import latest_checkpoint
+from learner.run.rundir import make_run_dir  # deploy.cli imports it from here too
 from learner.run.state import Run, resolve_device
 from learner.run.files import eval_metrics, eval_record, write_evaluations, write_schedule
 from learner.run.progress import progress_log, report
@@ -44,13 +45,6 @@ from protocol.messages import Kind, Message
 from protocol.sockets import make_socket, send
 
 log = logging.getLogger(__name__)
-
-
-def make_run_dir(root: str, name: str, run_id: str) -> str:
-    """``root/<name>-<YYYYmmdd-HHMMSS>-<id>``, created."""
-    path = os.path.join(root, f"{name}-{time.strftime('%Y%m%d-%H%M%S')}-{run_id[:6]}")
-    os.makedirs(path, exist_ok=True)
-    return path
 
 
 class LearnerService:
@@ -147,7 +141,10 @@ class LearnerService:
 
     # -- main loop ---------------------------------------------------------------------------------
     def serve(self) -> int:
-        """Run until stopped (or, with ``exit_when_done``, until the queue is empty). Returns an exit code."""
+        """Run until stopped (or, with ``exit_when_done``, until the queue is empty).
+
+        Returns the exit code: 0, or with ``exit_when_done`` 1 when a run ended in state ``failed`` (so that
+        ``dpnet run``, whose exit code is the learner's, fails with its run)."""
         self.control.start()
         self.receiver.start()
         log.info("learner listening on %s (trajectories %s, parameters %s, metrics %s)", self.endpoints.control,
@@ -175,6 +172,8 @@ class LearnerService:
             self.metrics_pub.close(0)
             self.auth.stop()  # its ZAP and monitor sockets live on this context
             self.ctx.term()
+        if self.exit_when_done and any(f.get("state") == "failed" for f in self.finished):
+            code = 1
         return code
 
     def _start(self, run_id: str, cfg: RunConfig, run_dir: Optional[str], resume: bool) -> Run:

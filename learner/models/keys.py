@@ -11,6 +11,12 @@ from typing import Any, Callable, Mapping, Sequence
 
 from learner.models.errors import ModelConfigError
 
+MAX_MODEL_INT = 65_536
+"""Largest integer a ``model:`` key takes (a width, a channel count, an embedding table, a span): larger
+ones cannot build a model, and every number of a configuration must fit the wire (msgpack: 64 bits)."""
+MAX_LIST_LENGTH = 256
+"""Most items of a list key (layers of a trunk, blocks of a CNN)."""
+
 
 class KeyReader:
     """Reads typed keys from one mapping, remembering which were used so unknown keys can be rejected."""
@@ -36,19 +42,25 @@ class KeyReader:
             raise ModelConfigError(f"{self.key(name)}: expected true or false, got {value!r}")
         return value
 
-    def integer(self, name: str, default: int | None, minimum: int = 0) -> int | None:
-        """An integer key (``None`` allowed only when it is the default)."""
+    def integer(self, name: str, default: int | None, minimum: int = 0, maximum: int = MAX_MODEL_INT) -> int | None:
+        """An integer key in ``[minimum, maximum]`` (``None`` allowed only when it is the default)."""
         value = self.raw(name, default)
         if value is None and default is None:
             return None
         if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
             raise ModelConfigError(f"{self.key(name)}: expected an integer >= {minimum}, got {value!r}")
+        if value > maximum:
+            raise ModelConfigError(f"{self.key(name)}: expected an integer in [{minimum}, {maximum}], got {value!r}")
         return value
 
     def number(self, name: str, default: float, check: Callable[[float], bool], expected: str) -> float:
         """A float key satisfying ``check``."""
         value = self.raw(name, default)
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not check(float(value)):
+        try:
+            ok = not isinstance(value, bool) and isinstance(value, (int, float)) and check(float(value))
+        except OverflowError:  # an integer beyond any float
+            ok = False
+        if not ok:
             raise ModelConfigError(f"{self.key(name)}: expected {expected}, got {value!r}")
         return float(value)
 
@@ -70,6 +82,9 @@ class KeyReader:
             isinstance(v, int) and not isinstance(v, bool) and v >= minimum for v in value)
         if not ok:
             raise ModelConfigError(f"{self.key(name)}: expected a list of integers >= {minimum}, got {value!r}")
+        if len(value) > MAX_LIST_LENGTH or max(value, default=minimum) > MAX_MODEL_INT:
+            raise ModelConfigError(f"{self.key(name)}: expected at most {MAX_LIST_LENGTH} integers in "
+                                   f"[{minimum}, {MAX_MODEL_INT}], got {value!r}")
         return tuple(int(v) for v in value)
 
     def finish(self) -> None:

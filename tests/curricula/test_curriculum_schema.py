@@ -115,10 +115,10 @@ def test_unknown_stage_task_without_a_close_match(tmp_path: Path) -> None:
     assert err.problem == "stages[1].tasks[1].task: unknown task 'zzz'; tasks are ['Flat', 'Slope', 'Gap']"
 
 
-@pytest.mark.parametrize("share", ["0", "-1"])
-def test_share_must_be_positive(tmp_path: Path, share: str) -> None:
+@pytest.mark.parametrize("share, want", [("0", "a value > 0"), ("-1", "a value in [0.0, 1e+09]")])
+def test_share_must_be_positive(tmp_path: Path, share: str, want: str) -> None:
     err, path = _error(tmp_path, _stage_text().replace("{task: Gap}", f"{{task: Gap, share: {share}}}"))
-    assert str(err) == f"{path}: curriculum.stages[1].tasks[1].share: expected a value > 0, got {float(share)!r}"
+    assert str(err) == f"{path}: curriculum.stages[1].tasks[1].share: expected {want}, got {float(share)!r}"
 
 
 def test_task_twice_in_a_stage(tmp_path: Path) -> None:
@@ -211,17 +211,19 @@ def test_online_decay_needs_online(tmp_path: Path) -> None:
     ("regularizer: null", "curriculum.regularizer.kind", "required key is missing (ewc, or none (no regulariser))"),
     ("regularizer: {kind: ewc, min_task_steps_scope: task}", "curriculum.regularizer.min_task_steps_scope",
      "expected one of 'total', 'visit', got 'task'"),
-    ("regularizer: {kind: ewc, fisher_samples: 0}", "curriculum.regularizer.fisher_samples", "expected a value >= 1, got 0"),
-    ("regularizer: {kind: ewc, min_task_steps: -1}", "curriculum.regularizer.min_task_steps", "expected a value >= 0, got -1"),
+    ("regularizer: {kind: ewc, fisher_samples: 0}", "curriculum.regularizer.fisher_samples", "expected a value in [1, 1_000_000], got 0"),
+    ("regularizer: {kind: ewc, min_task_steps: -1}", "curriculum.regularizer.min_task_steps",
+     "expected a value in [0, 1_000_000_000_000], got -1"),
     ("regularizer: {kind: ewc, normalize_fisher: 1}", "curriculum.regularizer.normalize_fisher", "expected true or false, got 1"),
-    ("smoothness: {epsilon: 1.5}", "curriculum.smoothness.epsilon", "expected a value <= 1.0, got 1.5"),
-    ("smoothness: {weight: -0.1}", "curriculum.smoothness.weight", "expected a value >= 0.0, got -0.1"),
-    ("evaluation: {episodes: -1}", "curriculum.evaluation.episodes", "expected a value >= 0, got -1"),
+    ("smoothness: {epsilon: 1.5}", "curriculum.smoothness.epsilon", "expected a value in [0.0, 1.0], got 1.5"),
+    ("smoothness: {weight: -0.1}", "curriculum.smoothness.weight", "expected a value in [0.0, 1e+09], got -0.1"),
+    ("evaluation: {episodes: -1}", "curriculum.evaluation.episodes", "expected a value in [0, 10000], got -1"),
     ("evaluation: {episodes: 0, every_steps: 1000}", "curriculum.evaluation.episodes",
      "0 means no evaluation; set episodes >= 1 to use these settings"),
     ("evaluation: {every_steps: 1000}", "curriculum.evaluation.episodes",
      "required key is missing (episodes per task per evaluation (M; 0: no evaluation))"),
-    ("evaluation: {episodes: 3, every_steps: 0}", "curriculum.evaluation.every_steps", "expected a value >= 1, got 0"),
+    ("evaluation: {episodes: 3, every_steps: 0}", "curriculum.evaluation.every_steps",
+     "expected a value in [1, 1_000_000_000_000], got 0"),
     ("evaluation: {episodes: 3, greedy: maybe}", "curriculum.evaluation.greedy", "expected true or false, got 'maybe'"),
     ("interleave: shuffle", "curriculum.interleave", "expected one of 'zipper', 'spread', got 'shuffle'"),
     ("type_order: [room, corridor]", "curriculum.type_order", "only used with order: by-type, not 'explicit'"),
