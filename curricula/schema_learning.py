@@ -85,8 +85,9 @@ class LearnerConfig:
                              max=1_000_000)
     reward_clip: Optional[float] = _f(1.0, "clip rewards to [-c, c] (null: no clipping)", min=0.0,
                                         max=MAX_REWARD)
-    checkpoint_every_s: float = _f(300.0, "seconds between checkpoints (and one at the end)", min=1.0,
-                                   max=1e7)
+    checkpoint_every_s: float = _f(60.0, "seconds between periodic checkpoints; there is one at every task and "
+                                         "stage boundary (after its EWC snapshot) and one at the end as well",
+                                   min=1.0, max=1e7)
     log_every_s: float = _f(10.0, "seconds between progress lines", min=0.1, max=86400.0)
     epochs: int = _f(1, "passes over each batch (PPO epochs; 1 is IMPALA). With more than one gradient step "
                         "the V-trace targets are computed once per batch, before the first step", min=1,

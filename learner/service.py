@@ -29,19 +29,22 @@ from curricula.schema import RunConfig
 from curricula.validate import ConfigError
 from learner.transport.accounting import Accounting
 from learner.transport.control_server import ControlServer
-from learner.run.metrics import MultiSink, optional_sinks
+from learner.run.metrics import MultiSink
+from learner.run.resume import checkpoint_at_boundary, open_sinks
 from learner.transport.receiver import Gate, TrajectoryReceiver
 from learner.transport.security import LearnerAuth
 from curricula.results import write_results
 from learner.run.checkpoints import latest_checkpoint
 from learner.run.rundir import make_run_dir  # deploy.cli imports it from here too
 from learner.run.state import Run, resolve_device
-from learner.run.files import eval_metrics, eval_record, write_evaluations, write_schedule
-from learner.run.progress import progress_log, report
+from learner.run.evaluators import publish_round, watch
+from learner.run.files import write_evaluations, write_schedule
+from learner.run.progress import report
 from protocol.endpoints import derive_endpoints
 from protocol.episodes import EvalReport
 from protocol.errors import ProtocolError
 from protocol.messages import Kind, Message
+from protocol.limits import trajectory_frame_cap
 from protocol.sockets import make_socket, send
 
 log = logging.getLogger(__name__)
@@ -61,7 +64,7 @@ class LearnerService:
         self.acc = Accounting()
         self.gate = Gate()
         self.batches: "queue.Queue" = queue.Queue(maxsize=2)  # Batch, from the receiver
-        self.episodes: "queue.Queue" = queue.Queue()  # (run id, EpisodeStat), from the receiver
+        self.episodes: "queue.Queue" = queue.Queue(maxsize=10_000)  # (run id, EpisodeStat); overflow counted
         self.pending: list[tuple[str, RunConfig, Optional[str], bool]] = []
         self._last_alive: list[str] = []
         self.finished: list[dict[str, Any]] = []
@@ -72,6 +75,7 @@ class LearnerService:
         self._actors_shut_down = False
         self.control = ControlServer(self.ctx, self.endpoints.control, self._handle_request, self._assignment,
                                      lambda: self.gate.version, liveness_s=5 * heartbeat_s, auth=self.auth)
+        self.control.on_incarnation_end = self.acc.end_incarnation  # a replaced or departed actor's losses count
         self.receiver = TrajectoryReceiver(self.ctx, self.endpoints.trajectories, self.gate, self.acc,
                                            self.batches, self.episodes, auth=self.auth)
         sec = self.auth.security
@@ -137,7 +141,11 @@ class LearnerService:
         with self.lock:
             queued = [{"run_id": rid, "name": cfg.name} for rid, cfg, _d, _r in self.pending]
         return {"current": cur, "queued": queued, "finished": list(self.finished),
-                "actors": self.control.snapshot(), "protocol": {**self.acc.totals(), **self.auth.counts()}}
+                "actors": self.control.snapshot(), "protocol": self._protocol()}
+
+    def _protocol(self) -> dict[str, int]:
+        """This run's unroll accounting, the CURVE counts and the actor registry's (for status and metrics)."""
+        return {**self.acc.totals(), **self.auth.counts(), **self.control.counts()}
 
     # -- main loop ---------------------------------------------------------------------------------
     def serve(self) -> int:
@@ -191,14 +199,17 @@ class LearnerService:
                 f.write(dump_config(cfg))
             write_schedule(run_dir, run)
             run.start_fresh()
-        self.sinks = optional_sinks(run_dir, self.metrics_pub)
+        self.sinks = open_sinks(run, self.metrics_pub, resume)  # resume: metrics.jsonl cut back to the checkpoint
         self._drain_episodes(None)  # whatever arrived between runs is not this run's
         self._eval_reports(None)
         self.acc.begin(run.run_id)
+        self.control.prune()  # actors gone, dead or forged before this run are forgotten
         with self.gate.lock:
+            self.gate.max_frame_bytes = trajectory_frame_cap(run.spec, cfg.actors.envs_per_actor)
             self.gate.spec, self.gate.batch_size = run.spec, cfg.learner.batch_size
             self.gate.max_lag, self.gate.version = cfg.learner.max_policy_lag, run.version
             self.gate.active_tasks, self.gate.run_id = run.active_tasks(), run.run_id
+        self.receiver.wait_synced(run.run_id)  # the run's frame cap is in force before any actor hears of it
         self.run = run
         n_params = sum(p.numel() for p in run.model.parameters())
         log.info("run %s (%s) in %s: %d tasks, %s steps, model %s (%d parameters) on %s", run.run_id,
@@ -247,15 +258,15 @@ class LearnerService:
                 with self.gate.lock:
                     self.gate.version, self.gate.active_tasks = run.version, run.active_tasks()
                 changed = run.handle_events(events)
-                if events and lcfg.checkpoint_every_s and any(type(e).__name__ == "StageStart" for e in events):
-                    run.save_checkpoint()  # every stage boundary is a checkpoint
+                if checkpoint_at_boundary(run, events):  # every task boundary (after its EWC snapshot) and stage
+                    last_ckpt = now
                 if run.version % lcfg.publish_every == 0 or run.model_rev != model_rev:
                     self._publish(run)
                     last_pub = now
             elif now - last_pub > 1.0:
                 self._publish(run)  # late joiners and idle periods: keep the newest weights on the wire
                 last_pub = now
-            changed |= self._eval_reports(run)
+            changed |= self._eval_reports(run) | watch(run, self.control.alive_names(), self.sinks)
             self._reassign(run, force=changed)
             if now - last_log >= lcfg.log_every_s:
                 sps = window_steps / max(1e-9, now - window_t)
@@ -279,21 +290,15 @@ class LearnerService:
                 rep = EvalReport.from_wire(msg.meta.get("eval"))
             except ProtocolError as exc:
                 self.control.rejected += 1
-                log.warning("ignored an evaluation report from %s: %s", name, exc)
+                self.control.rejects.reject("malformed evaluation reports", f"from {name}: {exc}")
                 continue
             if run is None or rep.run != run.run_id:
                 self.acc.episodes_of_other_run(len(rep.episodes))
                 continue
-            moved, closed = run.record_eval(rep)
+            moved, closed = run.record_eval(rep, name)
             changed |= moved
             if closed:
-                rec = eval_record(run.controller.history[-1])
-                self.sinks.write(rec["step"], eval_metrics(rec))
-                write_evaluations(run.run_dir, run.controller.history)
-                progress_log.info("evaluation at step %s: average return %s | %s", f"{rec['step']:,}",
-                                  "n/a" if rec["avg_return"] is None else f"{rec['avg_return']:+.3f}",
-                                  " ".join(f"{t} {v['return']:+.2f}" for t, v in rec["tasks"].items()
-                                           if v["return"] is not None))
+                publish_round(run, self.sinks)
 
     def _drain_episodes(self, run: Optional[Run]) -> None:
         """Move the received training episodes of ``run`` into its statistics (others: dropped, counted)."""
@@ -308,8 +313,7 @@ class LearnerService:
                 self.acc.episodes_of_other_run()
 
     def _report(self, run: Run, sps: float) -> None:
-        report(run, self.sinks, sps, {**self.acc.totals(), **self.auth.counts()}, self.control.snapshot(),
-               self.control.rejected)
+        report(run, self.sinks, sps, self._protocol(), self.control.snapshot(), self.control.rejected)
 
     def _finish(self, run: Run) -> None:
         state = "cancelled" if run.cancelled else ("stopped" if self._stop.is_set() else "finished")
@@ -323,6 +327,7 @@ class LearnerService:
                                                         meta={"assignment": None}))
         self._await_in_flight()
         self.receiver.end_run()  # from here on nothing is this run's: its queues are emptied
+        self.acc.end_incarnations()  # and every incarnation's unrolls lost in flight are counted
         self._drain_episodes(run)
         self._eval_reports(run)
         self._report(run, 0.0)

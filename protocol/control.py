@@ -4,7 +4,8 @@ The client side is :class:`ControlClient`, a background thread that owns the DEA
 HELLO, waits for WELCOME, sends a HEARTBEAT every ``heartbeat_s`` and counts down a liveness counter
 that any message from the learner resets (the Paranoid Pirate pattern). When the counter reaches
 zero the learner is presumed gone: the client closes the socket, backs off (doubling, capped) and
-says HELLO again on a fresh socket. Messages for the owner (WELCOME, TASK_ASSIGNMENT, SHUTDOWN, ...)
+says HELLO again on a fresh socket, with the same process ``token`` as before: to the learner that is
+a reconnect of the same incarnation, not a restart. Messages for the owner (WELCOME, TASK_ASSIGNMENT, SHUTDOWN, ...)
 are put on ``events``.
 
 :func:`request` is the one-shot form for command-line clients (submit, status, cancel).
@@ -55,7 +56,10 @@ class ControlClient:
         self.endpoint = endpoint
         self.role = role
         self.name = name
-        self._hello_meta = dict(hello_meta or {})
+        # token: this process (client object); a reconnect says HELLO with it again, so the learner knows the
+        # same process came back (same incarnation), where a new process gets the next incarnation
+        self.token = uuid.uuid4().hex[:16]
+        self._hello_meta = {"token": self.token, **(hello_meta or {})}
         self._status_fn = status_fn
         self.heartbeat_s = heartbeat_s
         self.liveness_max = liveness

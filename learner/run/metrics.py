@@ -28,6 +28,10 @@ class MetricsSink(ABC):
     def flush(self) -> None:
         """Make what was written durable/visible."""
 
+    def mark(self) -> Optional[int]:
+        """Flush and return how far this sink's file has got (bytes), for a checkpoint; None: no such file."""
+        return None
+
     def close(self) -> None:
         """Release files and sockets."""
 
@@ -63,18 +67,25 @@ class JsonlSink(MetricsSink):
     def flush(self) -> None:
         self._f.flush()
 
+    def mark(self) -> Optional[int]:
+        self._f.flush()
+        return os.fstat(self._f.fileno()).st_size
+
     def close(self) -> None:
         if not self._f.closed:
             self._f.close()
 
 
 class TensorBoardSink(MetricsSink):
-    """Writes scalars as TensorBoard events (``tensorboard --logdir RUN_DIR``)."""
+    """Writes scalars as TensorBoard events (``tensorboard --logdir RUN_DIR``).
 
-    def __init__(self, logdir: str) -> None:
+    ``purge_step`` (a resumed run: its checkpoint's step) makes TensorBoard hide the events of earlier
+    writers at steps ``>= purge_step`` (see :mod:`learner.run.resume`)."""
+
+    def __init__(self, logdir: str, purge_step: Optional[int] = None) -> None:
         from torch.utils.tensorboard import SummaryWriter  # imported here: tensorboard is heavy
 
-        self._w = SummaryWriter(logdir, flush_secs=10)
+        self._w = SummaryWriter(logdir, flush_secs=10, purge_step=purge_step)
 
     def write(self, step: int, values: Mapping[str, Any]) -> None:
         for k, v in _clean(values).items():
@@ -107,6 +118,18 @@ class MultiSink(MetricsSink):
                 s.flush()
             except Exception:
                 log.exception("metrics backend %s failed to flush", type(s).__name__)
+
+    def mark(self) -> Optional[int]:
+        """The first sink's :meth:`MetricsSink.mark` that is not None (the JSON-lines file's length)."""
+        for s in self.sinks:
+            try:
+                m = s.mark()
+            except Exception:
+                log.exception("metrics backend %s failed to mark", type(s).__name__)
+                continue
+            if m is not None:
+                return m
+        return None
 
     def close(self) -> None:
         for s in self.sinks:
@@ -153,14 +176,16 @@ class PubSink(MetricsSink):
             pass  # no watcher keeps up: metrics are droppable
 
 
-def optional_sinks(run_dir: Optional[str], pub_sock: Any = None, tensorboard: bool = True) -> MultiSink:
-    """The learner's standard sinks for ``run_dir`` (JSON lines + TensorBoard) plus the PUB socket."""
+def optional_sinks(run_dir: Optional[str], pub_sock: Any = None, tensorboard: bool = True,
+                   purge_step: Optional[int] = None) -> MultiSink:
+    """The learner's standard sinks for ``run_dir`` (JSON lines + TensorBoard) plus the PUB socket
+    (``purge_step``: see :class:`TensorBoardSink`)."""
     sinks: list[MetricsSink] = []
     if run_dir:
         sinks.append(JsonlSink(os.path.join(run_dir, "metrics.jsonl")))
         if tensorboard:
             try:
-                sinks.append(TensorBoardSink(os.path.join(run_dir, "tb")))
+                sinks.append(TensorBoardSink(os.path.join(run_dir, "tb"), purge_step=purge_step))
             except ImportError:
                 log.warning("tensorboard is not installed: no event files are written")
     if pub_sock is not None:

@@ -21,13 +21,14 @@ from curricula.controller import Assignment, Controller, StageStart, TaskBoundar
 from curricula.schema import RunConfig
 from learner.transport.batching import Batch
 from learner.run.checkpoints import CheckpointError, save_atomic
+from learner.run.evaluators import EvaluatorWatch
 from learner.algo.continual import ContinualLearning
 from learner.analysis.depth_stats import DepthStats
 from learner.models import ModelConfig, ModelConfigError, build_model, parse_model_config
 from learner.algo.algorithm import Algorithm
 from learner.algo.update import UpdateResult
 from protocol.assignment import EvalSpec, TaskAssignment
-from protocol.episodes import EpisodeStat, EvalReport
+from protocol.episodes import EVAL_GREEDY, EpisodeStat, EvalReport
 from protocol.messages import Kind, Message
 from protocol.trajectory import TrajectorySpec
 
@@ -101,8 +102,10 @@ class Run:
         self.model_rev = 0
         self.algo = Algorithm(build_model(self.model_config, self.info.obs_space, self.info.action_space).to(device),
                               cfg.loss, cfg.optimizer, cfg.learner, cfg.seed)
+        # core_shapes: a recurrent model's unrolls must carry its core state, in these shapes ({}: none)
         self.spec = TrajectorySpec(cfg.actors.unroll_length, tuple(self.info.obs_space.shape),
-                               np.dtype(self.info.obs_space.dtype), self.model.head, int(self.model.num_actions))
+                                   np.dtype(self.info.obs_space.dtype), self.model.head, int(self.model.num_actions),
+                                   core_shapes=dict(self.model.core_shapes()))
         reg = cfg.curriculum.regularizer
         stage_regs = [s.regularizer for s in (cfg.curriculum.stages or ()) if s.regularizer.enabled]
         reg = reg if reg.enabled else (stage_regs[0] if stage_regs else None)
@@ -122,6 +125,7 @@ class Run:
         self.assignments: dict[str, Assignment] = {}
         self._sent: dict[str, TaskAssignment] = {}
         self.eval_timeout_s = 600.0
+        self.evaluators = EvaluatorWatch(cfg.curriculum.evaluation.actor_timeout_s)  # silent evaluators lose jobs
         self.metrics_mark: Optional[Callable[[], Optional[int]]] = None  # metrics.jsonl length, for checkpoints
         self.metrics_bytes: Optional[int] = None  # that length in the checkpoint resumed from
         if run_dir:
@@ -158,6 +162,8 @@ class Run:
             if time.monotonic() - self.training_done_at > self.eval_timeout_s:
                 log.warning("the final evaluation did not complete within %.0f s; finishing without it",
                             self.eval_timeout_s)
+                self.controller.abandon_eval(f"the final evaluation did not complete within "
+                                             f"{self.eval_timeout_s:.0f} s")
                 return True
         return False
 
@@ -171,7 +177,9 @@ class Run:
 
     def reassign(self, alive: Sequence[str]) -> dict[str, TaskAssignment]:
         """New assignments for ``alive`` actors; returns the payloads of those that changed."""
-        new = self.controller.assign(self.env_steps, list(alive), current=self.assignments)
+        new = self.controller.assign(self.env_steps, list(alive), current=self.assignments,
+                                     barred=self.evaluators.barred)
+        self.evaluators.jobs(self.controller.eval_round_step, new, time.monotonic())
         self.assignments = new
         payloads = {n: self.payload(a) for n, a in new.items()}
         # compare what is sent, not the Assignment: the same eval task in a new round is a new job
@@ -190,8 +198,9 @@ class Run:
         acfg = self.cfg.actors
         ev = None
         if a.mode == "eval":
-            ev = EvalSpec(int(self.controller.eval_round_step), int(self.cfg.curriculum.evaluation.episodes),
-                          bool(a.greedy))
+            # the open round's count: the final round's final_episodes, else episodes (per mode)
+            ev = EvalSpec(int(self.controller.eval_round_step), int(self.controller.eval_round_episodes),
+                          bool(a.greedy), bool(self.cfg.curriculum.evaluation.both_modes))
         return TaskAssignment(
             run=self.run_id, task=t.label, env_id=t.env_id, env_kwargs=dict(t.env_kwargs),
             max_episode_steps=t.max_episode_steps, observation=self.cfg.env.observation,
@@ -201,19 +210,41 @@ class Run:
             seed=int(self.cfg.seed), smoothness_weight=float(a.smoothness_weight),
             param_wait_s=float(acfg.param_wait_s) if acfg.wait_for_new_params else 0.0, eval=ev)
 
-    def record_eval(self, rep: EvalReport) -> tuple[bool, bool]:
+    def record_eval(self, rep: EvalReport, sender: Optional[str] = None) -> tuple[bool, bool]:
         """Fold an evaluator's report of this run into the open round: (pending set changed, round closed).
 
-        A report of another round (a late one) changes nothing."""
+        A report of another round (a late one) changes nothing. ``sender``: the reporting actor (its
+        evaluation job made progress)."""
         step = self.controller.eval_round_step
         if rep.run != self.run_id or step is None or rep.round != step:
             return False, False
+        if sender is not None and rep.episodes:
+            self.evaluators.progress(sender, time.monotonic())
         closed_before = len(self.controller.history)
         changed = False
-        for ep in rep.episodes:
-            self.episodes.add(EpisodeStat(rep.task, ep.episode_return, ep.length, ep.success, "eval", ep.extras))
-            changed |= self.controller.record_eval(rep.task, ep.episode_return, ep.success)
+        for ep in rep.episodes:  # mode "eval" (sampled) or EVAL_GREEDY (checked by EvalReport.from_wire)
+            self.episodes.add(EpisodeStat(rep.task, ep.episode_return, ep.length, ep.success, ep.mode, ep.extras))
+            changed |= self.controller.record_eval(rep.task, ep.episode_return, ep.success,
+                                                   greedy=ep.mode == EVAL_GREEDY)
         return changed, len(self.controller.history) > closed_before
+
+    def watch_evaluators(self, alive: Sequence[str]) -> bool:
+        """Take evaluation jobs from actors silent for ``evaluation.actor_timeout_s`` (see
+        :mod:`learner.run.evaluators`); close the round, incomplete, when no live actor is left to run it.
+        Returns whether the assignments must be recomputed."""
+        if not self.controller.eval_pending():
+            return False
+        late = self.evaluators.expire(time.monotonic())
+        if late:
+            log.warning("evaluation: %s produced no evaluation episodes within %.0f s; their jobs go to other "
+                        "actors", ", ".join(late), self.evaluators.timeout_s)
+        if self.evaluators.nobody_left(alive) and self.controller.pending_eval_tasks():
+            names = sorted(alive)
+            who = ", ".join(names[:5]) + (f" and {len(names) - 5} more" if len(names) > 5 else "")
+            self.controller.abandon_eval(f"no live actor produced evaluation episodes within "
+                                         f"{self.evaluators.timeout_s:g} s (timed out: {who})")
+            return True
+        return bool(late)
 
     def handle_events(self, events: Sequence[Any]) -> bool:
         """Apply curriculum events in order; returns whether assignments must be recomputed."""

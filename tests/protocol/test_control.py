@@ -150,7 +150,7 @@ def test_hello_then_welcome_connects_and_reaches_events(ctx, endpoint, server, c
     client = clients.start(ctx, endpoint, role="actor", name="actor-3", hello_meta={"pid": 4242, "envs": 16})
     hello = server.expect(Kind.HELLO)
     assert hello.msg.sender == "actor-3"
-    assert hello.msg.meta == {"role": "actor", "name": "actor-3", "pid": 4242, "envs": 16}
+    assert hello.msg.meta == {"role": "actor", "name": "actor-3", "pid": 4242, "envs": 16, "token": client.token}
     assert not client.connected.is_set()
     _welcome(server, hello, actor_id=7, incarnation=0)
     assert client.connected.wait(3)
@@ -194,6 +194,7 @@ def test_silent_server_causes_reconnect_on_a_fresh_identity_with_backoff(ctx, en
     second = server.expect(Kind.HELLO, not_identity=first.identity)
     assert second.identity != first.identity
     assert second.msg.meta["name"] == "actor-2"
+    assert second.msg.meta["token"] == first.msg.meta["token"] == client.token  # the same process: same token
     assert second.at - t_silent >= LIVENESS * HEARTBEAT_S * 0.8
     assert client.reconnects >= 1
     assert not client.connected.is_set()  # cleared until a new WELCOME
