@@ -298,6 +298,9 @@ class RunConfig:
         dup = sorted({x for x in labels if labels.count(x) > 1})
         if dup:
             raise ValueError(f"tasks: task names must be unique, repeated: {dup}")
+        if self.model.recurrent and self.learner.minibatch_unit == "steps" and self.learner.minibatches > 1:
+            raise ValueError("learner.minibatch_unit: steps minibatches cut the sequences a recurrent core "
+                             "(model.core) re-runs from each column's initial state; use minibatch_unit: columns")
         if self.learner.minibatch_unit == "columns" and self.learner.minibatches > self.learner.batch_size:
             raise ValueError(f"learner: minibatches ({self.learner.minibatches}) must not exceed batch_size "
                              f"({self.learner.batch_size}) with minibatch_unit: columns")

@@ -67,11 +67,14 @@ def rollout(model: Any, envs: Any, steps: int, mask: Optional[np.ndarray], to_lo
 
     gen = torch.Generator().manual_seed(seed)
     tmask = None if mask is None else torch.as_tensor(mask, dtype=torch.bool)
+    from learner.models.core import reset_ended, step_once
+
     obs = envs.reset(seeds=[seed + i for i in range(envs.num_envs)])
     outs, depths, returns = [], [], []
+    state = None  # a recurrent core's state per environment (zeros at the first step)
     with torch.inference_mode():
         for _ in range(steps):
-            out = model(torch.from_numpy(obs), record=True)
+            out, state = step_once(model, torch.from_numpy(obs), state, record=True)
             if model.head == "categorical":
                 probs = categorical_probs(out.policy, tmask)
                 a = probs.argmax(-1) if act == "greedy" else categorical_sample(out.policy, tmask, generator=gen)
@@ -84,6 +87,7 @@ def rollout(model: Any, envs: Any, steps: int, mask: Optional[np.ndarray], to_lo
             if RECORD_KEY in out.record:
                 depths.append(effective_decision_depth(out.record).reshape(-1).numpy())
             res = envs.step(actions)
+            state = reset_ended(state, res.terminated | res.truncated)
             obs = res.obs
             returns += [ep.episode_return for ep in res.episodes]
     m = np.stack(outs, axis=-1).astype(np.float64)  # [N, K, T]

@@ -63,6 +63,8 @@ def evaluate(checkpoint: str, terrains: Sequence[str], agents: int = 250, seed: 
     model, state = policy_from_checkpoint(checkpoint)
     if model.head != "gaussian":
         raise ValueError(f"{checkpoint}: eval-tlr needs a continuous-control (quadruped) policy")
+    if model.recurrent:  # the TLR rollout calls a policy of the observation alone, with no episode ends
+        raise ValueError(f"{checkpoint}: eval-tlr does not support a recurrent policy (model.core) yet")
     config, source = training_config(checkpoint, int(np.prod(state["spaces"]["obs"]["shape"])))
 
     @torch.inference_mode()

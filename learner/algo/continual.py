@@ -8,6 +8,10 @@ sampled for a Gaussian one) and theta* = the current parameters. While the regul
 the loss gets ``lambda/2 * sum_tasks sum_i F_i (theta_i - theta*_i)^2`` (:func:`learner.algo.ewc.ewc_penalty`),
 logged as ``loss/ewc``. With the default ``reduction: sum`` the other loss terms are sums over the
 T x B samples of a batch, which sets the scale lambda acts against.
+
+A recurrent policy (``model.core``) keeps windows instead of single observations: whole unroll columns
+with their initial core state, and its Fisher is taken over every step of those windows, re-run from
+the stored state (:mod:`learner.algo.fisher_seq`); ``fisher_samples`` then counts window steps.
 """
 from __future__ import annotations
 
@@ -25,16 +29,25 @@ log = logging.getLogger(__name__)
 
 
 class StateBuffer:
-    """The most recent observations (and masks) per task, filled from training batches."""
+    """The most recent observations (and masks) per task, filled from training batches.
+
+    A batch of a recurrent model (one with ``core_state``) is kept as windows instead: whole columns
+    (their T observations, episode starts and initial core state), about ``per_batch`` states' worth per
+    task and batch, at most ``capacity`` states' worth per task (:mod:`learner.algo.fisher_seq`).
+    """
 
     def __init__(self, capacity: int, per_batch: int = 64, seed: int = 0) -> None:
         self.capacity, self.per_batch = capacity, per_batch
         self.obs: dict[str, deque] = {}
         self.masks: dict[str, deque] = {}
+        self.windows: dict[str, deque] = {}
         self._g = torch.Generator().manual_seed(seed)
 
     def observe(self, batch: Batch) -> None:
-        """Keep a random subset of the batch's states (obs[:-1]) per task."""
+        """Keep a random subset of the batch's states (obs[:-1]) per task (windows: recurrent models)."""
+        if batch.core_state:
+            self._observe_windows(batch)
+            return
         T = batch.obs.shape[0] - 1
         by_task: dict[str, list[int]] = {}
         for b, task in enumerate(batch.tasks):
@@ -49,6 +62,38 @@ class StateBuffer:
             for i in range(n):
                 q.append(obs[i])
                 mq.append(None if batch.mask is None else batch.mask[c[i]].cpu())
+
+    def _observe_windows(self, batch: Batch) -> None:
+        from learner.algo.update import episode_starts
+
+        T = batch.obs.shape[0] - 1
+        starts = episode_starts(batch)
+        by_task: dict[str, list[int]] = {}
+        for b, task in enumerate(batch.tasks):
+            by_task.setdefault(task, []).append(b)
+        for task, cols in by_task.items():
+            k = min(len(cols), max(1, -(-self.per_batch // T)))
+            q = self.windows.setdefault(task, deque(maxlen=max(1, self.capacity // T)))
+            for i in torch.randperm(len(cols), generator=self._g)[:k].tolist():
+                c = cols[i]
+                q.append({"obs": batch.obs[:T, c].cpu(), "starts": starts[:T, c].cpu(),
+                          "state": {n: v[c].cpu() for n, v in batch.core_state.items()},
+                          "mask": None if batch.mask is None else batch.mask[c].cpu()})
+
+    def recent_windows(self, task: str, n: int) -> Optional[dict[str, Any]]:
+        """The most recent windows of ``task`` worth about ``n`` states (at least one window; each of T
+        steps counts as T states), stacked for :func:`learner.algo.fisher_seq.sequence_fisher`."""
+        q = self.windows.get(task)
+        if not q:
+            return None
+        T = int(q[-1]["obs"].shape[0])
+        wins = list(q)[-max(1, n // T):]
+        out: dict[str, Any] = {"obs": torch.stack([w["obs"] for w in wins]),
+                               "starts": torch.stack([w["starts"] for w in wins]),
+                               "state": {k: torch.stack([w["state"][k] for w in wins]) for k in wins[0]["state"]}}
+        if wins[0]["mask"] is not None:
+            out["action_mask"] = torch.stack([w["mask"] for w in wins])
+        return out
 
     def states(self, task: str, n: int) -> tuple[Optional[torch.Tensor], Optional[torch.Tensor]]:
         """Up to ``n`` most recent states of ``task`` and their masks (None if there are none)."""
@@ -89,6 +134,8 @@ class ContinualLearning:
         The ``fisher_samples`` states are split evenly over the tasks. False if none has data yet.
         """
         per = max(1, self.fisher_samples // max(1, len(tasks)))
+        if getattr(model, "recurrent", False):
+            return self._snapshot_recurrent(model, tasks, name, steps, device, per)
         parts = [self.buffer.states(t, per) for t in tasks]
         parts = [p for p in parts if p[0] is not None]
         if not parts:
@@ -115,6 +162,35 @@ class ContinualLearning:
         self.snapshots_taken.append({"task": task, "step": int(steps), "states": int(obs.shape[0]),
                                      "fisher_sum": total})
         log.info("EWC snapshot of %s at step %s: %d states, Fisher sum %.3g", task, f"{steps:,}", obs.shape[0], total)
+        return True
+
+    def _snapshot_recurrent(self, model: nn.Module, tasks: tuple[str, ...], name: str, steps: int,
+                            device: torch.device, per: int) -> bool:
+        """:meth:`snapshot` of a recurrent policy: the Fisher over stored windows, re-run from their
+        initial core states (:mod:`learner.algo.fisher_seq`); every window step counts as one state."""
+        from learner.algo.fisher_seq import sequence_fisher
+
+        parts = [w for w in (self.buffer.recent_windows(t, per) for t in tasks) if w is not None]
+        if not parts:
+            log.warning("EWC: no windows of %s were kept; no snapshot taken", ", ".join(tasks))
+            return False
+        wins: dict[str, Any] = {"obs": torch.cat([p["obs"] for p in parts]).to(device),
+                                "starts": torch.cat([p["starts"] for p in parts]).to(device),
+                                "state": {k: torch.cat([p["state"][k] for p in parts]).to(device)
+                                          for k in parts[0]["state"]}}
+        head = getattr(model, "head", "categorical")
+        if head == "categorical" and all("action_mask" in p for p in parts):
+            wins["action_mask"] = torch.cat([p["action_mask"] for p in parts]).to(device)
+        params = {k: v.detach() for k, v in model.named_parameters()}
+        estimator = self.estimator if head == "categorical" else "sampled"
+        fisher, count = sequence_fisher(model, params, wins, policy=head, estimator=estimator,
+                                        normalise=self.normalize)
+        self.ewc.add(fisher, params, name, steps)
+        total = float(sum(f.sum() for f in fisher.values()))
+        self.snapshots_taken.append({"task": name, "step": int(steps), "states": int(count),
+                                     "windows": int(wins["obs"].shape[0]), "fisher_sum": total})
+        log.info("EWC snapshot of %s at step %s: %d states in %d windows, Fisher sum %.3g", name, f"{steps:,}",
+                 count, wins["obs"].shape[0], total)
         return True
 
     def penalty(self, model: nn.Module) -> torch.Tensor:

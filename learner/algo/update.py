@@ -3,7 +3,9 @@
 Conventions (IMPALA): time-major ``[T, B]``; ``discounts = gamma * (1 - terminated)``; rewards are
 clipped to ``[-c, c]`` first; a step truncated by a time limit bootstraps from the episode's last
 observation: ``gamma * V(trunc_obs)`` (current network, no gradient) is added to the clipped reward
-and the discount there is zeroed -- exactly the V-trace target with a bootstrap at that step.
+and the discount there is zeroed -- exactly the V-trace target with a bootstrap at that step. A
+recurrent model is re-run over each column from its initial core state (:func:`forward_batch`) and its
+V(trunc_obs) uses the pre-reset state at that step (:func:`truncation_values`).
 """
 from __future__ import annotations
 
@@ -37,11 +39,38 @@ class UpdateResult:
     output: Optional[ModelOutput] = None
 
 
+def episode_starts(batch: Batch) -> torch.Tensor:
+    """``[T+1, B]`` bool: where a new episode starts with obs[t] (an episode ended at step t-1); False at
+    t = 0, whose state the unroll's initial core state already is (the actor zeroed it after an end)."""
+    ended = batch.terminated | batch.truncated
+    return torch.cat([torch.zeros_like(ended[:1]), ended], dim=0)
+
+
 def forward_batch(model: ActorCritic, batch: Batch, record: bool = False) -> ModelOutput:
-    """Run the model over all ``(T+1) * B`` observations in one pass."""
-    T1, B = batch.obs.shape[:2]
-    out = model(batch.obs.reshape(T1 * B, *batch.obs.shape[2:]), record=record)
-    return out
+    """Run the model over the ``[T+1, B]`` observations: one pass over all of them for a feed-forward
+    model; a recurrent one re-runs its core from each column's initial state (``batch.core_state``),
+    zeroing it where an episode starts, exactly as the actor did (:mod:`learner.models.core`)."""
+    if not model.recurrent:
+        return model.forward_sequence(batch.obs, record=record)[0]
+    if set(batch.core_state) != set(model.core_shapes()):
+        raise ValueError(f"a recurrent model needs the batch's core state {sorted(model.core_shapes())}, "
+                         f"got {sorted(batch.core_state)}")
+    return model.forward_sequence(batch.obs, episode_starts(batch), batch.core_state, record=record)[0]
+
+
+def truncation_values(model: ActorCritic, batch: Batch, out: ModelOutput) -> torch.Tensor:
+    """V(trunc_obs) ``[K]`` of the truncated episodes' last observations (no gradient).
+
+    A recurrent model reads it with the state its core had after step t of that column (``out.core``),
+    i.e. just before the reset that starts the next episode: the state the episode would have continued
+    with had the time limit not cut it.
+    """
+    with torch.no_grad():
+        if not model.recurrent:
+            return model(batch.trunc_obs).value.float()
+        t, b = batch.trunc_index[:, 0].long(), batch.trunc_index[:, 1].long()
+        state = {k: v[t, b].detach() for k, v in out.core.items()}
+        return model.value_from_state(batch.trunc_obs, state).float()
 
 
 def _log_prob_entropy(head: str, policy: torch.Tensor, log_std: Optional[torch.Tensor],
@@ -70,8 +99,7 @@ def _loss_inputs(model: ActorCritic, batch: Batch, cfg: LossConfig, reward_clip:
     discounts = cfg.discount * (~batch.terminated).float()
     if bootstrap and batch.trunc_index.shape[0]:
         t, b = batch.trunc_index[:, 0], batch.trunc_index[:, 1]
-        with torch.no_grad():
-            v_final = model(batch.trunc_obs).value.float()
+        v_final = truncation_values(model, batch, out)
         rewards = rewards.clone()
         discounts = discounts.clone()
         rewards[t, b] += cfg.discount * v_final
@@ -126,6 +154,9 @@ def apply_update(model: ActorCritic, optimizer: torch.optim.Optimizer, batch: Ba
     if minibatch_unit not in ("steps", "columns"):
         raise ValueError(f"minibatch_unit: expected 'steps' or 'columns', got {minibatch_unit!r}")
     parts = max(1, min(int(minibatches), T * B if by_steps else B))
+    if by_steps and parts > 1 and model.recurrent:
+        raise ValueError("minibatch_unit: steps minibatches cut the sequences a recurrent core re-runs; "
+                         "use minibatch_unit: columns")
     epochs = max(1, int(epochs))
     targets = batch_targets(model, batch, cfg, reward_clip) if epochs * parts > 1 else None
     results: list[UpdateResult] = []
@@ -234,7 +265,7 @@ def adapt_lr_to_kl(optimizer: torch.optim.Optimizer, kl: float, desired_kl: floa
 def is_critic_parameter(name: str) -> bool:
     """Whether a parameter (by ``named_parameters`` name) belongs to the critic only: a separate critic
     trunk or the value head. Shared trunks count as the actor's."""
-    return "critic_trunk." in name or "value_head." in name
+    return "critic_trunk." in name or "critic_core." in name or "value_head." in name
 
 
 def set_base_lr(optimizer: torch.optim.Optimizer, lr: float) -> None:

@@ -25,13 +25,17 @@ class ModelOutput:
         policy: ``[N, A]`` logits (categorical head) or means (Gaussian head).
         value: ``[N]`` state values.
         log_std: ``[A]`` or ``[N, A]`` log standard deviations for a Gaussian head, else ``None``.
-        record: analysis records of the forward pass (empty unless ``record=True`` was asked).
+        record: analysis records of the forward pass (empty unless ``record=True`` was asked); a
+            sequence forward records over its ``T * B`` samples flattened time-major.
+        core: a recurrent model's sequence forward: the core state after every step, ``{name: [T, B, ...]}``
+            (empty otherwise).
     """
 
     policy: torch.Tensor
     value: torch.Tensor
     log_std: torch.Tensor | None = None
     record: dict[str, Any] = field(default_factory=dict)
+    core: dict[str, torch.Tensor] = field(default_factory=dict)
 
 
 class ActorCritic(nn.Module):
@@ -39,6 +43,12 @@ class ActorCritic(nn.Module):
 
     ``head`` is ``"categorical"`` or ``"gaussian"``; ``num_actions`` is the size of the (union) action
     space for a categorical head or the action dimension for a Gaussian head.
+
+    The sequence API is one for every model: :meth:`forward_sequence` runs a time-major ``[T, B]``
+    sequence from an initial state, zeroing the state where ``starts`` is true. A feed-forward model has
+    no state (:meth:`core_shapes` is empty) and its sequence forward is its one-step forward over the
+    flattened ``T * B`` observations; a recurrent model (``model.core``, :mod:`learner.models.core`)
+    steps its core and has no one-step forward.
     """
 
     head: str = "categorical"
@@ -46,6 +56,45 @@ class ActorCritic(nn.Module):
 
     def forward(self, obs: torch.Tensor, record: bool = False) -> ModelOutput:  # pragma: no cover
         raise NotImplementedError
+
+    def core_shapes(self) -> dict[str, tuple[int, ...]]:
+        """The recurrent state per name, without the batch axis (empty: a feed-forward model)."""
+        return {}
+
+    @property
+    def recurrent(self) -> bool:
+        """Whether the model carries a state from step to step."""
+        return bool(self.core_shapes())
+
+    def initial_state(self, batch_size: int, device: torch.device | None = None,
+                      dtype: torch.dtype | None = None) -> dict[str, torch.Tensor]:
+        """The state before a column's first episode: zeros ``{name: [batch_size, ...]}``."""
+        ref = next(self.parameters(), None)
+        device = device if device is not None else (ref.device if ref is not None else None)
+        dtype = dtype if dtype is not None else (ref.dtype if ref is not None else torch.float32)
+        return {k: torch.zeros(batch_size, *s, device=device, dtype=dtype) for k, s in self.core_shapes().items()}
+
+    def forward_sequence(self, obs: torch.Tensor, starts: torch.Tensor | None = None,
+                         state: dict[str, torch.Tensor] | None = None,
+                         record: bool = False) -> tuple[ModelOutput, dict[str, torch.Tensor]]:
+        """Outputs ``[T, B, ...]`` of ``obs [T, B, ...]`` and the state after the last step.
+
+        ``starts [T, B]`` bool marks the steps where a new episode starts (the state is zeroed before
+        them); ``state`` is the state before obs[0] (None: :meth:`initial_state`). This feed-forward
+        version ignores both and returns an empty state.
+        """
+        T, B = obs.shape[:2]
+        out = self(obs.reshape(T * B, *obs.shape[2:]), record=record)
+        log_std = out.log_std
+        if log_std is not None and log_std.dim() > 1:
+            log_std = log_std.reshape(T, B, *log_std.shape[1:])
+        return ModelOutput(policy=out.policy.reshape(T, B, *out.policy.shape[1:]), value=out.value.reshape(T, B),
+                           log_std=log_std, record=out.record), {}
+
+    def value_from_state(self, obs: torch.Tensor, state: dict[str, torch.Tensor]) -> torch.Tensor:
+        """Values ``[N]`` of ``obs [N, ...]``, each stepped from its row of ``state`` without a reset (a
+        feed-forward model ignores the state)."""
+        return self(obs).value
 
 
 def default_head_gain(head: str) -> float | None:

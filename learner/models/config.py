@@ -106,6 +106,18 @@ class ModelConfig(Mapping[str, Any]):
         """The block as plain data (a fresh dict of lists and dicts), e.g. for the wire and checkpoints."""
         return _thaw(self.block)
 
+    @property
+    def core(self) -> Any:
+        """The recurrent core (a :class:`learner.models.core.CoreConfig`; ``kind: none`` without one)."""
+        from learner.models.core import NO_CORE
+
+        return getattr(self.spec, "core", NO_CORE)
+
+    @property
+    def recurrent(self) -> bool:
+        """Whether the model has a recurrent core (``model.core.kind`` other than none)."""
+        return bool(self.core.recurrent)
+
     def arch_params(self) -> dict[str, Any]:
         """The keys of the architecture itself (without ``arch`` and the normalisation keys)."""
         return {k: v for k, v in self.to_mapping().items() if k != "arch" and k not in NORMALIZE_KEYS}

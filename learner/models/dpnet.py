@@ -43,7 +43,7 @@ def build_dpnet_mlp(params: Mapping[str, Any], obs_space: gym.spaces.Box,
     obs_dim = int(np.prod(box.shape))
     return DPNetActorCritic(lambda: MLPTrunk(cfg, obs_dim), cfg.shared_trunk, cfg.init_log_std,
                             {"arch": "dpnet-mlp", **params}, box, action_space, cfg.policy_head_gain,
-                            cfg.value_head_gain)
+                            cfg.value_head_gain, cfg.core)
 
 
 def build_dpnet_cnn(params: Mapping[str, Any], obs_space: gym.spaces.Box,
@@ -54,4 +54,4 @@ def build_dpnet_cnn(params: Mapping[str, Any], obs_space: gym.spaces.Box,
     head_for(action_space)
     return DPNetActorCritic(lambda: CNNTrunk(cfg, box), cfg.shared_trunk, cfg.init_log_std,
                             {"arch": "dpnet-cnn", **params}, box, action_space, cfg.policy_head_gain,
-                            cfg.value_head_gain)
+                            cfg.value_head_gain, cfg.core)

@@ -31,6 +31,8 @@ Keys shared by both architectures (defaults in brackets):
     policy_head_gain [default] orthogonal init gain of the policy head (zero bias); null: PyTorch's
                                init; default: 0.01 for a Gaussian head, PyTorch's init for a categorical.
     value_head_gain [default]  the same for the value head; default: 0 (zeros) for a Gaussian head.
+    core [{kind: none}]        {kind: lstm, hidden: H}: an LSTM per trunk between its feature and the heads
+                               (learner.models.core); growth keeps it (not a branch key).
 
 dpnet-mlp only:
     hidden [[256, 256]]        widths of the branched policy-block layers F_1..F_L.
@@ -53,6 +55,7 @@ from dataclasses import dataclass
 from typing import Any, Mapping
 
 from learner.models.base import check_head_gain
+from learner.models.core import NO_CORE, CoreConfig, read_core
 from learner.models.errors import ModelConfigError
 from learner.models.keys import KeyReader
 
@@ -200,6 +203,7 @@ class MLPConfig:
     policy_head_gain: float | str | None
     value_head_gain: float | str | None
     branches: BranchConfig
+    core: CoreConfig = NO_CORE
 
 
 @dataclass(frozen=True)
@@ -219,6 +223,7 @@ class CNNConfig:
     policy_head_gain: float | str | None
     value_head_gain: float | str | None
     branches: BranchConfig
+    core: CoreConfig = NO_CORE
 
 
 def _common(reader: KeyReader) -> dict[str, Any]:
@@ -228,6 +233,7 @@ def _common(reader: KeyReader) -> dict[str, Any]:
         "init_log_std": reader.number("init_log_std", 0.0, math.isfinite, "a finite number"),
         "policy_head_gain": _head_gain(reader, "policy_head_gain"),
         "value_head_gain": _head_gain(reader, "value_head_gain"),
+        "core": read_core(reader),
     }
 
 

@@ -5,7 +5,7 @@ prints both for a ``model:`` block, and the same for the plain backbone of that 
 gates) as the reference.
 
 FLOPs are counted by ``torch.utils.flop_counter.FlopCounterMode`` for one sample (batch 1) of the
-whole actor-critic forward (actor and critic trunks): it counts matrix multiplications and
+whole actor-critic forward (actor and critic trunks; a recurrent core's one step): it counts matrix multiplications and
 convolutions as 2 FLOPs per multiply-add, and nothing for element-wise ops, pooling, embeddings or
 activations. We print FLOPs and multiply-adds (MACs = FLOPs / 2); papers that say "FLOPs" often mean MACs.
 
@@ -48,7 +48,10 @@ def forward_flops(model: nn.Module, obs_space: gym.spaces.Box) -> int:
     model.eval()
     counter = FlopCounterMode(display=False)
     with torch.no_grad(), counter:
-        model(example_obs(obs_space))
+        if getattr(model, "recurrent", False):  # one step of the core from the zero state
+            model.forward_sequence(example_obs(obs_space).unsqueeze(0))
+        else:
+            model(example_obs(obs_space))
     model.train(was_training)
     return int(counter.get_total_flops())
 
@@ -108,8 +111,10 @@ def describe(config: Mapping[str, Any], obs_space: gym.spaces.Box, action_space:
     lines.append(f"parameters: {_fmt(count_params(model))}")
     lines.append(f"FLOPs per forward (1 sample, actor + critic): {_fmt(flops)}; multiply-adds {_fmt(flops // 2)}")
     actor, critic = getattr(model, "actor_trunk", None), getattr(model, "critic_trunk", None)
+    lines += _core_lines(model)
     if actor is not None and hasattr(actor, "stack"):
-        heads = count_params(model) - count_params(actor) - count_params(critic)
+        heads = (count_params(model) - count_params(actor) - count_params(critic)
+                 - count_params(getattr(model, "actor_core", None)) - count_params(getattr(model, "critic_core", None)))
         lines.append(f"  actor trunk {count_params(actor):,}, critic trunk "
                      f"{'shared' if critic is None else f'{count_params(critic):,}'}, heads {heads:,}")
         lines.append("  per trunk: " + ", ".join(f"{k} {v:,}" for k, v in _groups(actor).items()))
@@ -124,6 +129,18 @@ def describe(config: Mapping[str, Any], obs_space: gym.spaces.Box, action_space:
         lines.append(f"  heads: policy {model.policy_head.in_features}->{model.num_actions}, value "
                      f"{model.value_head.in_features}->1")
     return "\n".join(lines)
+
+
+def _core_lines(model: nn.Module) -> list[str]:
+    """The recurrent core(s) of ``model`` (``model.core``) and their parameters."""
+    inner = getattr(model, "inner", model)  # observation normalisation wraps the network
+    actor, critic = getattr(inner, "actor_core", None), getattr(inner, "critic_core", None)
+    if actor is None:
+        return ["core: none (feed-forward)"]
+    per = "one per trunk (actor, critic)" if critic is not None else "one, shared by both heads"
+    parts = f"actor {count_params(actor):,}" + (f", critic {count_params(critic):,}" if critic is not None else "")
+    shapes = ", ".join(f"{k} {list(v)}" for k, v in model.core_shapes().items())  # type: ignore[operator]
+    return [f"core: lstm {actor.in_dim}->{actor.hidden}, {per}: parameters {parts}; state per env: {shapes}"]
 
 
 def spaces_from_spec(spec: Mapping[str, Any]) -> tuple[gym.spaces.Box, gym.Space]:

@@ -8,6 +8,8 @@ Enabled with ``normalize_obs: true`` in a ``model:`` block.
 """
 from __future__ import annotations
 
+from typing import Optional
+
 import torch
 from torch import nn
 
@@ -59,3 +61,14 @@ class NormalizedActorCritic(ActorCritic):
 
     def forward(self, obs: torch.Tensor, record: bool = False) -> ModelOutput:
         return self.inner(self.obs_norm(obs.float()), record=record)
+
+    def core_shapes(self) -> dict[str, tuple[int, ...]]:
+        return self.inner.core_shapes()
+
+    def forward_sequence(self, obs: torch.Tensor, starts: Optional[torch.Tensor] = None,
+                         state: Optional[dict[str, torch.Tensor]] = None,
+                         record: bool = False) -> tuple[ModelOutput, dict[str, torch.Tensor]]:
+        return self.inner.forward_sequence(self.obs_norm(obs.float()), starts, state, record)
+
+    def value_from_state(self, obs: torch.Tensor, state: dict[str, torch.Tensor]) -> torch.Tensor:
+        return self.inner.value_from_state(self.obs_norm(obs.float()), state)

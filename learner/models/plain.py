@@ -6,8 +6,8 @@ value heads (213,209 parameters with 8 actions).
 
 Config keys (``model:`` block):
     cnn: embedding_dim, num_embeddings, channels, kernel, stride, padding, pool, hidden, activation,
-        shared_trunk, init_log_std, policy_head_gain, value_head_gain
-    mlp: hidden, activation, shared_trunk, init_log_std, policy_head_gain, value_head_gain, mean_limit
+        shared_trunk, init_log_std, policy_head_gain, value_head_gain, core
+    mlp: hidden, activation, shared_trunk, init_log_std, policy_head_gain, value_head_gain, core, mean_limit
         (bound the Gaussian mean with a tanh), actor_obs / critic_obs (the observation values the policy /
         the critic reads: N for the first N, or a list of ``[start, end)`` ranges; default all. An
         asymmetric critic reads privileged values appended to the observation, e.g. the quadruped's
@@ -16,6 +16,9 @@ Config keys (``model:`` block):
 ``policy_head_gain`` / ``value_head_gain``: orthogonal init of the policy / value head with this gain
 (0: zeros) and zero bias, or null for PyTorch's default; the defaults are 0.01 / 0 for a Gaussian head
 and null / null for a categorical one (``learner.models.base.default_head_gain``, ``default_value_gain``).
+
+``core``: ``{kind: lstm, hidden: H}`` puts an LSTM between each trunk's feature vector and the heads
+(one per trunk; :mod:`learner.models.core`); ``{kind: none}`` (the default) keeps the model feed-forward.
 """
 from __future__ import annotations
 
@@ -27,6 +30,7 @@ import torch
 from torch import nn
 
 from learner.models.base import ActorCritic, ModelOutput, check_head_gain, init_heads
+from learner.models.core import NO_CORE, CoreConfig, TrunkCoreActorCritic, parse_core
 from learner.models.errors import ModelConfigError
 from learner.models.inputs import ObservationInput, head_for
 from learner.models.plain_config import CNN_DEFAULTS, MLP_DEFAULTS
@@ -58,25 +62,31 @@ class _Trunk(nn.Module):
         return self.body(self.adapter(obs))
 
 
-class PlainActorCritic(ActorCritic):
-    """Actor-critic on one shared trunk, or two trunks of identical architecture (``shared_trunk: false``)."""
+class PlainActorCritic(TrunkCoreActorCritic):
+    """Actor-critic on one shared trunk, or two trunks of identical architecture (``shared_trunk: false``),
+    with an optional recurrent core per trunk before the heads (``core``, :mod:`learner.models.core`)."""
 
     def __init__(self, make_trunk: Any, feature_dim: int, head: str, num_actions: int,
                  shared_trunk: bool, init_log_std: float, mean_limit: Any = None,
-                 policy_head_gain: Any = "default", value_head_gain: Any = "default") -> None:
+                 policy_head_gain: Any = "default", value_head_gain: Any = "default",
+                 core: CoreConfig = NO_CORE) -> None:
         super().__init__()
         self.head, self.num_actions = head, num_actions
         self.mean_limit = None if mean_limit is None else float(mean_limit)
         self.actor_trunk = make_trunk()
         self.critic_trunk = None if shared_trunk else make_trunk()
-        self.policy_head = nn.Linear(feature_dim, num_actions)
-        self.value_head = nn.Linear(feature_dim, 1)
+        head_dim = self.attach_cores(core, feature_dim)
+        self.policy_head = nn.Linear(head_dim, num_actions)
+        self.value_head = nn.Linear(head_dim, 1)
         init_heads(self.policy_head, self.value_head, head, policy_head_gain, value_head_gain)
         self.log_std = nn.Parameter(torch.full((num_actions,), float(init_log_std))) if head == "gaussian" else None
 
-    def forward(self, obs: torch.Tensor, record: bool = False) -> ModelOutput:
+    def trunk_features(self, obs: torch.Tensor, record: bool) -> tuple[torch.Tensor, Optional[torch.Tensor],
+                                                                         dict[str, Any]]:
         feat = self.actor_trunk(obs)
-        vfeat = feat if self.critic_trunk is None else self.critic_trunk(obs)
+        return feat, None if self.critic_trunk is None else self.critic_trunk(obs), {}
+
+    def heads(self, feat: torch.Tensor, vfeat: torch.Tensor, record: dict[str, Any]) -> ModelOutput:
         policy = self.policy_head(feat)
         if self.mean_limit is not None:  # Gaussian mean bounded to [-limit, limit] (the samples are not)
             policy = self.mean_limit * torch.tanh(policy / self.mean_limit)
@@ -111,7 +121,8 @@ def build_cnn(params: Mapping[str, Any], obs_space: gym.spaces.Box, action_space
     feature_dim = make_trunk().out_dim
     return PlainActorCritic(make_trunk, feature_dim, head, n, bool(p["shared_trunk"]), float(p["init_log_std"]),
                             policy_head_gain=check_head_gain(p["policy_head_gain"], "model.policy_head_gain"),
-                            value_head_gain=check_head_gain(p["value_head_gain"], "model.value_head_gain"))
+                            value_head_gain=check_head_gain(p["value_head_gain"], "model.value_head_gain"),
+                            core=parse_core(p["core"]))
 
 
 class _Select(nn.Module):
@@ -173,7 +184,7 @@ def build_mlp(params: Mapping[str, Any], obs_space: gym.spaces.Box, action_space
     feature_dim = int(p["hidden"][-1]) if p["hidden"] else in_dim
     model = PlainActorCritic(make_trunk, feature_dim, head, n, bool(p["shared_trunk"]), float(p["init_log_std"]),
                              p["mean_limit"], check_head_gain(p["policy_head_gain"], "model.policy_head_gain"),
-                             check_head_gain(p["value_head_gain"], "model.value_head_gain"))
+                             check_head_gain(p["value_head_gain"], "model.value_head_gain"), parse_core(p["core"]))
     if selects:  # trunks on their own inputs
         model.actor_trunk = make_trunk(actor_obs)
         model.critic_trunk = make_trunk(critic_obs)

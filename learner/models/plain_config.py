@@ -12,6 +12,7 @@ from dataclasses import dataclass
 from typing import Any, Mapping, Optional
 
 from learner.models.base import check_head_gain
+from learner.models.core import NO_CORE, CoreConfig, read_core
 from learner.models.dpnet_config import ACTIVATIONS
 from learner.models.errors import ModelConfigError
 from learner.models.inputs import NUM_GLYPHS
@@ -20,12 +21,13 @@ from learner.models.keys import KeyReader
 CNN_DEFAULTS: dict[str, Any] = {
     "embedding_dim": 16, "num_embeddings": NUM_GLYPHS, "channels": [32, 32], "kernel": 3, "stride": 1,
     "padding": 0, "pool": None, "hidden": [128], "activation": "elu", "shared_trunk": True, "init_log_std": 0.0,
-    "policy_head_gain": "default", "value_head_gain": "default"}
+    "policy_head_gain": "default", "value_head_gain": "default", "core": None}
 """The plain CNN: the peers' 213k-parameter glyph model (see :mod:`learner.models.plain`)."""
 
 MLP_DEFAULTS: dict[str, Any] = {
     "hidden": [256, 256], "activation": "elu", "shared_trunk": False, "init_log_std": 0.0, "mean_limit": None,
-    "policy_head_gain": "default", "value_head_gain": "default", "actor_obs": None, "critic_obs": None}
+    "policy_head_gain": "default", "value_head_gain": "default", "actor_obs": None, "critic_obs": None,
+    "core": None}
 """The plain MLP (see :mod:`learner.models.plain`)."""
 
 ObsRanges = Optional[tuple[tuple[int, int], ...]]
@@ -48,6 +50,7 @@ class PlainCNNConfig:
     init_log_std: float
     policy_head_gain: float | str | None
     value_head_gain: float | str | None
+    core: CoreConfig = NO_CORE
 
 
 @dataclass(frozen=True)
@@ -63,6 +66,7 @@ class PlainMLPConfig:
     value_head_gain: float | str | None
     actor_obs: ObsRanges
     critic_obs: ObsRanges
+    core: CoreConfig = NO_CORE
 
 
 def _common(r: KeyReader, defaults: Mapping[str, Any]) -> dict[str, Any]:
@@ -72,6 +76,7 @@ def _common(r: KeyReader, defaults: Mapping[str, Any]) -> dict[str, Any]:
         "init_log_std": r.number("init_log_std", defaults["init_log_std"], math.isfinite, "a finite number"),
         "policy_head_gain": check_head_gain(r.raw("policy_head_gain", "default"), r.key("policy_head_gain")),
         "value_head_gain": check_head_gain(r.raw("value_head_gain", "default"), r.key("value_head_gain")),
+        "core": read_core(r),
     }
 
 

@@ -3,8 +3,9 @@
 A batch takes B columns (single environments' trajectories) from one or more unrolls; columns from
 one unroll stay contiguous so that a batch of whole unrolls is a plain concatenation. An unroll whose
 columns span two batches belongs to the batch that took its *last* columns: that batch lists it in
-:attr:`Batch.sources`, and its fate (trained, discarded, left over) is that batch's. Batches carry no
-recurrent core state yet (no model consumes one).
+:attr:`Batch.sources`, and its fate (trained, discarded, left over) is that batch's. A recurrent
+model's unrolls carry their initial core state (``Trajectory.core_state``); a batch keeps it per column
+(:attr:`Batch.core_state`), and a column minibatch (:meth:`Batch.columns`) keeps whole columns with it.
 """
 from __future__ import annotations
 
@@ -34,6 +35,7 @@ class Batch:
     versions: torch.Tensor  # [B] policy version that produced each column
     run_id: str = ""  # the run whose unrolls these are
     sources: tuple[tuple[str, int], ...] = ()  # (sender, incarnation) of each unroll whose last columns are here
+    core_state: dict[str, torch.Tensor] = field(default_factory=dict)  # {name: [B, ...]} state before obs[0]
 
     @property
     def steps(self) -> int:
@@ -58,14 +60,15 @@ class Batch:
         return Batch(self.obs[:, idx], self.actions[:, idx], self.behaviour_logp[:, idx], self.rewards[:, idx],
                      self.terminated[:, idx], self.truncated[:, idx], trunc_obs, trunc_index,
                      None if self.mask is None else self.mask[idx], [self.tasks[i] for i in idx.tolist()],
-                     self.versions[idx], self.run_id, self.sources)
+                     self.versions[idx], self.run_id, self.sources,
+                     {k: v[idx] for k, v in self.core_state.items()})
 
     def to(self, device: torch.device) -> "Batch":
         """Move every tensor to ``device``."""
         mv = lambda x: None if x is None else x.to(device, non_blocking=True)  # noqa: E731
         return Batch(mv(self.obs), mv(self.actions), mv(self.behaviour_logp), mv(self.rewards), mv(self.terminated),
                      mv(self.truncated), mv(self.trunc_obs), mv(self.trunc_index), mv(self.mask), self.tasks,
-                     mv(self.versions), self.run_id, self.sources)
+                     mv(self.versions), self.run_id, self.sources, {k: mv(v) for k, v in self.core_state.items()})
 
 
 @dataclass
@@ -141,6 +144,13 @@ def assemble(segments: Sequence[_Segment], sources: tuple[tuple[str, int], ...] 
         offset += n
     obs_shape = segments[0].traj.obs.shape[2:]
     obs_dtype = segments[0].traj.obs.dtype
+    core_names = sorted(segments[0].traj.core_state or {})
+    if any(sorted(s.traj.core_state or {}) != core_names for s in segments):
+        raise ValueError("assemble: the unrolls of one batch carry different core states")
+
+    def core(name: str) -> np.ndarray:
+        parts = [s.traj.core_state[name][s.e0:s.e1] for s in segments]  # type: ignore[index]
+        return parts[0] if len(parts) == 1 else np.concatenate(parts, axis=0)
 
     def t(x: np.ndarray) -> torch.Tensor:
         # decoded frames are read-only views: copy those once, take freshly concatenated arrays as they are
@@ -160,4 +170,5 @@ def assemble(segments: Sequence[_Segment], sources: tuple[tuple[str, int], ...] 
         versions=torch.tensor(versions, dtype=torch.int64),
         run_id=segments[0].traj.run_id,
         sources=sources,
+        core_state={name: t(core(name)) for name in core_names},
     )

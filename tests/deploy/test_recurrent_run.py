@@ -1,0 +1,62 @@
+"""A short real `dpnet run` with a recurrent core: MiniHack, glyph-crop, ``core: {kind: lstm, hidden: 32}``.
+
+The actor sends each unroll's initial core state, the learner's spec requires it in the model's shapes:
+the run must train to the end with no unroll rejected and a sane policy lag.
+"""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from learner.transport.accounting import FATES
+
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(180)]
+
+CONFIG = """
+name: tiny-lstm
+seed: 2
+tasks:
+  - id: MiniHack-Room-Random-5x5-v0
+    type: room
+env:
+  observation: glyph-crop
+actors:
+  count: 1
+  envs_per_actor: 4
+  unroll_length: 10
+learner:
+  batch_size: 4
+  log_every_s: 1
+model:
+  arch: cnn
+  channels: [8, 8]
+  hidden: [32]
+  core: {kind: lstm, hidden: 32}
+curriculum:
+  steps_per_task: 4000
+"""
+
+
+def test_a_recurrent_run_trains_to_the_end_without_rejections(tmp_path: Path) -> None:
+    cfg = tmp_path / "lstm.yaml"
+    cfg.write_text(CONFIG)
+    run_dir = tmp_path / "run"
+    proc = subprocess.run([sys.executable, "-m", "deploy.cli", "run", str(cfg), "--run-dir", str(run_dir)],
+                          capture_output=True, text=True, timeout=150)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["state"] == "finished" and summary["env_steps"] >= 4000
+    acc = json.loads((run_dir / "accounting.json").read_text())
+    assert acc["malformed"] == 0
+    for key, s in acc["senders"].items():
+        assert s["rejected"] == 0, (key, s)
+        assert s["received"] == sum(s[f] for f in FATES), (key, s)
+        assert s["batched"] > 0, (key, s)
+    records = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines() if line.strip()]
+    lags = [r["perf/policy_lag_max"] for r in records if "perf/policy_lag_max" in r]
+    assert lags and max(lags) <= 5  # one actor, batches of one unroll: the actor is a version or two behind
+    assert max(r.get("perf/updates", 0) for r in records) >= 90
