@@ -218,7 +218,7 @@ def make_minihack(
     seed: int | None = None,
     max_episode_steps: int | None = None,
 ) -> MiniHackEnv:
-    """Build a MiniHack task with an observation preset (``"glyph-crop"`` or ``"pixel84"``).
+    """Build a MiniHack task with an observation preset (``"glyph-crop"``, ``"glyph-map"`` or ``"pixel84"``).
 
     ``env_kwargs`` go to the MiniHack constructor (e.g. ``reward_win``, ``reward_lose``,
     ``penalty_step``, ``max_episode_steps``); an unknown key is a ValueError naming the task

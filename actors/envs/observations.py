@@ -10,6 +10,22 @@ the policy sees, and a pure ``transform(raw_obs_dict) -> np.ndarray``.
   pixel crop (9 tiles of 16 px = 144x144x3 RGB), zero-padded by 2 px on each side (148x148),
   resized to 84x84 with area interpolation, channels-first uint8 ``[3, 84, 84]``.
 
+- ``glyph-map``: the MiniHack/NLE baseline model's input, packed into ONE flat int16 vector of
+  ``GLYPH_MAP_SIZE = 21*79 + 9*9 + 27 = 1767`` values (the layout below; the model reads the sizes
+  from its ``glyph_map:`` block or its defaults, which must agree with these constants: the tests
+  check that ``learner.models.glyph_map`` and this module agree)::
+
+      [0, 1659)     glyphs       the full 21x79 glyph map, row-major (row y, column x), ids in [0, MAX_GLYPH]
+      [1659, 1740)  glyphs_crop  the 9x9 agent-centred crop, row-major, ids in [0, MAX_GLYPH]
+      [1740, 1767)  blstats      NLE's 27 bottom-line stats, each scaled to [0, 1] as below and sent
+                                 as fixed point: round(BLSTATS_ONE * f), BLSTATS_ONE = 8192 (int16)
+
+  Per-field scaling ``f`` (:data:`BLSTATS_SCALING`, NLE 1.3.0 order ``NLE_BL_X`` .. ``NLE_BL_ALIGN``):
+  ``lin(lo, hi)`` is ``clip((v - lo) / (hi - lo), 0, 1)``; ``log(hi)`` is
+  ``clip(log1p(max(v, 0)) / log1p(hi), 0, 1)`` for the unbounded counters (score, gold, experience
+  points, turn). The condition bit mask (13 bits) is ``lin(0, 8192)``, so its wire value is the mask
+  itself. Deterministic, no running statistics; the model only divides by ``BLSTATS_ONE``.
+
 ``pixel84`` asks MiniHack for ``glyphs_crop`` only and renders the tiles itself with one vectorised
 lookup. The result is bit-identical to MiniHack's own ``pixel_crop`` (the tests check this) but
 MiniHack's renderer concatenates 81 tiles in a Python loop, which costs more than the game step.
@@ -18,6 +34,7 @@ MiniHack's renderer concatenates 81 tiles in a Python loop, which costs more tha
 from __future__ import annotations
 
 import functools
+import math
 import types
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -26,7 +43,12 @@ import gymnasium as gym
 import numpy as np
 
 __all__ = [
+    "BLSTATS_ONE",
+    "BLSTATS_SCALING",
+    "BLSTATS_SIZE",
     "CROP_SIZE",
+    "GLYPH_MAP_SIZE",
+    "MAP_SHAPE",
     "MAX_GLYPH",
     "OBSERVATION_PRESETS",
     "PIXEL84_PAD",
@@ -35,6 +57,7 @@ __all__ = [
     "ObservationPreset",
     "get_preset",
     "render_glyph_crop",
+    "scale_blstats",
 ]
 
 CROP_SIZE = 9
@@ -47,6 +70,25 @@ PIXEL84_PAD = 2
 """Zero padding in pixels added on each side of the 144x144 crop before resizing."""
 PIXEL84_SIZE = 84
 """Output side of the ``pixel84`` preset."""
+MAP_SHAPE = (21, 79)
+"""NLE's glyph map (``nle.nethack.DUNGEON_SHAPE``, checked in the tests)."""
+BLSTATS_SIZE = 27
+"""``nle.nethack.BLSTATS_SHAPE[0]`` for nle 1.3.0 (checked in the tests)."""
+GLYPH_MAP_SIZE = MAP_SHAPE[0] * MAP_SHAPE[1] + CROP_SIZE * CROP_SIZE + BLSTATS_SIZE
+"""Length of a ``glyph-map`` observation (1767): map, then crop, then scaled blstats."""
+BLSTATS_ONE = 8192
+"""The wire value of a scaled blstat of 1.0 (fixed point, 13 fractional bits; int16-safe)."""
+BLSTATS_SCALING: tuple[tuple[str, str, float, float], ...] = (
+    # (NLE field, kind, lo, hi): "lin" -> (v - lo) / (hi - lo); "log" -> log1p(v) / log1p(hi); clipped to [0, 1]
+    ("x", "lin", 0, 78), ("y", "lin", 0, 20), ("str25", "lin", 0, 25), ("str125", "lin", 0, 125),
+    ("dex", "lin", 0, 25), ("con", "lin", 0, 25), ("int", "lin", 0, 25), ("wis", "lin", 0, 25),
+    ("cha", "lin", 0, 25), ("score", "log", 0, 1e5), ("hp", "lin", 0, 100), ("hpmax", "lin", 0, 100),
+    ("depth", "lin", 0, 50), ("gold", "log", 0, 1e4), ("energy", "lin", 0, 100), ("energymax", "lin", 0, 100),
+    ("ac", "lin", -20, 20), ("hit_dice", "lin", 0, 30), ("xp_level", "lin", 0, 30), ("exp_points", "log", 0, 1e6),
+    ("time", "log", 0, 1e5), ("hunger", "lin", 0, 6), ("capacity", "lin", 0, 5), ("dungeon", "lin", 0, 10),
+    ("level", "lin", 0, 50), ("condition", "lin", 0, 8192), ("alignment", "lin", -1, 1),
+)
+"""How each of the 27 blstats becomes a value in [0, 1] (see the module docstring)."""
 
 RawObservation = Mapping[str, np.ndarray]
 
@@ -122,6 +164,50 @@ def _pixel84(raw: RawObservation) -> np.ndarray:
     return np.ascontiguousarray(small.transpose(2, 0, 1))
 
 
+_BL_LO = np.array([0.0 if kind == "log" else lo for _, kind, lo, _ in BLSTATS_SCALING])
+_BL_MUL = BLSTATS_ONE / np.array([np.log1p(hi) if kind == "log" else hi - lo for _, kind, lo, hi in BLSTATS_SCALING])
+_BL_OFF = _BL_LO * _BL_MUL
+_BL_LOGS = tuple((i, float(_BL_MUL[i])) for i, (_, kind, _, _) in enumerate(BLSTATS_SCALING) if kind == "log")
+
+
+def scale_blstats(blstats: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """NLE's 27 raw blstats -> int16 fixed point ``round(BLSTATS_ONE * f)`` with ``f`` in [0, 1] (into
+    ``out`` if given). Few numpy calls (about 3 us; ``np.clip`` alone costs 2): it runs on every step."""
+    raw = np.asarray(blstats)
+    v = raw * _BL_MUL  # a fresh float64 array
+    v -= _BL_OFF
+    for i, mul in _BL_LOGS:  # 4 counters: scalar math is cheaper than 4 numpy calls
+        x = raw.item(i)
+        v[i] = math.log1p(x) * mul if x > 0 else 0.0
+    np.maximum(v, 0.0, out=v)
+    np.minimum(v, BLSTATS_ONE, out=v)
+    np.rint(v, out=v)
+    if out is None:
+        return v.astype(np.int16)
+    out[...] = v
+    return out
+
+
+_MAP_END = MAP_SHAPE[0] * MAP_SHAPE[1]
+_CROP_END = _MAP_END + CROP_SIZE * CROP_SIZE
+
+
+def _glyph_map(raw: RawObservation) -> np.ndarray:
+    """Pack ``glyphs``, ``glyphs_crop`` and scaled ``blstats`` into one int16 vector (module docstring)."""
+    out = np.empty(GLYPH_MAP_SIZE, dtype=np.int16)
+    out[:_MAP_END] = raw["glyphs"].reshape(-1)
+    out[_MAP_END:_CROP_END] = raw["glyphs_crop"].reshape(-1)
+    scale_blstats(raw["blstats"], out[_CROP_END:])
+    return out
+
+
+def _glyph_map_space() -> gym.spaces.Box:
+    low = np.zeros(GLYPH_MAP_SIZE, dtype=np.int16)
+    high = np.full(GLYPH_MAP_SIZE, MAX_GLYPH, dtype=np.int16)
+    high[_CROP_END:] = BLSTATS_ONE
+    return gym.spaces.Box(low=low, high=high, dtype=np.int16)
+
+
 OBSERVATION_PRESETS: Mapping[str, ObservationPreset] = types.MappingProxyType(
     {
         "glyph-crop": ObservationPreset(
@@ -141,6 +227,13 @@ OBSERVATION_PRESETS: Mapping[str, ObservationPreset] = types.MappingProxyType(
             ),
             transform=_pixel84,
             description="9x9 pixel crop padded 2 px, area-resized to 3x84x84 uint8 (the paper's)",
+        ),
+        "glyph-map": ObservationPreset(
+            name="glyph-map",
+            observation_keys=("glyphs", "glyphs_crop", "blstats"),
+            space=_glyph_map_space(),
+            transform=_glyph_map,
+            description="21x79 glyph map + 9x9 crop + 27 scaled blstats, packed in one int16 vector of 1767",
         ),
     }
 )

@@ -47,6 +47,8 @@ dpnet-cnn only:
     hidden [[512]]             widths of the unbranched MLP after the flattened F_L.
     embedding_dim [16]         glyph embedding size (integer [H, W] observations only).
     num_embeddings [5977]      glyph vocabulary size (nle's MAX_GLYPH + 1).
+    glyph_map [null]           the encoders of a ``glyph-map`` observation (learner.models.glyph_map): the
+                               branched blocks run on the full map; crop and blstats have plain encoders.
 """
 from __future__ import annotations
 
@@ -57,6 +59,7 @@ from typing import Any, Mapping
 from learner.models.base import check_head_gain
 from learner.models.core import NO_CORE, CoreConfig, read_core
 from learner.models.errors import ModelConfigError
+from learner.models.glyph_map import GlyphMapConfig, parse_glyph_map
 from learner.models.keys import KeyReader
 
 __all__ = ["KeyReader"]  # re-exported: it lived here before learner.models.keys
@@ -224,6 +227,7 @@ class CNNConfig:
     value_head_gain: float | str | None
     branches: BranchConfig
     core: CoreConfig = NO_CORE
+    glyph_map: GlyphMapConfig | None = None
 
 
 def _common(reader: KeyReader) -> dict[str, Any]:
@@ -272,6 +276,7 @@ def parse_cnn(params: Mapping[str, Any], num_glyphs: int, path: str = "model") -
         pool=None if pool is None else (int(pool[0]), int(pool[1])),
         hidden=r.int_list("hidden", [512], allow_empty=True),
         branches=read_branches(r, len(channels), proc_layers=2, gate_hidden=32),
+        glyph_map=parse_glyph_map(r.raw("glyph_map", None), r.key("glyph_map")),
         **_common(r),
     )
     r.finish()

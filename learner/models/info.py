@@ -100,6 +100,32 @@ def _groups(trunk: nn.Module) -> dict[str, int]:
     }
 
 
+def _glyph_map_input(trunk: nn.Module) -> Any:
+    """The trunk's ``GlyphMapInput`` (DPNet: ``input``, plain: ``adapter``), or None."""
+    adapter = getattr(trunk, "input", None) if hasattr(trunk, "input") else getattr(trunk, "adapter", None)
+    return adapter if getattr(adapter, "layout", None) is not None else None
+
+
+def _glyph_map_lines(trunk: nn.Module) -> list[str]:
+    """Per-part parameters of a trunk on a ``glyph-map`` observation, naming where DPNet's branches are."""
+    adapter = _glyph_map_input(trunk)
+    stack = getattr(trunk, "stack", None)
+    if stack is not None:
+        branches = count_params(stack) - count_params(stack.backbone)
+        where = (f"map trunk (branched: DPNet's shortcuts, self-dilation and gates live here) "
+                 f"{count_params(stack):,} (backbone {count_params(stack.backbone):,}, branches and gates "
+                 f"{branches:,})")
+        tail = count_params(getattr(trunk, "tail", None))
+    else:
+        where = f"map trunk (plain convs) {count_params(getattr(trunk, 'convs', None)):,}"
+        tail = count_params(getattr(trunk, "mlp", None))
+    layout = adapter.layout  # type: ignore[union-attr]
+    return [f"glyph-map input: map {list(layout.map)} + crop {list(layout.crop)} + blstats {layout.blstats}; "
+            f"per trunk: {where}, crop encoder {count_params(adapter.crop_encoder):,}, blstats encoder "
+            f"{count_params(adapter.blstats_encoder):,}, embedding (map and crop) {count_params(adapter.embed):,}, "
+            f"merged MLP {tail:,}"]
+
+
 def describe(config: Mapping[str, Any], obs_space: gym.spaces.Box, action_space: gym.Space) -> str:
     """Text report of the model ``config`` builds: parameters, FLOPs per forward, per-layer structure."""
     from learner.models import build_model
@@ -111,6 +137,8 @@ def describe(config: Mapping[str, Any], obs_space: gym.spaces.Box, action_space:
     lines.append(f"parameters: {_fmt(count_params(model))}")
     lines.append(f"FLOPs per forward (1 sample, actor + critic): {_fmt(flops)}; multiply-adds {_fmt(flops // 2)}")
     actor, critic = getattr(model, "actor_trunk", None), getattr(model, "critic_trunk", None)
+    if actor is not None and _glyph_map_input(actor) is not None:
+        lines += _glyph_map_lines(actor)
     lines += _core_lines(model)
     if actor is not None and hasattr(actor, "stack"):
         heads = (count_params(model) - count_params(actor) - count_params(critic)

@@ -6,7 +6,8 @@ value heads (213,209 parameters with 8 actions).
 
 Config keys (``model:`` block):
     cnn: embedding_dim, num_embeddings, channels, kernel, stride, padding, pool, hidden, activation,
-        shared_trunk, init_log_std, policy_head_gain, value_head_gain, core
+        shared_trunk, init_log_std, policy_head_gain, value_head_gain, core, glyph_map (the encoders of a
+        ``glyph-map`` observation: the convs run on the full map; :mod:`learner.models.glyph_map`)
     mlp: hidden, activation, shared_trunk, init_log_std, policy_head_gain, value_head_gain, core, mean_limit
         (bound the Gaussian mean with a tanh), actor_obs / critic_obs (the observation values the policy /
         the critic reads: N for the first N, or a list of ``[start, end)`` ranges; default all. An
@@ -22,6 +23,7 @@ and null / null for a categorical one (``learner.models.base.default_head_gain``
 """
 from __future__ import annotations
 
+import functools
 from typing import Any, Mapping, Optional
 
 import gymnasium as gym
@@ -32,6 +34,7 @@ from torch import nn
 from learner.models.base import ActorCritic, ModelOutput, check_head_gain, init_heads
 from learner.models.core import NO_CORE, CoreConfig, TrunkCoreActorCritic, parse_core
 from learner.models.errors import ModelConfigError
+from learner.models.glyph_map import build_plain_trunk, glyph_map_layout, parse_glyph_map
 from learner.models.inputs import ObservationInput, head_for
 from learner.models.plain_config import CNN_DEFAULTS, MLP_DEFAULTS
 
@@ -118,6 +121,9 @@ def build_cnn(params: Mapping[str, Any], obs_space: gym.spaces.Box, action_space
         trunk.out_dim = flat  # type: ignore[attr-defined]
         return trunk
 
+    layout = glyph_map_layout(obs_space, parse_glyph_map(p["glyph_map"], "model.glyph_map"), "cnn")
+    if layout is not None:  # env.observation: glyph-map: map, crop and blstats encoders
+        make_trunk = functools.partial(build_plain_trunk, layout, p, act)  # type: ignore[assignment]
     feature_dim = make_trunk().out_dim
     return PlainActorCritic(make_trunk, feature_dim, head, n, bool(p["shared_trunk"]), float(p["init_log_std"]),
                             policy_head_gain=check_head_gain(p["policy_head_gain"], "model.policy_head_gain"),

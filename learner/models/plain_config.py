@@ -15,13 +15,14 @@ from learner.models.base import check_head_gain
 from learner.models.core import NO_CORE, CoreConfig, read_core
 from learner.models.dpnet_config import ACTIVATIONS
 from learner.models.errors import ModelConfigError
+from learner.models.glyph_map import GlyphMapConfig, parse_glyph_map
 from learner.models.inputs import NUM_GLYPHS
 from learner.models.keys import KeyReader
 
 CNN_DEFAULTS: dict[str, Any] = {
     "embedding_dim": 16, "num_embeddings": NUM_GLYPHS, "channels": [32, 32], "kernel": 3, "stride": 1,
     "padding": 0, "pool": None, "hidden": [128], "activation": "elu", "shared_trunk": True, "init_log_std": 0.0,
-    "policy_head_gain": "default", "value_head_gain": "default", "core": None}
+    "policy_head_gain": "default", "value_head_gain": "default", "core": None, "glyph_map": None}
 """The plain CNN: the peers' 213k-parameter glyph model (see :mod:`learner.models.plain`)."""
 
 MLP_DEFAULTS: dict[str, Any] = {
@@ -51,6 +52,7 @@ class PlainCNNConfig:
     policy_head_gain: float | str | None
     value_head_gain: float | str | None
     core: CoreConfig = NO_CORE
+    glyph_map: Optional[GlyphMapConfig] = None  # the glyph-map encoders (learner.models.glyph_map)
 
 
 @dataclass(frozen=True)
@@ -100,7 +102,8 @@ def parse_plain_cnn(params: Mapping[str, Any], path: str = "model") -> PlainCNNC
         kernel=int(r.integer("kernel", d["kernel"], minimum=1)),  # type: ignore[arg-type]
         stride=int(r.integer("stride", d["stride"], minimum=1)),  # type: ignore[arg-type]
         padding=int(r.integer("padding", d["padding"], minimum=0)),  # type: ignore[arg-type]
-        pool=_pool(r), hidden=r.int_list("hidden", d["hidden"], allow_empty=True), **_common(r, d))
+        pool=_pool(r), hidden=r.int_list("hidden", d["hidden"], allow_empty=True),
+        glyph_map=parse_glyph_map(r.raw("glyph_map", None), r.key("glyph_map")), **_common(r, d))
     r.finish()
     return cfg
 

@@ -205,9 +205,9 @@ def test_bad_kwargs_name_the_task_and_key(nle_tmp: Path) -> None:
         make_minihack(env_id, "glyph-crop", {"max_episode_steps": 5}, max_episode_steps=6)
     with pytest.raises(ValueError, match="obs_crop_h"):
         make_minihack(env_id, "glyph-crop", {"obs_crop_h": 5})
-    with pytest.raises(ValueError, match="glyph-crop, pixel84"):
+    with pytest.raises(ValueError, match="glyph-crop, glyph-map, pixel84"):
         make_minihack(env_id, "pixels")
-    with pytest.raises(ValueError, match="glyph-crop, pixel84"):
+    with pytest.raises(ValueError, match="glyph-crop, glyph-map, pixel84"):
         get_preset("rgb")
     assert not any(nle_tmp.glob("nle*"))
 
