@@ -69,7 +69,8 @@ class TaskConfig:
 class EnvConfig:
     """Settings shared by all tasks."""
 
-    observation: str = _f("glyph-crop", "observation preset: glyph-crop (9x9 glyph ids), pixel84 (3x84x84 "
+    observation: str = _f("glyph-crop", "observation preset: glyph-crop (9x9 glyph ids), glyph-map (21x79 "
+                                        "map + 9x9 crop + blstats in one int16 vector), pixel84 (3x84x84 "
                                         "pixels) or proprio-scandots (quadruped)")
     env_kwargs: dict[str, Any] = _f(doc="keyword arguments for every environment (reward_win, penalty_step, ...)",
                                     factory=dict)
