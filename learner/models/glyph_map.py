@@ -20,6 +20,9 @@ Keys of the ``glyph_map:`` sub-block of ``cnn`` and ``dpnet-cnn`` (defaults in b
     crop_out [null]            a last 1x1 convolution of the crop encoder to this many channels (null: none).
     blstats_hidden [[32, 32]]  widths of the blstats MLP (activation after each layer).
     map_pool [null]            [kernel, stride] of a max-pool on the map trunk's output before the flatten.
+    map_input_pool [null]      [kernel, stride] of a max-pool on the embedded map before the trunk: the map
+                               trunk then runs on a coarser grid (e.g. [3, 3]: 21x79 -> 7x26, 9x fewer
+                               positions), which is what makes the map affordable on a CPU.
 """
 from __future__ import annotations
 
@@ -52,6 +55,7 @@ class GlyphMapConfig:
     crop_out: int | None = None
     blstats_hidden: tuple[int, ...] = (32, 32)
     map_pool: tuple[int, int] | None = None
+    map_input_pool: tuple[int, int] | None = None
 
     @property
     def size(self) -> int:
@@ -82,7 +86,8 @@ def parse_glyph_map(value: Any, path: str) -> GlyphMapConfig | None:
         crop_channels=r.int_list("crop_channels", d.crop_channels, allow_empty=True),
         crop_out=r.integer("crop_out", None, minimum=1),
         blstats_hidden=r.int_list("blstats_hidden", d.blstats_hidden, allow_empty=True),
-        map_pool=_pair(r, "map_pool", None, "null or [kernel, stride]"))
+        map_pool=_pair(r, "map_pool", None, "null or [kernel, stride]"),
+        map_input_pool=_pair(r, "map_input_pool", None, "null or [kernel, stride]"))
     r.finish()
     if 2 * len(cfg.crop_channels) >= min(cfg.crop):
         raise ModelConfigError(f"{r.key('crop_channels')}: {len(cfg.crop_channels)} valid 3x3 convolutions "
@@ -126,7 +131,13 @@ class GlyphMapInput(nn.Module):
         (h, w), (ch, cw) = layout.map, layout.crop
         self.map_end, self.crop_end = h * w, h * w + ch * cw
         self.embed = nn.Embedding(num_embeddings, embedding_dim)
-        self.out_shape = (embedding_dim, h, w)
+        pre = layout.map_input_pool
+        self.pre_pool: nn.Module = nn.Identity() if pre is None else nn.MaxPool2d(pre[0], pre[1])
+        ph, pw = (h, w) if pre is None else ((h - pre[0]) // pre[1] + 1, (w - pre[0]) // pre[1] + 1)
+        if ph < 1 or pw < 1:
+            raise ModelConfigError(f"model.glyph_map.map_input_pool: {list(pre)} leaves nothing of the "
+                                   f"{list(layout.map)} map")
+        self.out_shape = (embedding_dim, ph, pw)
         crop: list[nn.Module] = []
         c = embedding_dim
         for out in layout.crop_channels:
@@ -152,7 +163,7 @@ class GlyphMapInput(nn.Module):
         n = obs.shape[0]
         (h, w), (ch, cw) = self.layout.map, self.layout.crop
         emb = self.embed(obs[:, :self.crop_end].long())  # [N, H*W + h*w, E]: one lookup for map and crop
-        grid = emb[:, :self.map_end].reshape(n, h, w, -1).permute(0, 3, 1, 2).contiguous()
+        grid = self.pre_pool(emb[:, :self.map_end].reshape(n, h, w, -1).permute(0, 3, 1, 2).contiguous())
         crop = emb[:, self.map_end:].reshape(n, ch, cw, -1).permute(0, 3, 1, 2).contiguous()
         blstats = obs[:, self.crop_end:].float() / BLSTATS_ONE
         return grid, torch.cat([self.crop_encoder(crop), self.blstats_encoder(blstats)], dim=1)

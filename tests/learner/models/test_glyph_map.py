@@ -110,3 +110,35 @@ def test_layout_errors_name_the_key() -> None:
     model = build_model({"arch": "cnn", "channels": [2], "padding": 1, "hidden": [5], "glyph_map": small},
                         gym.spaces.Box(0, 9, (12 + 9 + 2,), np.int32), ACTIONS)
     assert model(torch.zeros(2, 23, dtype=torch.int32)).policy.shape == (2, 8)
+
+
+LSTM_DPNET = REPO / "curricula" / "models" / "minihack-quick-glyph-map-lstm.yaml"
+LSTM_PLAIN = REPO / "curricula" / "models" / "ablations" / "minihack-quick-glyph-map-lstm-plain.yaml"
+
+
+def test_map_input_pool_max_pools_the_embedded_map_before_the_trunk(batch: torch.Tensor) -> None:
+    layout = GlyphMapConfig(map_input_pool=(3, 3))
+    enc = GlyphMapInput(layout, embedding_dim=4, num_embeddings=5977, activation=torch.nn.ELU)
+    grid, _ = enc(batch)
+    n = batch.shape[0]
+    assert enc.out_shape == (4, 7, 26) and grid.shape == (n, 4, 7, 26)
+    full = enc.embed.weight.detach()[batch[:, :21 * 79].long()].reshape(n, 21, 79, 4).permute(0, 3, 1, 2)
+    for y, x in [(0, 0), (3, 12), (6, 25)]:  # each cell: the channel-wise max over its 3x3 window
+        window = full[:, :, 3 * y:3 * y + 3, 3 * x:3 * x + 3].amax(dim=(2, 3))
+        torch.testing.assert_close(grid[:, :, y, x], window)
+    with pytest.raises(ModelConfigError, match="map_input_pool"):
+        GlyphMapInput(GlyphMapConfig(map_input_pool=(30, 30)), 4, 5977, torch.nn.ELU)
+
+
+def test_the_lstm_comparison_models_match_in_parameters_and_run_as_sequences(batch: torch.Tensor) -> None:
+    actions = gym.spaces.Discrete(11)
+    dpnet = build_model(_block(LSTM_DPNET), SPACE, actions)
+    plain = build_model(_block(LSTM_PLAIN), SPACE, actions)
+    n_dpnet, n_plain = count_params(dpnet), count_params(plain)
+    assert (n_dpnet, n_plain) == (405_396, 411_412)
+    assert abs(n_plain - n_dpnet) <= 0.1 * n_dpnet  # the comparison's fairness rule
+    for model in (dpnet, plain):
+        assert model.recurrent and dict(model.core_shapes()) == {"h": (128,), "c": (128,)}
+        obs = batch.reshape(2, 6, -1)  # [T, B, 1767]
+        out, state = model.forward_sequence(obs, None, model.initial_state(6))
+        assert out.policy.shape == (2, 6, 11) and state["h"].shape == (6, 128)
