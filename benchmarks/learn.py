@@ -5,7 +5,7 @@ the last 100 episodes first reaches the target (or at the time limit). Defaults:
 model, MiniHack's default rewards, Room-Random-5x5 to 0.95 and Corridor-R2 to 0.9, 3 seeds each.
 
     python benchmarks/learn.py [--model curricula/models/minihack-quick-glyph.yaml] [--seeds 1 2 3]
-        [--tasks room corridor] [--max-seconds 900] [--tag dpnet]
+        [--tasks room corridor] [--max-seconds 900] [--tag dpnet] [--observation glyph-map]
 """
 from __future__ import annotations
 
@@ -48,6 +48,7 @@ def main() -> None:
     p.add_argument("--max-seconds", type=float, default=900.0)
     p.add_argument("--max-steps", type=int, default=3_000_000)
     p.add_argument("--tag", default="cnn")
+    p.add_argument("--observation", default="glyph-crop", help="env.observation preset (glyph-map: map + crop + blstats)")
     args = p.parse_args()
     model = PEER_MODEL
     if args.model:
@@ -59,7 +60,7 @@ def main() -> None:
         for seed in args.seeds:
             print(f"[{label} seed {seed}] training to a mean return of {target}", flush=True)
             config = {"name": f"learn-{task}-{seed}", "seed": seed, "tasks": [{"id": env_id, "type": task}],
-                      "env": {"observation": "glyph-crop"},
+                      "env": {"observation": args.observation},
                       "actors": {"count": 2, "envs_per_actor": 16, "unroll_length": 20},
                       "learner": {"batch_size": 32, "log_every_s": 2, "max_policy_lag": 20},
                       "optimizer": {"name": "rmsprop", "lr": 6e-4, "eps": 0.01}, "model": model,
