@@ -50,6 +50,10 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     from learner.run.checkpoints import CheckpointError, latest_checkpoint
 
+    if args.backend == "ray":  # learner and actors as Ray actors (deploy/ray_backend.py)
+        from deploy.ray_backend import cmd_run_ray
+
+        return cmd_run_ray(args)
     if args.resume:
         run_dir = args.resume
         resolved = os.path.join(run_dir, "config.yaml")
@@ -267,6 +271,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="learner torch device (auto, cpu, cuda, ...; default: the config's learner.device)")
     r.add_argument("--insecure", action="store_true",
                    help="plain TCP: no CURVE keys (default: throw-away keys in RUN_DIR/keys encrypt and authenticate)")
+    r.add_argument("--backend", choices=("local", "ray"), default="local",
+                   help="local: a supervisor on this machine; ray: learner and actors as Ray actors (dpnet[ray])")
+    r.add_argument("--ray-address", default=None, metavar="ADDR",
+                   help="with --backend ray: an existing Ray cluster (host:port or auto; default: start a local Ray)")
     r.set_defaults(fn=cmd_run)
 
     l = sub.add_parser("learner", help="run the learner service")
@@ -322,8 +330,9 @@ def build_parser() -> argparse.ArgumentParser:
     kg.add_argument("--force", action="store_true", help="replace keys already in DIR")
     kg.set_defaults(fn=cmd_keys_generate)
 
-    from deploy import analyze, check, eval_tlr, probe, report, watch
+    from deploy import analyze, check, eval_tlr, probe, ray_backend, report, watch
 
+    ray_backend.add_parser(sub)  # dpnet actors scale N (runs on Ray)
     check.add_parser(sub)
     watch.add_parser(sub)
     report.add_parser(sub)
