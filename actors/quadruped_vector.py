@@ -7,13 +7,14 @@ MuJoCo models. ``BatchedQuadrupedEnvs`` drives one ``QuadrupedBatch`` (one model
 """
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Mapping, Sequence
 from typing import Any, Optional
 
 import gymnasium as gym
 import numpy as np
 
-from actors.episodes import EpisodeTracker
+from actors.episodes import EpisodeRecord, EpisodeTracker
 from actors.vector import StepResult
 
 
@@ -54,11 +55,26 @@ class BatchedQuadrupedEnvs:
         self._episodes.add(reward, info.get("reward_terms"))  # weighted terms, summed per episode
         progress = info.get("max_progress", np.zeros(self.num_envs))
         episodes = self._episodes.finish(term | trunc, trunc, info["success"], progress)
+        if episodes and (self.batch.curriculum is not None or self.batch.command_curriculum is not None):
+            episodes = [self._with_curricula(ep, info) for ep in episodes]
         final_obs = {int(i): np.array(info["final_obs"][i], copy=True) for i in np.flatnonzero(trunc)}
         if out is not None:
             out[...] = obs
             obs = out
         return StepResult(obs, reward.astype(np.float32), term.astype(bool), trunc.astype(bool), final_obs, episodes)
+
+    def _with_curricula(self, ep: EpisodeRecord, info: Mapping[str, Any]) -> EpisodeRecord:
+        """Add the curricula's state to a finished episode's extras (``curriculum/...``, see
+        ``actors.envs.quadruped.curriculum``): its tile's difficulty, the command ranges' upper ends."""
+        extras = dict(ep.extras)
+        if self.batch.curriculum is not None:
+            extras["curriculum/terrain_level"] = float(info["level"][ep.env_index])
+        if self.batch.command_curriculum is not None:
+            r = self.batch.command_ranges
+            extras.update({"curriculum/lin_vel_x_max": float(r.lin_vel_x[1]),
+                           "curriculum/lin_vel_y_max": float(r.lin_vel_y[1]),
+                           "curriculum/yaw_rate_max": float(r.yaw_rate[1])})
+        return dataclasses.replace(ep, extras=extras)
 
     def close(self) -> None:
         """Release the simulation (idempotent)."""

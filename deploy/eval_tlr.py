@@ -3,6 +3,8 @@
 Builds the 3x10 evaluation grid of the terrain (difficulty 1..10 by column), places the agents on it,
 rolls the checkpoint's policy out batched (deterministic: the Gaussian mean) and reports the highest
 level at which 90% of agents crossed more than 75% of the terrain, per terrain and averaged (Avg.TLR).
+Terrains run in ``--workers`` processes (default two); each level stops once its outcome is decided
+(``--full`` rolls everything out: same TLR, exact success rates).
 """
 from __future__ import annotations
 
@@ -15,7 +17,8 @@ import numpy as np
 TERRAINS = ("flat", "slope", "stairs", "gap", "climb", "hurdle", "tilted_ramp")
 
 
-_TERRAIN_KEYS = ("difficulty", "gaps", "tiles", "tile_options", "commands")
+_TERRAIN_KEYS = ("difficulty", "gaps", "tiles", "tile_options", "commands", "terrain_curriculum", "curriculum_levels",
+                 "max_init_level", "curriculum_top", "command_curriculum")
 
 
 def training_config(checkpoint: str, obs_size: int) -> tuple[Any, str]:
@@ -52,12 +55,15 @@ def training_config(checkpoint: str, obs_size: int) -> tuple[Any, str]:
     return cfg, source
 
 
-def evaluate(checkpoint: str, terrains: Sequence[str], agents: int = 250, seed: int = 0,
-             max_steps: Optional[int] = None) -> dict[str, Any]:
-    """TLR per terrain and their mean for the policy in ``checkpoint``, on the robot it was trained with."""
+# most expensive first, so two workers finish together (parkour worlds hold the most geoms)
+_COST_ORDER = ("gap", "hurdle", "climb", "stairs", "tilted_ramp", "slope", "flat")
+_WORKER: dict[str, Any] = {}
+
+
+def _load(checkpoint: str) -> tuple[Any, Any, str]:
+    """The policy function, robot config and its source for ``checkpoint``."""
     import torch
 
-    from actors.envs.quadruped.tlr import evaluate_tlr
     from learner.run.checkpoints import policy_from_checkpoint
 
     model, state = policy_from_checkpoint(checkpoint)
@@ -71,17 +77,72 @@ def evaluate(checkpoint: str, terrains: Sequence[str], agents: int = 250, seed: 
     def policy(obs: np.ndarray) -> np.ndarray:
         return model(torch.as_tensor(obs, dtype=torch.float32)).policy.numpy()
 
-    out: dict[str, Any] = {"checkpoint": checkpoint, "agents": agents, "seed": seed, "env_config": source,
-                           "terrains": {}}
-    for terrain in terrains:
-        res = evaluate_tlr(policy, terrain, num_agents=agents, seed=seed, config=config, max_steps=max_steps)
-        out["terrains"][terrain] = {"tlr": res.tlr, "success_rate": {str(k): v for k, v in res.success_rate.items()}}
+    return policy, config, source
+
+
+def _init_worker(checkpoint: str, threads: int) -> None:
+    """A worker process: one torch thread (the pool's processes are the parallelism), the policy loaded once."""
+    import torch
+
+    torch.set_num_threads(threads)
+    _WORKER["loaded"] = _load(checkpoint)
+
+
+def _one_terrain(terrain: str, agents: int, seed: int, max_steps: Optional[int], early_exit: bool,
+                 loaded: Optional[tuple] = None) -> tuple[str, dict[str, Any]]:
+    """Evaluate one terrain (in a worker: with the worker's policy)."""
+    import time
+
+    from actors.envs.quadruped.tlr import evaluate_tlr
+
+    policy, config, _ = loaded or _WORKER["loaded"]
+    t0 = time.perf_counter()
+    res = evaluate_tlr(policy, terrain, num_agents=agents, seed=seed, config=config, max_steps=max_steps,
+                       early_exit=early_exit)
+    return terrain, {"tlr": res.tlr, "success_rate": {str(k): v for k, v in res.success_rate.items()},
+                     "steps": {str(k): v for k, v in res.decided_step.items()}, "robot_steps": res.robot_steps,
+                     "wall_s": round(time.perf_counter() - t0, 2)}
+
+
+def evaluate(checkpoint: str, terrains: Sequence[str], agents: int = 250, seed: int = 0,
+             max_steps: Optional[int] = None, workers: int = 1, threads: int = 1,
+             early_exit: bool = True) -> dict[str, Any]:
+    """TLR per terrain and their mean for the policy in ``checkpoint``, on the robot it was trained with.
+
+    ``workers`` > 1 evaluates terrains in that many processes (``threads`` torch threads each); the
+    numbers do not depend on it. ``early_exit=False`` rolls every level out to the end (exact success
+    rates; the TLR is the same, see ``actors.envs.quadruped.tlr``)."""
+    import os
+    import time
+    from concurrent.futures import ProcessPoolExecutor
+    from multiprocessing import get_context
+
+    t0 = time.perf_counter()
+    loaded = _load(checkpoint)
+    out: dict[str, Any] = {"checkpoint": checkpoint, "agents": agents, "seed": seed, "env_config": loaded[2],
+                           "early_exit": early_exit, "workers": 1, "terrains": {}}
+    order = sorted(terrains, key=lambda t: _COST_ORDER.index(t) if t in _COST_ORDER else -1)
+    workers = max(1, min(int(workers), len(order)))
+    if workers == 1:
+        results = dict(_one_terrain(t, agents, seed, max_steps, early_exit, loaded) for t in order)
+    else:
+        for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+            os.environ.setdefault(var, str(threads))
+        with ProcessPoolExecutor(workers, mp_context=get_context("spawn"), initializer=_init_worker,
+                                 initargs=(checkpoint, threads)) as pool:
+            futures = [pool.submit(_one_terrain, t, agents, seed, max_steps, early_exit) for t in order]
+            results = dict(f.result() for f in futures)
+        out["workers"] = workers
+    out["terrains"] = {t: results[t] for t in terrains}
     out["avg_tlr"] = float(np.mean([v["tlr"] for v in out["terrains"].values()]))
+    out["wall_s"] = round(time.perf_counter() - t0, 2)
     return out
 
 
 def main(args: argparse.Namespace) -> int:
     """CLI entry."""
+    import os
+
     import torch
 
     torch.set_num_threads(args.threads)
@@ -89,11 +150,14 @@ def main(args: argparse.Namespace) -> int:
     unknown = [t for t in terrains if t not in TERRAINS]
     if unknown:
         raise ValueError(f"--terrain: unknown {unknown}; terrains are {', '.join(TERRAINS)} or all")
-    res = evaluate(args.checkpoint, terrains, args.agents, args.seed, args.max_steps)
+    workers = args.workers if args.workers is not None else min(2, os.cpu_count() or 1)
+    res = evaluate(args.checkpoint, terrains, args.agents, args.seed, args.max_steps, workers, args.threads,
+                   early_exit=not args.full)
     print(f"robot and observation settings: {res['env_config']}")
     for t, v in res["terrains"].items():
-        print(f"{t:<12} TLR {v['tlr']:4.1f}")
-    print(f"{'Avg.TLR':<12}     {res['avg_tlr']:4.2f}  ({len(terrains)} terrains, {args.agents} agents)")
+        print(f"{t:<12} TLR {v['tlr']:4.1f}   ({v['wall_s']:.1f} s, {v['robot_steps']} robot-steps)")
+    print(f"{'Avg.TLR':<12}     {res['avg_tlr']:4.2f}  ({len(terrains)} terrains, {args.agents} agents, "
+          f"{res['wall_s']:.1f} s on {res['workers']} process(es))")
     if args.json:
         with open(args.json, "w", encoding="utf-8") as f:
             json.dump(res, f, indent=1)
@@ -108,6 +172,11 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--agents", type=int, default=250)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--max-steps", type=int, default=None, help="policy steps per episode (default: the time limit)")
-    p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--threads", type=int, default=1, help="torch threads per process")
+    p.add_argument("--workers", type=int, default=None,
+                   help="processes, one terrain at a time each (default: min(2, CPUs); results do not depend on it)")
+    p.add_argument("--full", action="store_true",
+                   help="roll every level out to the end instead of stopping once it is decided (same TLR, "
+                        "exact success rates, slower)")
     p.add_argument("--json", default=None, help="also write the result here")
     p.set_defaults(fn=main)

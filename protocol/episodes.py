@@ -12,7 +12,8 @@ from typing import Any, Mapping
 
 from protocol.errors import ProtocolError
 
-MODES = ("train", "eval")
+EVAL_GREEDY = "eval-greedy"
+MODES = ("train", "eval", EVAL_GREEDY)  # "eval": an evaluation episode of sampled actions; EVAL_GREEDY: argmax
 
 
 def _is_int(v: Any) -> bool:
@@ -32,8 +33,10 @@ class EpisodeStat:
         episode_return: undiscounted return (``"return"`` on the wire).
         length: steps.
         success: whether the environment reported success.
-        mode: ``"train"`` or ``"eval"``.
-        extras: per-episode means of reward components (``"reward/<term>"``) and ``"progress"``.
+        mode: ``"train"``, ``"eval"`` (evaluation, sampled actions) or ``"eval-greedy"`` (evaluation,
+            greedy actions).
+        extras: per-episode means of reward components (``"reward/<term>"``), ``"progress"`` and a training
+            curriculum's state at the episode (``"curriculum/<name>"``, e.g. the terrain level).
     """
 
     task: str
@@ -81,8 +84,9 @@ class EpisodeStat:
         if not isinstance(extras, dict):
             raise ProtocolError(f"episode: 'extras' must be a map, got {type(extras).__name__}")
         for k, v in extras.items():
-            if not isinstance(k, str) or not (k.startswith("reward/") or k == "progress"):
-                raise ProtocolError(f"episode: extras key {k!r} is neither 'reward/<term>' nor 'progress'")
+            if not isinstance(k, str) or not (k.startswith(("reward/", "curriculum/")) or k == "progress"):
+                raise ProtocolError(f"episode: extras key {k!r} is not 'reward/<term>', 'curriculum/<name>' "
+                                    "or 'progress'")
             if not _is_number(v) or not math.isfinite(v):
                 raise ProtocolError(f"episode: extras[{k!r}] must be a finite number, got {v!r}")
         return cls(task, float(ret), int(length), success, mode, {k: float(v) for k, v in extras.items()})
@@ -109,7 +113,7 @@ class EvalReport:
         run: the run id of the assignment the episodes were played for.
         round: the evaluation round (the step it was due at).
         task: task label.
-        episodes: the finished episodes (mode ``"eval"``).
+        episodes: the finished episodes (mode ``"eval"`` or ``"eval-greedy"``: how they were played).
     """
 
     run: str
@@ -139,4 +143,8 @@ class EvalReport:
             if not ok(data[key]):
                 raise ProtocolError(f"eval report: {key!r} must be {want}, got {data[key]!r}")
         episodes = episodes_from_wire(data.get("episodes", []), "eval report: episodes")
+        for i, ep in enumerate(episodes):
+            if ep.mode not in ("eval", EVAL_GREEDY):
+                raise ProtocolError(f"eval report: episodes[{i}]: 'mode' must be 'eval' or {EVAL_GREEDY!r}, "
+                                    f"got {ep.mode!r}")
         return cls(data["run"], data["round"], data["task"], episodes)

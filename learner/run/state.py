@@ -85,6 +85,11 @@ class EpisodeStats:
             out[f"{mode}/{task}/episodes"] = self.count[(mode, task)]
         for (mode, task, name), vals in self.extras.items():
             if vals and mode in modes:
+                # a training curriculum's state (e.g. terrain level) is logged as curriculum/<name>/<task>
+                if name.startswith("curriculum/"):
+                    if mode == "train":
+                        out[f"{name}/{task}"] = float(np.mean(vals))
+                    continue
                 out[f"{mode}/{task}/{name}"] = float(np.mean(vals))
         return out
 

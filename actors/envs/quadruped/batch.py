@@ -19,6 +19,7 @@ from actors.envs.smoothness import SmoothnessTracker
 
 from .commands import advance_goals, parkour_commands, sample_speed, sample_walking
 from .config import QuadrupedConfig
+from .curriculum import CommandCurriculum, TerrainCurriculum, parkour_moves, walking_moves, widen_commands
 from .frames import quat_to_matrix, roll_pitch_yaw, to_base_frame, yaw_quat
 from .heightgrid import scandot_points
 from .observations import ANG_VEL_SCALE, OBS_SIZE, ObservationHistory, obs_size, privileged_values, scandot_values
@@ -60,9 +61,13 @@ class QuadrupedBatch:
         self, task: str, num_envs: int, difficulty: float | np.ndarray | list = 5.0, seed: int = 0, *,
         gaps: bool = False, tiles: tuple[int, int] = (2, 2), config: QuadrupedConfig | None = None,
         terrain_map: TerrainMap | None = None, tile_options: dict[str, Any] | None = None,
-        autoreset: bool = True,
+        autoreset: bool = True, terrain_curriculum: bool = False, curriculum_levels: int = 10,
+        max_init_level: int = 4, curriculum_top: str = "random", command_curriculum: Any = None,
     ) -> None:
-        """Build the terrain world (or use ``terrain_map``), compile the scene and reset every robot."""
+        """Build the terrain world (or use ``terrain_map``), compile the scene and reset every robot.
+
+        ``terrain_curriculum`` (with ``curriculum_levels``, ``max_init_level``, ``curriculum_top``) and
+        ``command_curriculum``: see ``curriculum.py`` (``difficulty`` is then unused; ``tiles[0]`` rows)."""
         if num_envs < 1:
             raise ValueError(f"num_envs must be >= 1, got {num_envs}")
         self.cfg = cfg = config or QuadrupedConfig()
@@ -70,8 +75,14 @@ class QuadrupedBatch:
             raise ValueError(f"terrain_map holds {terrain_map.terrain!r} tiles, not {task!r}")
         self.task = task
         self.parkour = is_parkour(task)
+        self.curriculum = TerrainCurriculum(num_envs, tiles[0], curriculum_levels, max_init_level, seed,
+                                            curriculum_top) if terrain_curriculum else None
+        if self.curriculum is not None and terrain_map is None:
+            difficulty = np.tile(TerrainCurriculum.difficulties(curriculum_levels), (tiles[0], 1))
         self.terrain = terrain_map or build_terrain_map(
             task, difficulty, seed, rows=tiles[0], cols=tiles[1], gaps=gaps, tile_options=tile_options)
+        if self.curriculum is not None and self.terrain.levels.shape != (tiles[0], curriculum_levels):
+            raise ValueError("terrain_curriculum needs the batch's own rows x curriculum_levels world")
         self.scene = build_scene(self.terrain, cfg.robot)
         self.physics = PhysicsBatch(self.scene.model, num_envs, cfg.robot.decimation, cfg.physics_backend)
         self.num_envs = num_envs
@@ -96,7 +107,11 @@ class QuadrupedBatch:
         self.smoothness = SmoothnessTracker(num_envs, NUM_JOINTS)
         self.history = ObservationHistory(num_envs)
         e = num_envs
-        self.env_tile = np.arange(e) % self.num_tiles
+        self.env_tile = np.arange(e) % self.num_tiles if self.curriculum is None else self.curriculum.tiles()
+        self.command_curriculum = None if self.parkour else CommandCurriculum.from_kwargs(command_curriculum)
+        self.command_ranges = cfg.commands  # the walking ranges now (widened by the command curriculum)
+        self._track_sum = np.zeros((e, 2))  # per-episode sums of the linear / angular tracking terms
+        self._steps_since_check = 0
         self.commands = np.zeros((e, 3))
         self._speed = np.zeros(e)
         self._goal_index = np.zeros(e, dtype=np.int64)
@@ -155,7 +170,7 @@ class QuadrupedBatch:
         """Fresh walking commands for ``n`` robots (random, or the fixed command)."""
         if self.fixed_command is not None:
             return np.tile(self.fixed_command, (n, 1))
-        return sample_walking(self.rng, n, self.cfg.commands)
+        return sample_walking(self.rng, n, self.command_ranges)
 
     def set_tiles(self, env_tile: np.ndarray) -> None:
         """Assign robots to tiles (flat index ``r * cols + c``); takes effect at each robot's next reset."""
@@ -219,6 +234,7 @@ class QuadrupedBatch:
         self._spawn_xy[ids] = xy
         self.episode_step[ids] = 0
         self.max_progress[ids] = 0.0
+        self._track_sum[ids] = 0.0
         self._last_actions[ids] = 0.0
         self._last_dof_vel[ids] = 0.0
         self._last_torques[ids] = 0.0
@@ -239,13 +255,18 @@ class QuadrupedBatch:
         self._obs[ids, OBS_SIZE:] = 0.0  # privileged block (if any): the robot starts at rest
 
     def step(
-        self, actions: np.ndarray
+        self, actions: np.ndarray, rows: np.ndarray | None = None
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
-        """Apply actions [E, 12]; return ``(obs, reward, terminated, truncated, info)`` (see module doc)."""
+        """Apply actions [E, 12]; return ``(obs, reward, terminated, truncated, info)`` (see module doc).
+
+        ``rows`` (with ``autoreset=False``): simulate only these robots; the others' bodies stand still
+        and their outputs are meaningless (the TLR evaluation skips robots whose outcome is known)."""
         cfg, e = self.cfg, self.num_envs
+        if rows is not None and self.autoreset:
+            raise ValueError("step(rows=...) needs autoreset=False")
         a = np.asarray(actions, dtype=np.float64).reshape(e, NUM_JOINTS)
         a = np.clip(a, -cfg.clip_actions, cfg.clip_actions)
-        self.physics.step(self._q_default + cfg.robot.action_scale * a)
+        self.physics.step(self._q_default + cfg.robot.action_scale * a, rows)
         self.episode_step += 1
         s = self._read_state()
         all_ids = np.arange(e)
@@ -281,6 +302,10 @@ class QuadrupedBatch:
             reward = reward + penalty
             terms["termination"] = penalty
         success = (progress >= 1.0) & ~fell
+        if self.command_curriculum is not None:
+            self._track_sum[:, 0] += terms.get("tracking_lin_vel", 0.0)
+            self._track_sum[:, 1] += terms.get("tracking_ang_vel", 0.0)
+        command_xy = self.commands[:, :2].copy()  # the commands the episodes ended with
         # parkour: the finish line ends the task (terminal); walking: the tile edge only ends the episode
         # (velocity tracking would go on), so it is a truncation and the learner bootstraps there
         terminated = fell | (success if self.parkour else False)
@@ -302,13 +327,35 @@ class QuadrupedBatch:
         done = np.flatnonzero(terminated | truncated)
         if self.autoreset:
             info["final_obs"] = obs.copy()
+            self._steps_since_check += 1
             if done.size:
+                self._curricula(done, s.pos, success, progress, command_xy)
                 obs = self.reset(done)
             else:
                 obs = obs.copy()
         else:
             obs = obs.copy()
         return obs, reward.astype(np.float32), terminated, truncated, info
+
+    def _curricula(self, done: np.ndarray, pos: np.ndarray, success: np.ndarray, progress: np.ndarray,
+                   command_xy: np.ndarray) -> None:
+        """Terrain and command curricula at the end of robots ``done``'s episodes (``curriculum.py``)."""
+        if self.curriculum is not None:
+            if self.parkour:
+                up, down = parkour_moves(progress[done], success[done])
+            else:
+                distance = np.linalg.norm(pos[done, :2] - self._spawn_xy[done], axis=-1)
+                up, down = walking_moves(distance, 2 * self._tile_half_length[self.env_tile[done]],
+                                         command_xy[done], self.cfg.episode_length_s)
+            self.curriculum.update(done, up, down)
+            self.env_tile[done] = self.curriculum.tiles()[done]
+        cur = self.command_curriculum
+        if cur is not None and self._steps_since_check >= self.max_episode_steps:
+            self._steps_since_check = 0
+            best = np.array([self.rewards.weights.get(k, 0.0) for k in ("tracking_lin_vel", "tracking_ang_vel")])
+            best = best * self.dt * self.max_episode_steps
+            scores = np.mean(self._track_sum[done], axis=0) / np.where(best > 0, best, np.inf)
+            self.command_ranges = widen_commands(self.command_ranges, cur, float(scores[0]), float(scores[1]))
 
     def close(self) -> None:
         """Release the simulation data (idempotent)."""

@@ -24,7 +24,9 @@ from .registration import ENV_IDS, ENV_PREFIX  # noqa: F401  (ENV_PREFIX: import
 from .robot import NUM_JOINTS
 
 OBSERVATION_PRESETS: tuple[str, ...] = ("proprio-scandots",)
-_ENV_KEYS = ("difficulty", "gaps", "tiles", "tile_options")
+_CURRICULUM_KEYS = ("terrain_curriculum", "curriculum_levels", "max_init_level", "curriculum_top",
+                    "command_curriculum")  # see curriculum.py
+_ENV_KEYS = ("difficulty", "gaps", "tiles", "tile_options", *_CURRICULUM_KEYS)
 
 
 def _scalar_info(info: Mapping[str, Any]) -> dict[str, Any]:
@@ -51,13 +53,15 @@ class QuadrupedGymEnv(gym.Env):
         tiles: tuple[int, int] = (1, 1), tile_options: Mapping[str, Any] | None = None,
         config: QuadrupedConfig | None = None, **config_kwargs: Any,
     ) -> None:
-        """Build the terrain and the robot; ``config_kwargs`` are ``QuadrupedConfig`` fields."""
+        """Build the terrain and the robot; ``config_kwargs`` are ``QuadrupedConfig`` fields and the
+        curriculum keys of ``curriculum.py``."""
+        curricula = {k: config_kwargs.pop(k) for k in _CURRICULUM_KEYS if k in config_kwargs}
         if config is not None and config_kwargs:
             raise ValueError("pass either config or QuadrupedConfig keyword arguments, not both")
         cfg = config or QuadrupedConfig.from_kwargs(config_kwargs)
         self.batch = QuadrupedBatch(
             terrain, 1, difficulty, seed, gaps=gaps, tiles=tuple(tiles), config=cfg,
-            tile_options=dict(tile_options or {}), autoreset=False,
+            tile_options=dict(tile_options or {}), autoreset=False, **curricula,
         )
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (self.batch.observation_size,), np.float32)
         limit = np.float32(cfg.clip_actions)

@@ -35,6 +35,7 @@ class PhysicsBatch:
         self.num_envs = num_envs
         self.decimation = decimation
         self.backend = backend
+        self._groups: list[tuple[mujoco.MjModel, mujoco.MjData, np.ndarray]] = []  # see split()
         nq, nv, ns, nu = model.nq, model.nv, model.nsensordata, model.nu
         self._spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
         self.nstate = mujoco.mj_stateSize(model, self._spec)
@@ -71,24 +72,60 @@ class PhysicsBatch:
             self.qpos[i] = qpos[k]
             self.qvel[i] = qvel[k]
 
-    def step(self, ctrl: np.ndarray) -> None:
-        """Hold controls ``ctrl`` [E, nu] for ``decimation`` physics steps on every robot."""
+    def step(self, ctrl: np.ndarray, rows: np.ndarray | None = None) -> None:
+        """Hold controls ``ctrl`` [E, nu] for ``decimation`` physics steps on every robot, or only on robots
+        ``rows`` (the others keep their state; each robot's trajectory does not depend on which others are
+        stepped with it: ``rollout`` starts every row from its own state with a cold warm start)."""
+        if self.backend == "rollout" and self._groups:
+            wanted = np.ones(self.num_envs, dtype=bool) if rows is None else np.isin(np.arange(self.num_envs), rows)
+            for model, data, members in self._groups:
+                self._rollout_rows(model, data, ctrl, members[wanted[members]])
+            return
         if self.backend == "rollout":
-            self._ctrl[:, 0] = ctrl
-            rollout.rollout(
-                self.model, self.datas[0], self.state, self._ctrl, nstep=self.decimation,
-                state=self._state_out, sensordata=self._sensor_out,
-            )
-            self.state[:] = self._state_out[:, -1]
-            self.sensordata[:] = self._sensor_out[:, -1]
+            if rows is None:
+                self._ctrl[:, 0] = ctrl
+                rollout.rollout(
+                    self.model, self.datas[0], self.state, self._ctrl, nstep=self.decimation,
+                    state=self._state_out, sensordata=self._sensor_out,
+                )
+                self.state[:] = self._state_out[:, -1]
+                self.sensordata[:] = self._sensor_out[:, -1]
+                return
+            self._rollout_rows(self.model, self.datas[0], ctrl, np.asarray(rows, dtype=np.int64))
             return
         model, n = self.model, self.decimation
-        for i, d in enumerate(self.datas):
+        for i in (range(self.num_envs) if rows is None else np.asarray(rows).tolist()):
+            d = self.datas[i]
             d.ctrl[:] = ctrl[i]
             mujoco.mj_step(model, d, nstep=n)
             self.qpos[i] = d.qpos
             self.qvel[i] = d.qvel
             self.sensordata[i] = d.sensordata
+
+    def _rollout_rows(self, model: mujoco.MjModel, data: mujoco.MjData, ctrl: np.ndarray, rows: np.ndarray) -> None:
+        """Step robots ``rows`` against ``model`` in one rollout call."""
+        k = len(rows)
+        if k == 0:
+            return
+        self._ctrl[:k, 0] = ctrl[rows]
+        rollout.rollout(
+            model, data, self.state[rows], self._ctrl[:k], nstep=self.decimation,
+            state=self._state_out[:k], sensordata=self._sensor_out[:k],
+        )
+        self.state[rows] = self._state_out[:k, -1]
+        self.sensordata[rows] = self._sensor_out[:k, -1]
+
+    def split(self, models: list[mujoco.MjModel], model_of: np.ndarray) -> None:
+        """From now on step robot ``i`` against ``models[model_of[i]]``: the same robot in another static
+        world (e.g. ``terrain_map.column_world``, fewer geoms), same state layout (rollout backend only)."""
+        if self.backend != "rollout":
+            raise ValueError("split() needs the rollout backend")
+        for m in models:
+            if (m.nq, m.nv, m.nu, m.nsensordata) != (self.model.nq, self.model.nv, self.model.nu,
+                                                     self.model.nsensordata):
+                raise ValueError("split(): the models must hold the same robot (nq, nv, nu, sensors)")
+        model_of = np.asarray(model_of, dtype=np.int64)
+        self._groups = [(m, mujoco.MjData(m), np.flatnonzero(model_of == g)) for g, m in enumerate(models)]
 
     def data_of(self, i: int) -> mujoco.MjData:
         """An MjData holding robot ``i``'s current state (forward kinematics done), e.g. for rendering."""

@@ -20,7 +20,7 @@ from .heightgrid import HeightGrid
 from .terrain_parkour import (PARKOUR_LENGTH, PARKOUR_WIDTH, climb_tile, gap_tile, hurdle_tile,
                               tilted_ramp_tile)
 from .terrain_walking import WALK_TILE_SIZE, add_ring_gaps, flat_tile, slope_tile, stairs_tile
-from .tile import RESOLUTION, Tile, cells
+from .tile import RESOLUTION, Tile, blank_tile, cells
 
 TileBuilder = Callable[..., Tile]
 WALKING_TERRAINS: tuple[str, ...] = ("flat", "slope", "stairs")
@@ -122,8 +122,12 @@ def build_terrain_map(
     gaps: bool = False,
     tile_options: Mapping[str, Any] | None = None,
     border: float = BORDER,
+    key_offset: tuple[int, int] = (0, 0),
 ) -> TerrainMap:
-    """Generate a world of ``terrain`` tiles; ``levels`` is a scalar, a per-column list or [rows, cols]."""
+    """Generate a world of ``terrain`` tiles; ``levels`` is a scalar, a per-column list or [rows, cols].
+
+    Tile ``(r, c)`` draws its details from ``default_rng([seed, r + key_offset[0], c + key_offset[1]])``, so
+    a world of one column of a bigger map (``key_offset=(0, c)``) holds exactly that column's tiles."""
     level_grid = _level_array(levels, rows, cols)
     if np.any(level_grid < 1.0) or np.any(level_grid > 10.0):
         raise ValueError(f"difficulty levels must lie in [1, 10], got {level_grid.min()}..{level_grid.max()}")
@@ -141,7 +145,7 @@ def build_terrain_map(
     for r in range(n_rows):
         row = []
         for c in range(n_cols):
-            rng = np.random.default_rng([seed, r, c])
+            rng = np.random.default_rng([seed, r + key_offset[0], c + key_offset[1]])
             tile = make_tile(terrain, level_grid[r, c], rng, gaps=gaps, **dict(tile_options or {}))
             i0, j0 = nb + r * ntx, nb + c * nty
             block = (slice(i0, i0 + ntx), slice(j0, j0 + nty))
@@ -154,3 +158,31 @@ def build_terrain_map(
         tiles.append(row)
     grid = HeightGrid(height, origin=(0.0, 0.0), resolution=RESOLUTION, pit_rim=pit_rim)
     return TerrainMap(terrain, gaps, tiles, origins, grid, box_height, tile_cells)
+
+
+def column_world(tmap: TerrainMap, col: int) -> TerrainMap:
+    """The same world with every tile outside column ``col`` made flat (height 0), for physics only.
+
+    A robot on a tile of column ``col`` that stays in its column meets the same geometry in this world's
+    scene as in ``tmap``'s, which holds about ``cols`` times as many geoms (each makes a physics step
+    dearer); the TLR evaluation steps each level's robots against its column's world."""
+    length, width = tile_size(tmap.terrain)
+    ntx, nty = cells(length), cells(width)
+    height, box = tmap.grid.heights.copy(), tmap.box_height.copy()
+    pit_rim = tmap.grid.pit_rim.copy() if tmap.grid.pit_rim is not None else None
+    tiles = []
+    for r, row in enumerate(tmap.tiles):
+        out = []
+        for c, tile in enumerate(row):
+            if c == col:
+                out.append(tile)
+                continue
+            out.append(blank_tile(tile.name, tile.level, tile.length, tile.width))
+            i0, j0 = tmap.tile_cells[r, c]
+            block = (slice(i0, i0 + ntx), slice(j0, j0 + nty))
+            height[block], box[block] = 0.0, 0.0
+            if pit_rim is not None:
+                pit_rim[block] = np.nan
+        tiles.append(out)
+    grid = HeightGrid(height, origin=tuple(tmap.grid.origin), resolution=tmap.grid.resolution, pit_rim=pit_rim)
+    return TerrainMap(tmap.terrain, tmap.gaps, tiles, tmap.origins, grid, box, tmap.tile_cells)

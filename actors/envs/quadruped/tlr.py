@@ -13,18 +13,29 @@ Conventions chosen here:
 - a level with no robots cannot pass;
 - walking terrains are evaluated with a fixed forward command (1 m/s, no turning; robots spawn with random
   headings), since random commands would make the distance walked depend on the drawn command.
+
+The rollout (``evaluate_tlr``) steps all agents as one batch on the grid's world, but each level's robots'
+physics against a scene of their column alone (``terrain_map.column_world``: the other tiles flat), which
+makes a physics step 3-4x cheaper on the box terrains than against all 30 tiles; with ``early_exit`` it
+skips work whose outcome is known: a robot past the distance fraction or whose episode ended is no longer
+simulated, nor are the robots of a decided level (enough robots crossed, or so many failed that the success
+fraction is out of reach), and the rollout stops once every level is decided. Rows of a MuJoCo rollout are
+independent and the policy is called on every agent's row in both modes, so the TLR is exactly that of the
+full rollout (``early_exit=False``); only ``success_rate`` then reads as the fraction crossed when the level
+was decided (a lower bound). A robot that stands still is decided only by its time limit.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from .batch import QuadrupedBatch
 from .config import QuadrupedConfig
-from .terrain_map import TerrainMap, build_terrain_map, is_parkour
+from .scene import build_scene
+from .terrain_map import TerrainMap, build_terrain_map, column_world, is_parkour
 
 Policy = Callable[[np.ndarray], np.ndarray]
 LEVELS: tuple[float, ...] = tuple(float(k) for k in range(1, 11))
@@ -71,41 +82,78 @@ class TLRResult:
 
     tlr: float
     difficulties: np.ndarray  # [n] level of each agent's tile
-    progress: np.ndarray  # [n] furthest progress fraction of each agent
+    progress: np.ndarray  # [n] furthest progress fraction of each agent (until its outcome was known)
     success_rate: dict[float, float]  # level -> fraction of agents past the distance fraction
+    decided_step: dict[float, int] = field(default_factory=dict)  # level -> policy steps it was stepped
+    robot_steps: int = 0  # robot-steps simulated over all levels
+
+
+def required_successes(n: int, success_fraction: float) -> int:
+    """Fewest of ``n`` agents whose crossing passes a level (``k / n >= success_fraction``); n + 1 if none."""
+    return next((k for k in range(n + 1) if n and k / n >= success_fraction), n + 1)
+
+
+def level_decided(crossed: int, failed: int, n: int, success_fraction: float) -> bool:
+    """Whether a level's pass/fail is known from ``crossed`` and ``failed`` (ended uncrossed) of its ``n``."""
+    need = required_successes(n, success_fraction)
+    return crossed >= need or failed > n - need
 
 
 def evaluate_tlr(
     policy: Policy, terrain: str, num_agents: int = 250, rows: int = 3, cols: int = 10, seed: int = 0,
     gaps: bool = False, config: QuadrupedConfig | None = None, max_steps: int | None = None,
     walking_command: tuple[float, float, float] = (1.0, 0.0, 0.0), success_fraction: float = 0.9,
-    distance_fraction: float = 0.75,
+    distance_fraction: float = 0.75, early_exit: bool = True,
 ) -> TLRResult:
     """Roll ``policy`` (obs [n, OBS] -> actions [n, 12]) out on the evaluation grid and compute the TLR.
 
     Agents are spread evenly over the tiles (agent ``i`` on tile ``i mod rows*cols``) and run one episode
     each (at most ``max_steps`` policy steps, default the episode length); an agent's episode ends on a
-    fall, on crossing the tile, or at the time limit.
+    fall, on crossing the tile, or at the time limit. ``early_exit``: see the module docstring.
     """
     tmap = evaluation_grid(terrain, rows, cols, seed, gaps)
     batch = QuadrupedBatch(terrain, num_agents, seed=seed, terrain_map=tmap, config=config, autoreset=False)
     if not is_parkour(terrain):
         batch.set_fixed_command(walking_command)
     batch.set_tiles(np.arange(num_agents) % batch.num_tiles)
+    column = batch.env_tile % cols
+    batch.physics.split([build_scene(column_world(tmap, c), batch.cfg.robot).model for c in range(cols)], column)
     obs = batch.reset()
+    difficulties = batch.tile_levels[batch.env_tile]
+    levels = sorted(set(np.round(difficulties, 6).tolist()))
+    members = [np.flatnonzero(np.abs(difficulties - lv) < 1e-6) for lv in levels]
+    decided = np.zeros(len(levels), dtype=bool)
+    stepped = np.zeros(len(levels), dtype=np.int64)
     steps = batch.max_episode_steps if max_steps is None else max_steps
     active = np.ones(num_agents, dtype=bool)
     progress = np.zeros(num_agents)
+    robot_steps = 0
     for _ in range(steps):
-        obs, _, terminated, truncated, info = batch.step(np.asarray(policy(obs)))
-        progress[active] = info["max_progress"][active]
-        active &= ~(terminated | truncated)
-        if not active.any():
+        if early_exit:
+            live = active & (progress <= distance_fraction)
+            for k in np.flatnonzero(decided):
+                live[members[k]] = False
+            sim = np.flatnonzero(live)
+            robot_steps += len(sim)
+        else:
+            sim, live = None, active
+            robot_steps += num_agents
+        obs, _, terminated, truncated, info = batch.step(np.asarray(policy(obs)), sim)
+        progress[live] = info["max_progress"][live]  # robots not simulated this step keep what they had
+        active[live] &= ~(terminated | truncated)[live]
+        stepped[~decided] += 1
+        for k in np.flatnonzero(~decided):
+            m = members[k]
+            if early_exit:
+                crossed = int(np.sum(progress[m] > distance_fraction))
+                failed = int(np.sum(~active[m] & (progress[m] <= distance_fraction)))
+                decided[k] = level_decided(crossed, failed, len(m), success_fraction)
+            else:
+                decided[k] = not active[m].any()
+        if decided.all():
             break
-    difficulties = batch.tile_levels[batch.env_tile]
-    levels = sorted(set(np.round(difficulties, 6).tolist()))
-    rates = {lv: float(np.mean(progress[np.abs(difficulties - lv) < 1e-6] > distance_fraction))
-             for lv in levels}
+    rates = {lv: float(np.mean(progress[m] > distance_fraction)) for lv, m in zip(levels, members)}
     tlr = terrain_level_reached(difficulties, progress, levels, success_fraction, distance_fraction)
     batch.close()
-    return TLRResult(tlr=tlr, difficulties=difficulties, progress=progress, success_rate=rates)
+    return TLRResult(tlr=tlr, difficulties=difficulties, progress=progress, success_rate=rates,
+                     decided_step={lv: int(n) for lv, n in zip(levels, stepped)}, robot_steps=robot_steps)

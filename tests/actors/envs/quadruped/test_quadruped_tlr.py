@@ -67,3 +67,40 @@ def test_evaluate_tlr_rollout_counts_agents_per_level() -> None:
     np.testing.assert_allclose(sorted(result.success_rate), [1.0, 5.5, 10.0])
     assert np.bincount(np.searchsorted([1.0, 5.5, 10.0], result.difficulties)).tolist() == [4, 4, 4]
     assert result.tlr == 0.0 and np.all(result.progress < 0.1)  # standing still crosses nothing
+
+
+def _random_policy(scale: float):
+    w = np.random.default_rng(0).normal(0.0, 1.0, (921, 12)).astype(np.float32) / 30
+
+    def policy(obs: np.ndarray) -> np.ndarray:
+        return np.tanh(obs @ w) * scale
+
+    return policy
+
+
+@pytest.mark.parametrize("terrain", ["stairs", "gap"])
+def test_early_exit_gives_the_full_rollouts_tlr(terrain: str) -> None:
+    """Stopping decided levels and finished robots changes nothing: same TLR and same pass/fail per level.
+
+    A fixed random policy; the thresholds are scaled to what it does within a 4 s episode, so that
+    levels are decided both ways (enough robots crossed; too many fell) before the end."""
+    from actors.envs.quadruped.config import QuadrupedConfig
+
+    kw = dict(num_agents=60, config=QuadrupedConfig(episode_length_s=4.0), distance_fraction=0.01,
+              success_fraction=0.5)
+    fast = evaluate_tlr(_random_policy(4.0), terrain, early_exit=True, **kw)
+    full = evaluate_tlr(_random_policy(4.0), terrain, early_exit=False, **kw)
+    assert fast.tlr == full.tlr
+    passed = {lv: r >= 0.5 for lv, r in full.success_rate.items()}
+    assert {lv: r >= 0.5 for lv, r in fast.success_rate.items()} == passed
+    assert 0 < sum(passed.values()) and fast.robot_steps < 0.7 * full.robot_steps
+    assert min(fast.decided_step.values()) < max(full.decided_step.values())  # some level stopped early
+
+
+def test_column_world_holds_the_grids_tiles() -> None:
+    from actors.envs.quadruped.terrain_map import build_terrain_map
+
+    grid = evaluation_grid("hurdle", rows=3, cols=10, seed=3)
+    column = build_terrain_map("hurdle", np.full((3, 1), grid.levels[0, 6]), seed=3, key_offset=(0, 6))
+    for r in range(3):
+        np.testing.assert_array_equal(column.tile(r, 0).height, grid.tile(r, 6).height)

@@ -1,0 +1,129 @@
+# Progressive training (the paper's Sec. 3.3 / Appendix B schedule, curricula/locomotion-paper.yaml) at a quick
+# budget for a 2-core CPU: 6M steps, about 30-40 minutes (2 actors x 128 robots, ~3,000 env steps/s on the
+# terrain-curriculum worlds). One of the four arms of benchmarks/locomotion_compare.py (same total steps):
+#
+#   stage 1a  walk       Flat, Slope, Stairs; smoothness on; scandots through the DPNet-MLP's scandot encoder
+#   stage 1b  walk-gaps  the walking terrains with gaps (Fig. S1j)
+#   stage 2a  parkour-a  grow: dpnet (span 3 branches), EWC snapshot of stage 1, smoothness off (epsilon 0),
+#                        weight decay; walking + Gap, Climb
+#   stage 2b  parkour-b  walking + Gap, Climb, Hurdle, TiltedRamp
+#
+# Actors: with 2 actors and 3-7 tasks per stage, the actors rotate over the stage's tasks every 98,304 steps
+# (rotate_every_steps; 16 batches of 2 x 128 x 24): equal time per task, so the shares below (Appendix B's
+# 4:6 walking:parkour, 50/50 then 25% each within parkour) are the intent, not the time split, which is 3:2
+# in 2a and 3:4 in 2b. More actors with fewer robots each would honour the shares (e.g. 10 x 26 gives 4:6
+# exactly) but each actor process pays its policy call and per-step numpy once per step whatever its robot
+# count (about 5 ms at 25 robots against 0.1-0.4 ms of physics per robot), so on 2 cores 2 x 128 gives the
+# most env steps per second (BENCHMARKS.md, issue 14).
+# Terrain curriculum (legged_gym): each robot's level moves up when it crossed its tile and down when it
+# walked too little; 1 row x 10 levels per world, robots start at levels 1-3; logged as
+# curriculum/terrain_level/<task>. Command curriculum on the walking terrains: vx in [0, 1] at first, x/y
+# and yaw ranges widening by 0.1 (to [-1, 1]) whenever tracking exceeds 80% of its maximum.
+# Critic: the DPNet-MLP's critic is a second network of the same shape (shared_trunk: false), grown with
+# the policy at stage 2a; it reads the same observation (no privileged block: model.critic_obs is a
+# plain-MLP option).
+name: locomotion-progressive-quick
+seed: 1
+tasks:
+  - {id: dpnet/Go1-Flat-v0, name: Flat, type: walking}
+  - {id: dpnet/Go1-Slope-v0, name: Slope, type: walking}
+  - {id: dpnet/Go1-Stairs-v0, name: Stairs, type: walking}
+  - {id: dpnet/Go1-Flat-v0, name: Flat-Gaps, type: walking, env_kwargs: {gaps: true}}
+  - {id: dpnet/Go1-Slope-v0, name: Slope-Gaps, type: walking, env_kwargs: {gaps: true}}
+  - {id: dpnet/Go1-Stairs-v0, name: Stairs-Gaps, type: walking, env_kwargs: {gaps: true}}
+  - {id: dpnet/Go1-Gap-v0, name: Gap, type: parkour}
+  - {id: dpnet/Go1-Climb-v0, name: Climb, type: parkour}
+  - {id: dpnet/Go1-Hurdle-v0, name: Hurdle, type: parkour}
+  - {id: dpnet/Go1-TiltedRamp-v0, name: TiltedRamp, type: parkour}
+env:
+  observation: proprio-scandots
+  env_kwargs:
+    terrain_curriculum: true
+    curriculum_levels: 10
+    max_init_level: 2
+    tiles: [1, 10]
+    commands: {lin_vel_x: [0.0, 1.0], lin_vel_y: [0.0, 0.0], yaw_rate: [0.0, 0.0]}
+    command_curriculum: {step: 0.1, threshold: 0.8}
+actors:
+  count: 2
+  envs_per_actor: 128
+  unroll_length: 24
+  wait_for_new_params: true
+learner:
+  batch_size: 256
+  epochs: 5
+  minibatches: 4
+  reward_clip: null
+  max_policy_lag: 5
+loss:
+  discount: 0.99
+  lambda_: 0.95
+  entropy_cost: 0.01
+  baseline_cost: 1.0
+  reduction: mean
+  policy_loss: ppo-clip
+  normalize_advantages: true
+optimizer:
+  name: adam
+  lr: 1.0e-3
+  eps: 1.0e-8
+  grad_clip: 1.0
+  lr_schedule: adaptive-kl
+  desired_kl: 0.01
+model:
+  arch: dpnet-mlp
+  encoders:
+    - {name: scandots, start: 0, size: 792, hidden: [32, 16]}
+    - {name: past_joints, start: 801, size: 96, hidden: [32], out: 16}
+  hidden: [128, 96, 64]
+  activation: elu
+  gating: light
+  span: 0
+  proc_layers: 3
+  gate_layers: 2
+  gate_hidden: 32
+  shared_trunk: false
+  init_log_std: 0.0
+curriculum:
+  smoothness: {weight: 1.0e-5, epsilon: 0.0}
+  regularizer: {kind: ewc, lambda_: 1.0, fisher_samples: 100, normalize_fisher: false, min_task_steps: 0}
+  evaluation: {every_steps: 3_000_000, episodes: 10, actors: 1, greedy: true}
+  stages:
+    - name: walk
+      steps: 1_500_000
+      role: atomic
+      rotate_every_steps: 98_304
+      tasks: [{task: Flat}, {task: Slope}, {task: Stairs}]
+    - name: walk-gaps
+      steps: 750_000
+      role: atomic
+      rotate_every_steps: 98_304
+      tasks: [{task: Flat-Gaps}, {task: Slope-Gaps}, {task: Stairs-Gaps}]
+    - name: parkour-a
+      steps: 1_500_000
+      role: compositional
+      regularize: true
+      weight_decay: 1.0e-4
+      grow: dpnet
+      grow_model: {span: 3}
+      rotate_every_steps: 98_304
+      tasks:
+        - {task: Flat, share: 4}
+        - {task: Slope, share: 4}
+        - {task: Stairs, share: 4}
+        - {task: Gap, share: 9}
+        - {task: Climb, share: 9}
+    - name: parkour-b
+      steps: 2_250_000
+      role: compositional
+      regularize: true
+      weight_decay: 1.0e-4
+      rotate_every_steps: 98_304
+      tasks:
+        - {task: Flat, share: 4}
+        - {task: Slope, share: 4}
+        - {task: Stairs, share: 4}
+        - {task: Gap, share: 4.5}
+        - {task: Climb, share: 4.5}
+        - {task: Hurdle, share: 4.5}
+        - {task: TiltedRamp, share: 4.5}
