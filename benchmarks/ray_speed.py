@@ -11,7 +11,7 @@
 
 Prints a table and writes benchmarks/results/ray_speed.json.
 
-    python benchmarks/ray_speed.py [--seconds 180] [--scale-seconds 60] [--actors 1 2 4]
+    python benchmarks/ray_speed.py [--seconds 180] [--scale-seconds 60] [--actors 1 2 4] [--repeats 1]
 """
 from __future__ import annotations
 
@@ -59,6 +59,14 @@ def _run(tag: str, seconds: float, extra: tuple[str, ...], actors: int | None = 
     return out
 
 
+def _median(xs: list) -> float | None:
+    xs = sorted(x for x in xs if x is not None)
+    if not xs:
+        return None
+    mid = len(xs) // 2
+    return xs[mid] if len(xs) % 2 else round((xs[mid - 1] + xs[mid]) / 2, 2)
+
+
 def cluster_part(seconds: float, counts: list[int]) -> dict:
     """Inside the network namespace: the head + two workers cluster, one run per actor count."""
     import ray  # noqa: F401  (fail early without Ray)
@@ -82,6 +90,7 @@ def main() -> int:
     ap.add_argument("--seconds", type=float, default=180.0, help="length of the supervisor and local-Ray runs")
     ap.add_argument("--scale-seconds", type=float, default=60.0, help="length of each cluster run")
     ap.add_argument("--actors", type=int, nargs="+", default=[1, 2, 4], help="actor counts on the cluster")
+    ap.add_argument("--repeats", type=int, default=1, help="supervisor/Ray pairs, alternating (medians reported)")
     ap.add_argument("--skip-compare", action="store_true", help="only the cluster part")
     ap.add_argument("--cluster-part", default=None, help=argparse.SUPPRESS)  # inside unshare: write JSON here
     args = ap.parse_args()
@@ -95,12 +104,18 @@ def main() -> int:
     data: dict = {"config": os.path.relpath(CONFIG, ROOT), "seconds": args.seconds,
                   "scale_seconds": args.scale_seconds, "load_before": load}
     if not args.skip_compare:
-        print("supervisor vs --backend ray (local Ray):", flush=True)
-        sup = _run("supervisor", args.seconds, ())
-        on_ray = _run("ray-local", args.seconds, ("--backend", "ray"))
-        data["supervisor"], data["ray_local"] = sup, on_ray
-        if sup["sps"] and on_ray["sps"]:
-            data["sps_ratio_ray_over_supervisor"] = round(on_ray["sps"] / sup["sps"], 3)
+        print("supervisor vs --backend ray (local Ray), alternating:", flush=True)
+        pairs = [(_run("supervisor", args.seconds, ()), _run("ray-local", args.seconds, ("--backend", "ray")))
+                 for _ in range(args.repeats)]
+        data["pairs"] = [{"supervisor": a, "ray_local": b} for a, b in pairs]
+        sups, rays = [a["sps"] for a, _ in pairs if a["sps"]], [b["sps"] for _, b in pairs if b["sps"]]
+        data["supervisor"] = {"sps": _median(sups), "first_step_s": _median([a["first_step_s"] for a, _ in pairs
+                                                                            if a["first_step_s"]])}
+        data["ray_local"] = {"sps": _median(rays), "first_step_s": _median([b["first_step_s"] for _, b in pairs
+                                                                           if b["first_step_s"]]),
+                             "ray_startup_s": _median([b.get("ray_startup_s") for _, b in pairs if b.get("ray_startup_s")])}
+        if sups and rays:
+            data["sps_ratio_ray_over_supervisor"] = round(_median(rays) / _median(sups), 3)
     print("local cluster (head 1 CPU + two workers x 2 CPUs, loopback namespace):", flush=True)
     if os.geteuid() == 0 and shutil.which("unshare"):
         part = os.path.join(bench_dir(), "ray_speed", "cluster.json")
@@ -115,12 +130,14 @@ def main() -> int:
         data["load_after"] = f.read().split()[:3]
     path = save_results("ray_speed", data)
 
-    print(f"\n{'run':<22}{'SPS':>9}{'first step s':>14}{'Ray start-up s':>16}")
-    rows = [("supervisor", data.get("supervisor")), ("ray (local)", data.get("ray_local"))]
+    print(f"\n{'run':<24}{'SPS':>9}{'first step s':>14}{'Ray start-up s':>16}")
+    rows = [(f"{k} #{i + 1}", r) for i, p in enumerate(data.get("pairs", [])) for k, r in
+            (("supervisor", p["supervisor"]), ("ray (local)", p["ray_local"]))]
+    rows += [("supervisor median", data.get("supervisor")), ("ray (local) median", data.get("ray_local"))]
     rows += [(f"ray cluster, {n} actors", r) for n, r in data.get("cluster", {}).get("runs", {}).items()]
     for name, r in rows:
         if r:
-            print(f"{name:<22}{r['sps'] or 0:>9.0f}{r['first_step_s'] or 0:>14.1f}{r.get('ray_startup_s') or 0:>16.1f}")
+            print(f"{name:<24}{r['sps'] or 0:>9.0f}{r['first_step_s'] or 0:>14.1f}{r.get('ray_startup_s') or 0:>16.1f}")
     if "sps_ratio_ray_over_supervisor" in data:
         print(f"SPS ratio ray / supervisor: {data['sps_ratio_ray_over_supervisor']}")
     print(f"load average before {load}, after {data['load_after']}; wrote {path}")

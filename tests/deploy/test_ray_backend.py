@@ -14,7 +14,7 @@ checks that here:
    dpnet or Ray actor process behind.
 
 Needs ``pip install -e ".[test,ray]"`` (CI installs it); skipped without Ray or without root/unshare.
-About a minute and a half on two busy cores.
+About 65 s on two busy cores (a three-node cluster starts in about 10 s there).
 """
 from __future__ import annotations
 
@@ -187,6 +187,34 @@ def scenario(tmp: Path) -> None:
                 d.wait()
         (tmp / "facts.json").write_text(json.dumps(facts, indent=1, default=str))
         cluster.shutdown()
+
+
+def test_flags_parse_without_ray() -> None:
+    from deploy.cli import build_parser
+
+    args = build_parser().parse_args(["run", "x.yaml", "--backend", "ray", "--ray-address", "10.0.0.1:6379"])
+    assert (args.backend, args.ray_address) == ("ray", "10.0.0.1:6379")
+    assert build_parser().parse_args(["run"]).backend == "local"
+    args = build_parser().parse_args(["actors", "scale", "3", "--run", "ab12cd"])
+    assert (args.actors_command, args.n, args.run, args.ray_address) == ("scale", 3, "ab12cd", "auto")
+
+
+def test_learner_lines_are_handed_out_once_each() -> None:
+    from deploy import ray_hosts
+    from deploy.ray_hosts import LearnerHost
+
+    host = LearnerHost()
+    host.lines = ray_hosts.deque(maxlen=3)
+    assert host.lines_since(0) == (0, [])
+    for i in range(2):
+        host.lines.append(f"l{i}")
+        host.count += 1
+    cursor, got = host.lines_since(0)
+    assert (cursor, got) == (2, ["l0", "l1"]) and host.lines_since(cursor) == (2, [])
+    for i in range(2, 7):  # more than are kept: the oldest are gone, the newest come once
+        host.lines.append(f"l{i}")
+        host.count += 1
+    assert host.lines_since(cursor) == (7, ["l4", "l5", "l6"])
 
 
 def _can_unshare() -> bool:
