@@ -25,6 +25,7 @@ import numpy as np
 import zmq
 
 from actors.envs.minihack import ActionUnion
+from actors.evaluation import EvalPlan, eval_envs
 from actors.policy import ActorPolicy
 from actors.envs.smoothness import SmoothnessTracker
 from actors.quadruped_vector import make_vector_envs
@@ -55,7 +56,8 @@ class _Task:
         self.eval_done = False
         self.E = int(envs_override or asg.envs)
         if self.eval is not None:  # no more environments than episodes to run
-            self.E = max(1, min(self.E, self.eval.episodes))
+            self.E = eval_envs(self.eval, self.E)
+        self.plan = EvalPlan(self.eval, self.E) if self.eval is not None else None
         self.T = asg.unroll_length
         seed = (asg.seed * 1_000_003 + actor_id * 10_007 + incarnation * 101) % (2**31 - 1)
         self.policy = ActorPolicy(dict(asg.model), dict(asg.spaces), seed)
@@ -72,9 +74,11 @@ class _Task:
         self.republished_at_send = 0  # the actor's count of unchanged re-publications when it was sent
         self.set_smoothness(asg.smoothness_weight)
 
-    def episode(self, ep: EpisodeRecord) -> EpisodeStat:
-        """The statistics of an episode that just finished in one of this task's environments."""
-        return EpisodeStat(self.asg.task, ep.episode_return, ep.length, ep.success, self.mode, dict(ep.extras))
+    def episode(self, ep: EpisodeRecord, mode: Optional[str] = None) -> EpisodeStat:
+        """The statistics of an episode that just finished in one of this task's environments (``mode``:
+        an evaluation episode's, "eval" or "eval-greedy"; default the task's mode)."""
+        return EpisodeStat(self.asg.task, ep.episode_return, ep.length, ep.success, mode or self.mode,
+                           dict(ep.extras))
 
     def set_smoothness(self, weight: float) -> None:
         """Apply the stage's smoothness weight: inside the environment where it computes the reward on the
@@ -249,28 +253,32 @@ class Actor:
 
     def _evaluate(self, task: _Task) -> None:
         """Run T steps of evaluation episodes (nothing is sent for training) and report the episodes that
-        finished, as they finish; stop after M of them (the learner reassigns this actor then)."""
-        assert task.eval is not None  # an eval assignment always carries its job (TaskAssignment.from_wire)
-        want, greedy = task.eval.episodes, task.eval.greedy
+        finished, as they finish, each tagged with its mode; stop when every environment has played its
+        slots (:mod:`actors.evaluation`: M episodes per mode; the learner reassigns this actor then)."""
+        assert task.eval is not None and task.plan is not None  # an eval assignment carries its job
+        plan = task.plan
         obs = task.obs[0]
         done_now: list[EpisodeStat] = []
         for _ in range(task.T):
-            a, _lp, _out = task.policy.act(obs, greedy=greedy)
+            a, _lp, _out = task.policy.act(obs, greedy=plan.greedy)  # per environment: greedy or sampled
             local = task.union.to_local(task.asg.env_id, a) if task.union is not None else a
             res = task.envs.step(local)
             task.policy.episodes_ended(res.terminated | res.truncated)  # a recurrent core restarts there
             obs = res.obs
             for ep in res.episodes:
-                if len(task.eval_episodes) + len(done_now) < want:
-                    done_now.append(task.episode(ep))
+                mode = plan.finished(ep.env_index)
+                if mode is not None:
+                    done_now.append(task.episode(ep, mode))
             self.steps += task.E
+            if plan.done:
+                break
         task.obs[0] = obs
         if done_now:
             task.eval_episodes += done_now
             report = EvalReport(task.asg.run, task.eval.round, task.asg.task, tuple(done_now))
             self.control.post(Message(Kind.METRICS, sender=self.name, incarnation=self.incarnation,
                                       policy_version=task.policy.version, meta={"eval": report.to_wire()}))
-        task.eval_done = len(task.eval_episodes) >= want
+        task.eval_done = plan.done
 
     def _await_new_params(self, task: _Task) -> bool:
         """``param_wait_s > 0`` (``actors.wait_for_new_params``): before an unroll, wait until parameters newer

@@ -21,8 +21,10 @@ What the learner calls, and when:
    growth; :class:`StageStart` -> apply ``settings`` and, if ``grow`` is set, grow the network with that
    model block and rebuild the optimiser; :class:`EvalDue` -> nothing more (``advance`` opened the
    evaluation round). If any event came back, re-send every actor its ``assign(...)``;
-3. for every finished evaluation episode: ``record_eval(task, return, success)``; when it returns True
-   the set of tasks still being evaluated changed: re-send ``assign(...)``;
+3. for every finished evaluation episode: ``record_eval(task, return, success, greedy)`` (``greedy``: the
+   mode it was played in); when it returns True the set of tasks still being evaluated changed: re-send
+   ``assign(...)``. An evaluator's job asks for ``eval_round_episodes`` episodes per mode (the final
+   round's ``final_episodes``, else ``episodes``), in both modes when ``evaluation.both_modes``;
 4. each update: ``regularizer_active(env_steps)`` says whether to add the EWC penalty;
 5. the run is over when ``finished(env_steps)``: the budget is spent and the final evaluation done;
    ``history`` and ``task_schedule()`` then go to :func:`curricula.results.write_results`.
@@ -135,8 +137,9 @@ class Controller:
 
     # -- evaluation --------------------------------------------------------------------------------
     def begin_eval(self, at_step: int) -> None:
-        """Open the evaluation round of ``at_step`` (closing any open one)."""
-        self.rounds.begin(at_step)
+        """Open the evaluation round of ``at_step`` (closing any open one); the round at the end of the
+        budget is the final one (``final_episodes`` per task)."""
+        self.rounds.begin(at_step, final=at_step >= self.total_steps)
 
     @property
     def history(self) -> list[dict[str, Any]]:
@@ -147,6 +150,11 @@ class Controller:
     def eval_round_step(self) -> Optional[int]:
         """The step of the open evaluation round (it identifies the round's episodes), or None."""
         return self.rounds.round_step
+
+    @property
+    def eval_round_episodes(self) -> Optional[int]:
+        """Episodes per task (per mode) the open evaluation round asks for, or None."""
+        return self.rounds.round_episodes
 
     def eval_pending(self) -> bool:
         """Whether an evaluation round is open."""
@@ -160,13 +168,15 @@ class Controller:
         """Close the open evaluation round now, incomplete, saying ``reason`` (no actor can finish it)."""
         self.rounds.abandon(reason)
 
-    def record_eval(self, task: str, episode_return: float, success: Optional[bool] = None) -> bool:
-        """Count one finished evaluation episode; True when the set of pending tasks changed.
+    def record_eval(self, task: str, episode_return: float, success: Optional[bool] = None,
+                    greedy: Optional[bool] = None) -> bool:
+        """Count one finished evaluation episode (``greedy``: its mode; None: the primary one); True when
+        the set of pending tasks changed.
 
-        Episodes beyond ``episodes`` per task, of unknown tasks, or with no round open are ignored. The
-        round closes (into ``history``) when every task has its episodes.
+        Episodes beyond the round's count per task and mode, of unknown tasks, or with no round open are
+        ignored. The round closes (into ``history``) when every task has its episodes in both modes.
         """
-        return self.rounds.record(task, episode_return, success)
+        return self.rounds.record(task, episode_return, success, greedy)
 
     def finished(self, env_steps: int) -> bool:
         """The budget is spent and the final evaluation (if configured) is done."""

@@ -1,17 +1,55 @@
 """Evaluation rounds: the one piece of curriculum state.
 
-A round opens when an evaluation is due (:meth:`EvaluationRounds.begin`), collects ``episodes``
-returns per task from the evaluating actors (:meth:`EvaluationRounds.record`) and closes into
+A round opens when an evaluation is due (:meth:`EvaluationRounds.begin`) and asks for ``m`` episodes per
+task: ``final_episodes`` in the final round (the one at the end of the budget, whose returns are the final
+rewards), ``episodes`` in every other. Episodes come in two modes, *sampled* (actions drawn from the
+policy) and *greedy* (argmax / the mean): the primary mode is greedy when ``greedy`` is set, else sampled,
+and it is what the history's ``tasks`` (and so R_final) reads; with ``both_modes`` the round also collects
+``m`` episodes per task in the other mode, and a task is pending until both modes have theirs.
+
+Episodes are counted from the evaluating actors (:meth:`EvaluationRounds.record`); the round closes into
 ``history`` when every task has them, or when the next round opens first, or when the learner gives up on
 it (:meth:`EvaluationRounds.abandon`: no actor could run it); an incomplete round's entry says
-``"complete": false`` and why (``"reason"``). The state is plain data (:meth:`EvaluationRounds.state_dict`) so a resumed
-run continues the round it was in.
+``"complete": false`` and why (``"reason"``). A history entry is ``{"step", "mode", "final", "tasks":
+{task: mean}, "success": {task: rate}, "episodes": {task: n}, "stderr": {task: se}, "complete"}`` (se:
+the sample standard deviation, ddof 1, over sqrt(n); tasks with n < 2 have none), and with both modes
+``"other_mode": {"mode", "tasks", "success", "episodes", "stderr"}`` of the other mode. The state is plain
+data (:meth:`EvaluationRounds.state_dict`) so a resumed run continues the round it was in; state saved
+before the second mode and the final round's count existed loads too.
 """
 from __future__ import annotations
 
+import copy
+import math
 from typing import Any, Mapping, Optional, Sequence
 
 from curricula.schema import EvaluationConfig
+
+
+def mode_name(greedy: bool) -> str:
+    """``"greedy"`` or ``"sampled"``: the name of an evaluation mode in the history and the results."""
+    return "greedy" if greedy else "sampled"
+
+
+def standard_error(values: Sequence[float]) -> Optional[float]:
+    """The standard error of the mean: sample standard deviation (ddof 1) / sqrt(n); None for n < 2."""
+    n = len(values)
+    if n < 2:
+        return None
+    mean = sum(values) / n
+    return math.sqrt(sum((v - mean) ** 2 for v in values) / (n - 1)) / math.sqrt(n)
+
+
+def _summary(returns: Mapping[str, Sequence[float]], success: Mapping[str, Sequence[bool]]) -> dict[str, Any]:
+    ses = {x: standard_error(r) for x, r in returns.items()}
+    return {"tasks": {x: sum(r) / len(r) for x, r in returns.items() if r},
+            "success": {x: sum(s) / len(s) for x, s in success.items() if s},
+            "episodes": {x: len(r) for x, r in returns.items()},
+            "stderr": {x: se for x, se in ses.items() if se is not None}}
+
+
+def _side(labels: Sequence[str]) -> dict[str, dict[str, list]]:
+    return {"returns": {x: [] for x in labels}, "success": {x: [] for x in labels}}
 
 
 class EvaluationRounds:
@@ -24,12 +62,24 @@ class EvaluationRounds:
         self._round: Optional[dict[str, Any]] = None
         self.last_step: Optional[int] = None
 
-    def begin(self, at_step: int) -> None:
-        """Open the evaluation round of ``at_step`` (closing any open one)."""
+    @property
+    def both(self) -> bool:
+        """Whether rounds collect the other mode's episodes too."""
+        return self.evaluation is not None and bool(self.evaluation.both_modes)
+
+    def episodes_for(self, final: bool) -> int:
+        """Episodes per task (per mode) a round asks for: ``final_episodes`` in the final round."""
+        if self.evaluation is None:
+            return 0
+        return int(self.evaluation.final_episodes if final else self.evaluation.episodes)
+
+    def begin(self, at_step: int, final: bool = False) -> None:
+        """Open the evaluation round of ``at_step`` (closing any open one); ``final``: the round at the end
+        of the budget (it asks for ``final_episodes``)."""
         if self._round is not None:
             self._close("the next evaluation was due before this one completed")
-        labels = self.labels
-        self._round = {"step": int(at_step), "returns": {x: [] for x in labels}, "success": {x: [] for x in labels}}
+        self._round = {"step": int(at_step), "final": bool(final), "episodes": self.episodes_for(final),
+                       **_side(self.labels), "other": _side(self.labels) if self.both else None}
         self.last_step = int(at_step)
 
     @property
@@ -37,32 +87,46 @@ class EvaluationRounds:
         """The step of the open round (it identifies the round's episodes), or None."""
         return None if self._round is None else int(self._round["step"])
 
+    @property
+    def round_episodes(self) -> Optional[int]:
+        """Episodes per task (per mode) the open round asks for, or None when no round is open."""
+        return None if self._round is None else int(self._round["episodes"])
+
     def pending(self) -> bool:
         """Whether a round is open."""
         return self._round is not None
 
+    def _task_pending(self, task: str) -> bool:
+        rnd = self._round
+        assert rnd is not None
+        m = rnd["episodes"]
+        return len(rnd["returns"][task]) < m or (rnd["other"] is not None and len(rnd["other"]["returns"][task]) < m)
+
     def pending_tasks(self) -> list[str]:
-        """Tasks of the open round that still need episodes, in task-list order."""
+        """Tasks of the open round that still need episodes (in either mode), in task-list order."""
         if self._round is None or self.evaluation is None:
             return []
-        m = self.evaluation.episodes
-        return [x for x, r in self._round["returns"].items() if len(r) < m]
+        return [x for x in self._round["returns"] if self._task_pending(x)]
 
-    def record(self, task: str, episode_return: float, success: Optional[bool] = None) -> bool:
+    def record(self, task: str, episode_return: float, success: Optional[bool] = None,
+               greedy: Optional[bool] = None) -> bool:
         """Count one finished evaluation episode; True when the set of pending tasks changed.
 
-        Episodes beyond ``episodes`` per task, of unknown tasks, or with no round open are ignored. The
-        round closes (into ``history``) when every task has its episodes.
+        ``greedy``: the mode the episode was played in (None: the primary mode). Episodes beyond the
+        round's count per task and mode, of the other mode without ``both_modes``, of unknown tasks, or
+        with no round open are ignored. The round closes (into ``history``) when every task has its episodes.
         """
-        if self._round is None or self.evaluation is None or task not in self._round["returns"]:
+        rnd, ev = self._round, self.evaluation
+        if rnd is None or ev is None or task not in rnd["returns"]:
             return False
-        returns = self._round["returns"][task]
-        if len(returns) >= self.evaluation.episodes:
+        side = rnd if greedy is None or bool(greedy) == bool(ev.greedy) else rnd["other"]
+        if side is None or len(side["returns"][task]) >= rnd["episodes"]:
             return False
-        returns.append(float(episode_return))
+        was_pending = self._task_pending(task)
+        side["returns"][task].append(float(episode_return))
         if success is not None:
-            self._round["success"][task].append(bool(success))
-        if len(returns) < self.evaluation.episodes:
+            side["success"][task].append(bool(success))
+        if self._task_pending(task) or not was_pending:
             return False
         if not self.pending_tasks():
             self._close()
@@ -74,16 +138,15 @@ class EvaluationRounds:
             self._close(reason)
 
     def _close(self, reason: str = "") -> None:
-        rnd, m = self._round, self.evaluation.episodes if self.evaluation else 0
-        assert rnd is not None
-        rets = rnd["returns"]
-        entry = {
-            "step": rnd["step"],
-            "tasks": {x: sum(r) / len(r) for x, r in rets.items() if r},
-            "success": {x: sum(s) / len(s) for x, s in rnd["success"].items() if s},
-            "episodes": {x: len(r) for x, r in rets.items()},
-            "complete": all(len(r) >= m for r in rets.values()),
-        }
+        rnd = self._round
+        assert rnd is not None and self.evaluation is not None
+        primary = bool(self.evaluation.greedy)
+        entry = {"step": rnd["step"], "mode": mode_name(primary), "final": rnd["final"],
+                 **_summary(rnd["returns"], rnd["success"]),
+                 "complete": not any(self._task_pending(x) for x in rnd["returns"])}
+        if rnd["other"] is not None:
+            entry["other_mode"] = {"mode": mode_name(not primary),
+                                   **_summary(rnd["other"]["returns"], rnd["other"]["success"])}
         if not entry["complete"]:
             entry["reason"] = reason or "closed before every task had its episodes"
         self.history.append(entry)
@@ -99,23 +162,29 @@ class EvaluationRounds:
         return self.last_step is not None and self.last_step >= total_steps
 
     def state_dict(self) -> dict[str, Any]:
-        """The open round, the history and the last round's step as plain data."""
-        rnd = self._round
-        return {
-            "round": None if rnd is None else {"step": rnd["step"],
-                                               "returns": {k: list(v) for k, v in rnd["returns"].items()},
-                                               "success": {k: list(v) for k, v in rnd["success"].items()}},
-            "history": [dict(h, tasks=dict(h["tasks"]), success=dict(h["success"]), episodes=dict(h["episodes"]))
-                        for h in self.history],
-            "last_eval_step": self.last_step,
-        }
+        """The open round (both modes), the history and the last round's step as plain data."""
+        return {"round": copy.deepcopy(self._round), "history": copy.deepcopy(self.history),
+                "last_eval_step": self.last_step}
 
     def load_state_dict(self, state: Mapping[str, Any]) -> None:
-        """Restore :meth:`state_dict` output."""
+        """Restore :meth:`state_dict` output (also that of the versions before ``final_episodes`` and
+        ``both_modes``: their round asks for ``episodes`` and, with ``both_modes`` on, collects the other
+        mode from none)."""
         rnd = state["round"]
-        self._round = None if rnd is None else {
-            "step": int(rnd["step"]), "returns": {k: [float(x) for x in v] for k, v in rnd["returns"].items()},
-            "success": {k: [bool(x) for x in v] for k, v in rnd["success"].items()}}
-        self.history = [dict(h, tasks=dict(h["tasks"]), success=dict(h["success"]), episodes=dict(h["episodes"]))
-                        for h in state["history"]]
+
+        def side(d: Mapping[str, Any]) -> dict[str, dict[str, list]]:
+            out = _side(self.labels)
+            out["returns"].update({k: [float(x) for x in v] for k, v in d["returns"].items()})
+            out["success"].update({k: [bool(x) for x in v] for k, v in d["success"].items()})
+            return out
+
+        if rnd is None:
+            self._round = None
+        else:
+            final = bool(rnd.get("final", False))
+            other = rnd.get("other")
+            self._round = {"step": int(rnd["step"]), "final": final,
+                           "episodes": int(rnd.get("episodes") or self.episodes_for(final)), **side(rnd),
+                           "other": (side(other) if other is not None else _side(self.labels)) if self.both else None}
+        self.history = copy.deepcopy([dict(h) for h in state["history"]])
         self.last_step = state["last_eval_step"]

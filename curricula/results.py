@@ -11,8 +11,13 @@ Pure functions over two plain inputs:
 
 Definitions (R_i(e) is the mean evaluation return of task i in evaluation e, evaluations in step order):
 
-- final reward ``R_i,final``: R_i of the last evaluation of task i (Sec. 4, "final reward").
-- ``R_final`` (eq. 7): the mean of R_i,final over the K tasks.
+- final reward ``R_i,final``: R_i of the last evaluation of task i (Sec. 4, "final reward"), in the primary
+  evaluation mode (``"mode"`` of the entry: sampled, or greedy with ``evaluation.greedy``), with its standard
+  error ``se_i = s_i / sqrt(n_i)`` (s_i the sample standard deviation, ddof 1, of the n_i episode returns of
+  that evaluation: the entry's ``"stderr"``) and, when the entry has the other mode (``"other_mode"``), the
+  other mode's final reward and standard error beside it.
+- ``R_final`` (eq. 7): the mean of R_i,final over the K tasks; its standard error ``sqrt(sum se_i^2) / K``
+  (the tasks' episodes are independent), when every final reward has one.
 - forgetting ``F_i = max_{e : step(e) >= t_i} R_i(e) - R_i,final``, with t_i the end of the first range
   in which task i is trained. This is the forgetting measure of Chaudhry et al. 2018 (RWalk, "the maximum
   knowledge gained about the task throughout learning minus the knowledge at the end"), with our
@@ -71,7 +76,9 @@ TABLE_S3_R_FINAL: dict[str, tuple[float, float]] = {
 """Per method, the "Final Average Reward" row of Table S3 (also Table 4)."""
 
 DEFINITIONS = {
-    "final": "mean evaluation return of the task in its last evaluation",
+    "final": "mean evaluation return of the task in its last evaluation (primary mode)",
+    "final_se": "standard error of the final reward: sample standard deviation (ddof 1) of that evaluation's "
+                "episode returns / sqrt(n); R_final's: sqrt(sum of the tasks' se^2) / K",
     "R_final": "eq. 7: mean of the final rewards over the K tasks",
     "forgetting": "max over evaluations from the end of the task's first training on, minus the final "
                   "reward (Chaudhry et al. 2018); >= 0",
@@ -120,6 +127,32 @@ def final_rewards(history: History, tasks: Optional[Sequence[str]] = None) -> di
     return out
 
 
+def _cell(part: Mapping[str, Any], task: str) -> tuple[Optional[float], Optional[float], Optional[int]]:
+    """(mean return, standard error, episodes) of ``task`` in one mode of an evaluation entry, either form."""
+    value = part.get("tasks", {}).get(task)
+    se = (part.get("stderr") or {}).get(task)
+    n = value.get("episodes") if isinstance(value, Mapping) else (part.get("episodes") or {}).get(task)
+    return _return(value), None if se is None else float(se), None if n is None else int(n)
+
+
+def final_details(history: History, task: str) -> dict[str, Any]:
+    """The final evaluation of ``task`` (its last one with a return): ``{"final", "final_se", "final_n"}``
+    in the primary mode and ``{"final_other", "final_other_se", "final_other_n"}`` in the other mode of the
+    same evaluation (None where not recorded), and the modes' names (``"mode"``, ``"other_mode"``)."""
+    last = next((h for h in reversed(_sorted(history)) if _return(h.get("tasks", {}).get(task)) is not None), None)
+    out: dict[str, Any] = dict.fromkeys(("final", "final_se", "final_n", "final_other", "final_other_se",
+                                         "final_other_n", "mode", "other_mode"))
+    if last is None:
+        return out
+    out["final"], out["final_se"], out["final_n"] = _cell(last, task)
+    out["mode"] = last.get("mode")
+    other = last.get("other_mode")
+    if isinstance(other, Mapping):
+        out["final_other"], out["final_other_se"], out["final_other_n"] = _cell(other, task)
+        out["other_mode"] = other.get("mode")
+    return out
+
+
 def final_average_reward(final: Mapping[str, Optional[float]]) -> Optional[float]:
     """R_final (eq. 7): the mean of the final rewards of the tasks that have one (None if none has)."""
     vals = [v for v in final.values() if v is not None]
@@ -165,16 +198,29 @@ def compute_results(history: History, schedule: Schedule, tasks: Optional[Sequen
     final = final_rewards(history, labels)
     forget = forgetting(history, {x: schedule.get(x, ()) for x in labels})
     ft = forward_transfer(history, {x: schedule.get(x, ()) for x in labels})
-    rows = []
+    rows, details = [], {x: final_details(history, x) for x in labels}
     for x in labels:
-        row: dict[str, Any] = {"task": x, "final": final[x], "forgetting": forget[x], "forward_transfer": ft[x]}
+        d = details[x]
+        row: dict[str, Any] = {"task": x, "final": final[x], "final_se": d["final_se"], "final_n": d["final_n"],
+                               "final_other": d["final_other"], "final_other_se": d["final_other_se"],
+                               "final_other_n": d["final_other_n"], "forgetting": forget[x], "forward_transfer": ft[x]}
         if random_policy is not None:
             row["random"] = random_policy.get(x)
         rows.append(row)
     first_at_zero = {x for x in labels if schedule.get(x) and int(schedule[x][0][0]) == 0}
+    modes = [d["mode"] for d in details.values() if d["mode"]]
+    others = [d["other_mode"] for d in details.values() if d["other_mode"]]
+    have = [x for x in labels if final[x] is not None]
+    ses = [details[x]["final_se"] for x in have]
+    other = {x: details[x]["final_other"] for x in labels}
     out: dict[str, Any] = {
         "tasks": rows,
+        "mode": modes[-1] if modes else None,
+        "other_mode": others[-1] if others else None,
         "R_final": final_average_reward(final),
+        "R_final_se": (math.sqrt(sum(se * se for se in ses)) / len(ses)
+                       if ses and all(se is not None for se in ses) else None),
+        "R_final_other": final_average_reward(other) if others else None,
         "mean_forgetting": _mean([forget[x] for x in labels]),
         "mean_forward_transfer": _mean([ft[x] for x in labels if x not in first_at_zero]),
         "missing": [x for x in labels if final[x] is None],
@@ -190,6 +236,14 @@ def _fmt(v: Optional[float], digits: int = 3) -> str:
     return "–" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{v:.{digits}f}"
 
 
+def _fmt_se(v: Optional[float], se: Optional[float], n: Optional[int] = None) -> str:
+    """``0.512 ± 0.034 (n=20)``: a mean with its standard error and episode count, what is known of them."""
+    out = _fmt(v)
+    if v is not None and se is not None:
+        out += f" ± {se:.3f}"
+    return out + (f" (n={n})" if v is not None and n is not None else "")
+
+
 def results_markdown(results: Mapping[str, Any], paper: Sequence[str] = ("Ours", "EWC"), title: str = "") -> str:
     """A table shaped like the paper's Table S3: one row per task, the R_final row last.
 
@@ -198,7 +252,11 @@ def results_markdown(results: Mapping[str, Any], paper: Sequence[str] = ("Ours",
     tasks the paper does not have show "–").
     """
     has_random = any("random" in r for r in results["tasks"])
-    head = ["Task", "Final reward", "Forgetting", "Forward transfer"]
+    has_other = any(r.get("final_other") is not None for r in results["tasks"])
+    mode, has_se = results.get("mode"), any(r.get("final_n") is not None for r in results["tasks"])
+    head = ["Task", f"Final reward ({mode + ', ' if mode else ''}± s.e., n)" if has_se or mode else "Final reward"]
+    head += [f"Final reward ({results.get('other_mode') or 'other mode'}, ± s.e.)"] if has_other else []
+    head += ["Forgetting", "Forward transfer"]
     head += ["Random policy"] if has_random else []
     head += [f"Paper: {m}" for m in paper]
     lines = [f"### {title}", ""] if title else []
@@ -209,20 +267,28 @@ def results_markdown(results: Mapping[str, Any], paper: Sequence[str] = ("Ours",
         return "–" if pair is None else f"{pair[0]:.3f} ± {pair[1]:.3f}"
 
     for r in results["tasks"]:
-        cells = [r["task"], _fmt(r["final"]), _fmt(r["forgetting"]), _fmt(r["forward_transfer"])]
+        cells = [r["task"], _fmt_se(r["final"], r.get("final_se"), r.get("final_n"))]
+        cells += [_fmt_se(r.get("final_other"), r.get("final_other_se"))] if has_other else []
+        cells += [_fmt(r["forgetting"]), _fmt(r["forward_transfer"])]
         cells += [_fmt(r.get("random"))] if has_random else []
         cells += [paper_cell(m, r["task"]) for m in paper]
         lines.append("| " + " | ".join(cells) + " |")
-    last = ["**Final average reward (R_final, eq. 7)**", f"**{_fmt(results['R_final'])}**",
-            _fmt(results["mean_forgetting"]), _fmt(results["mean_forward_transfer"])]
+    last = ["**Final average reward (R_final, eq. 7)**", f"**{_fmt_se(results['R_final'], results.get('R_final_se'))}**"]
+    last += [_fmt(results.get("R_final_other"))] if has_other else []
+    last += [_fmt(results["mean_forgetting"]), _fmt(results["mean_forward_transfer"])]
     last += [_fmt(results.get("random_R_final"))] if has_random else []
     last += [paper_cell(m, None) for m in paper]
     lines.append("| " + " | ".join(last) + " |")
+    if has_se or mode:
+        lines += ["", "Final reward: mean return of the task's last evaluation ± its standard error (sample "
+                      "standard deviation, ddof 1, of its n episode returns / sqrt(n)); R_final's standard error "
+                      "is sqrt(sum of the tasks' se^2) / K." + (" R_final uses the first mode; the other mode is "
+                                                               "shown beside it." if has_other else "")]
     lines += ["", "Last row: R_final (eq. 7) in the reward columns, the mean over tasks for forgetting and forward "
                   "transfer (tasks trained from step 0 left out of the latter).",
               "Forgetting: " + DEFINITIONS["forgetting"] + ". Forward transfer: " + DEFINITIONS["forward_transfer"] + "."]
     if paper:
-        lines.append(f"Paper columns: {TABLE_S3_SOURCE}.")
+        lines.append(f"Paper columns: {TABLE_S3_SOURCE} (mean ± std over the runs, not a standard error).")
     if results.get("missing"):
         lines.append(f"Never evaluated (left out of R_final): {', '.join(results['missing'])}.")
     return "\n".join(lines) + "\n"

@@ -131,10 +131,12 @@ class EvaluationConfig:
     greedy: bool = _f(False, "act greedily (argmax) in evaluation episodes instead of sampling")
     at_start: bool = _f(True, "evaluate at step 0 (the untrained policy; forward transfer needs it)")
     at_end: bool = _f(True, "evaluate when the budget is spent (the final rewards of eq. 7)")
-    actor_timeout_s: float = _f(60.0, "an evaluating actor that reports no evaluation episode for this long "
-                                      "loses its evaluation job to another actor for the rest of the round (a "
-                                      "round no actor can finish closes incomplete, with a reason) [s]",
-                                min=0.1, max=86400.0)
+    final_episodes: int = _f(20, "episodes per task (per mode) of the final round at the end of the budget "
+                                 "(the final rewards; other rounds run `episodes`)", min=1, max=MAX_COUNT)
+    both_modes: bool = _f(True, "also run as many episodes in the other mode (greedy when `greedy` is false, "
+                                "else sampled), logged beside the primary mode's")
+    actor_timeout_s: float = _f(60.0, "an evaluator silent this long loses its job to another actor for the "
+                                      "round; one no actor can run closes incomplete [s]", min=0.1, max=86400.0)
 
     def validate(self) -> None:
         """Cross-field checks."""

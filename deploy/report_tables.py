@@ -2,8 +2,10 @@
 
 Each table is built as plain data first (written to JSON next to the Markdown, so the numbers the
 Markdown shows can be checked against the run's own JSON) and then rendered as Markdown. Over several
-run directories (seeds) a cell is ``mean ± std`` with the population standard deviation (ddof = 0)
-over the runs that have the value.
+run directories (seeds) a cell is ``mean ± std (n=k)``: the mean over the k runs that have the value
+and their population standard deviation (ddof = 0, numpy's default; :data:`STD_CONVENTION`), for every
+task and for R_final. A single run's final reward shows its standard error over the final evaluation's
+episodes when ``results.json`` has it.
 """
 from __future__ import annotations
 
@@ -16,6 +18,9 @@ import numpy as np
 from deploy.report_data import RunData
 
 NOT_RECORDED = "not recorded in this run"
+STD_DDOF = 0
+STD_CONVENTION = ("mean ± std (n=k) over the k runs (seeds) that have the value; std is the population standard "
+                  "deviation (ddof 0, numpy's default) of the runs' values")
 
 
 def run_label(run: RunData) -> str:
@@ -27,16 +32,17 @@ def _mean_std(values: Sequence[Optional[float]]) -> tuple[Optional[float], Optio
     xs = [float(v) for v in values if v is not None and math.isfinite(float(v))]
     if not xs:
         return None, None, 0
-    return float(np.mean(xs)), float(np.std(xs)), len(xs)
+    return float(np.mean(xs)), float(np.std(xs, ddof=STD_DDOF)), len(xs)
 
 
 def final_table(runs: Sequence[RunData], order: Sequence[str]) -> dict[str, Any]:
     """The final-reward table as plain data.
 
     Returns:
-        ``{"runs": [label...], "sources": [...], "rows": [{"task", "type", "values": [per run or None],
-        "mean", "std", "n", "forgetting": {...}, "forward_transfer": {...}}], "R_final": {"values",
-        "mean", "std", "n"}}``; runs without results contribute None.
+        ``{"runs": [label...], "sources": [...], "std_ddof", "std_convention", "rows": [{"task", "type",
+        "values": [per run or None], "se": [per run: the final reward's standard error or None], "mean",
+        "std", "n", "forgetting": {...}, "forward_transfer": {...}}], "R_final": {"values", "se", "mean",
+        "std", "n"}}``; runs without results contribute None.
     """
     rows = []
     for task in order:
@@ -45,28 +51,38 @@ def final_table(runs: Sequence[RunData], order: Sequence[str]) -> dict[str, Any]
             final = (run.results or {}).get("final", {})
             vals.append(float(final[task]) if task in final and final[task] is not None else None)
         m, s, n = _mean_std(vals)
+        ses = [((run.results or {}).get("final_se") or {}).get(task) for run in runs]
         for key in ("forgetting", "forward_transfer"):
             per = [((run.results or {}).get(key) or {}).get(task) for run in runs]
             em, es, en = _mean_std(per)
             if en:
                 extra[key] = {"values": per, "mean": em, "std": es, "n": en}
         types = {run.task_type(task) for run in runs} - {"default"}
-        rows.append({"task": task, "type": ", ".join(sorted(types)) or "default", "values": vals,
+        rows.append({"task": task, "type": ", ".join(sorted(types)) or "default", "values": vals, "se": ses,
                      "mean": m, "std": s, "n": n, **extra})
     r_vals = []
     for run in runs:
         r = (run.results or {}).get("R_final")
         r_vals.append(float(r) if r is not None else None)
     m, s, n = _mean_std(r_vals)
+    r_se = [(run.results or {}).get("R_final_se") for run in runs]
     return {"runs": [run_label(r) for r in runs], "sources": [r.results_source or NOT_RECORDED for r in runs],
-            "rows": rows, "R_final": {"values": r_vals, "mean": m, "std": s, "n": n}}
+            "std_ddof": STD_DDOF, "std_convention": STD_CONVENTION,
+            "rows": rows, "R_final": {"values": r_vals, "se": r_se, "mean": m, "std": s, "n": n}}
 
 
-def fmt(x: Optional[float], std: Optional[float] = None, n: int = 1) -> str:
-    """``0.123``, ``0.123 ± 0.004`` (more than one value), or ``—`` when missing."""
+def fmt(x: Optional[float], std: Optional[float] = None, n: int = 1, seeds: bool = False) -> str:
+    """``0.123``, ``0.123 ± 0.004`` (more than one value; ``seeds``: ``0.123 ± 0.004 (n=3)``, the count
+    also when it is one), or ``—`` when missing."""
     if x is None:
         return "—"
-    return f"{x:.3f} ± {std:.3f}" if n > 1 and std is not None else f"{x:.3f}"
+    out = f"{x:.3f} ± {std:.3f}" if n > 1 and std is not None else f"{x:.3f}"
+    return f"{out} (n={n})" if seeds else out
+
+
+def _single(x: Optional[float], se: Optional[float]) -> str:
+    """One run's final reward, with its standard error over the final evaluation's episodes when known."""
+    return fmt(x) if x is None or se is None else f"{x:.3f} ± {se:.3f} s.e."
 
 
 def final_table_markdown(table: Mapping[str, Any]) -> str:
@@ -76,27 +92,32 @@ def final_table_markdown(table: Mapping[str, Any]) -> str:
     has = {k: any(k in row for row in table["rows"]) for k in ("forgetting", "forward_transfer")}
     head = ["Task", "Type"] + (runs if several else ["Final reward"])
     if several:
-        head.append(f"Mean ± std (n ≤ {len(runs)})")
+        head.append(f"Mean ± std over seeds (n ≤ {len(runs)})")
     head += [name for key, name in (("forgetting", "Forgetting"), ("forward_transfer", "Forward transfer"))
              if has[key]]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for row in table["rows"]:
         cells = [row["task"], row["type"]]
-        cells += [fmt(v) for v in row["values"]] if several else [fmt(row["values"][0])]
+        cells += [fmt(v) for v in row["values"]] if several else [_single(row["values"][0], (row.get("se") or [None])[0])]
         if several:
-            cells.append(fmt(row["mean"], row["std"], row["n"]))
+            cells.append(fmt(row["mean"], row["std"], row["n"], seeds=True))
         for key in ("forgetting", "forward_transfer"):
             if has[key]:
                 e = row.get(key)
-                cells.append(fmt(e["mean"], e["std"], e["n"]) if e else "—")
+                cells.append(fmt(e["mean"], e["std"], e["n"], seeds=several) if e else "—")
         lines.append("| " + " | ".join(cells) + " |")
     r = table["R_final"]
     cells = ["**R_final** (eq. 7)", ""]
-    cells += [fmt(v) for v in r["values"]] if several else [fmt(r["values"][0])]
+    cells += [fmt(v) for v in r["values"]] if several else [_single(r["values"][0], (r.get("se") or [None])[0])]
     if several:
-        cells.append(fmt(r["mean"], r["std"], r["n"]))
+        cells.append(fmt(r["mean"], r["std"], r["n"], seeds=True))
     cells += [""] * sum(has.values())
     lines.append("| " + " | ".join(cells) + " |")
+    if several:
+        lines += ["", f"Cells over seeds: {table.get('std_convention') or STD_CONVENTION}."]
+    elif any(item.get("se") and item["se"][0] is not None for item in (*table["rows"], r)):
+        lines += ["", "± s.e.: the standard error of the final evaluation's mean return (sample std, ddof 1, / "
+                      "sqrt(episodes))."]
     return "\n".join(lines)
 
 

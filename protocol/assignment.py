@@ -17,11 +17,15 @@ MODES = ("train", "eval")
 
 @dataclass(frozen=True)
 class EvalSpec:
-    """An evaluation job: which round, how many episodes, greedy actions or sampled."""
+    """An evaluation job: which round, how many episodes, greedy actions or sampled.
+
+    ``both``: run ``episodes`` in the other mode as well (the actor tags each episode's mode:
+    :data:`protocol.episodes.EVAL_GREEDY` or ``"eval"`` for sampled)."""
 
     round: int
     episodes: int
     greedy: bool = False
+    both: bool = False
 
 
 @dataclass(frozen=True)
@@ -135,7 +139,7 @@ _CHECKS: dict[str, tuple[Callable[[Any], bool], str]] = {
 
 
 def _eval_from_wire(data: Mapping[str, Any]) -> EvalSpec:
-    unknown = sorted(str(k) for k in data if k not in ("round", "episodes", "greedy"))
+    unknown = sorted(str(k) for k in data if k not in ("round", "episodes", "greedy", "both"))
     if unknown:
         raise ProtocolError(f"assignment: eval has unknown keys {unknown}")
     for key, check, want in (("round", _is_int, "an integer"), ("episodes", _pos_int, "a positive integer")):
@@ -143,7 +147,8 @@ def _eval_from_wire(data: Mapping[str, Any]) -> EvalSpec:
             raise ProtocolError(f"assignment: eval is missing {key!r}")
         if not check(data[key]):
             raise ProtocolError(f"assignment: eval {key!r} must be {want}, got {data[key]!r}")
-    greedy = data.get("greedy", False)
-    if not isinstance(greedy, bool):
-        raise ProtocolError(f"assignment: eval 'greedy' must be a boolean, got {greedy!r}")
-    return EvalSpec(data["round"], data["episodes"], greedy)
+    flags = {k: data.get(k, False) for k in ("greedy", "both")}
+    for k, v in flags.items():
+        if not isinstance(v, bool):
+            raise ProtocolError(f"assignment: eval {k!r} must be a boolean, got {v!r}")
+    return EvalSpec(data["round"], data["episodes"], flags["greedy"], flags["both"])

@@ -260,7 +260,7 @@ def test_rebalancing_when_actors_join_and_leave_moves_few() -> None:
 # -- evaluation ------------------------------------------------------------------------------------
 
 def eval_cfg(every: int | None = 100, episodes: int = 2, actors: int = 1, extra: str = "", spt: int = 100,
-             cycles: int = 2, **flags: bool) -> RunConfig:
+             cycles: int = 2, **flags: bool | int) -> RunConfig:
     ev = f"{{episodes: {episodes}, actors: {actors}, greedy: true"
     ev += f", every_steps: {every}" if every else ""
     ev += "".join(f", {k}: {str(v).lower()}" for k, v in flags.items()) + "}"
@@ -285,7 +285,7 @@ def test_evaluation_start_end_flags_and_a_final_evaluation_off_the_grid() -> Non
 
 
 def test_evaluation_round_assignment_and_history() -> None:
-    ctl = Controller(eval_cfg(episodes=2, actors=2))
+    ctl = Controller(eval_cfg(episodes=2, actors=2, both_modes=False))
     names = ["n0", "n1", "n2", "n3"]
     assert ctl.advance(-1, 0)[-1] == EvalDue(0) and ctl.eval_pending()
     asg = ctl.assign(0, names)
@@ -304,25 +304,26 @@ def test_evaluation_round_assignment_and_history() -> None:
     ctl.record_eval("C", -1.0)
     ctl.record_eval("B", 4.0)
     assert ctl.record_eval("C", -3.0) is True and not ctl.eval_pending()
-    assert ctl.history == [{"step": 0, "tasks": {"A": 0.5, "B": 3.0, "C": -2.0}, "success": {"A": 0.5},
-                            "episodes": {"A": 2, "B": 2, "C": 2}, "complete": True}]
+    assert ctl.history == [{"step": 0, "mode": "greedy", "final": False, "tasks": {"A": 0.5, "B": 3.0, "C": -2.0},
+                            "success": {"A": 0.5}, "episodes": {"A": 2, "B": 2, "C": 2},
+                            "stderr": {"A": 0.5, "B": 1.0, "C": 1.0}, "complete": True}]
     assert all(a.mode == "train" for a in ctl.assign(10, names).values())
 
 
 def test_a_new_evaluation_closes_an_unfinished_one_and_jumps_record_skips() -> None:
-    ctl = Controller(eval_cfg(episodes=2))
+    ctl = Controller(eval_cfg(episodes=2, both_modes=False))
     ctl.advance(-1, 0)
     ctl.record_eval("A", 1.0)
     ctl.advance(0, 100)
-    assert ctl.history[-1] == {"step": 0, "tasks": {"A": 1.0}, "success": {}, "episodes": {"A": 1, "B": 0, "C": 0},
-                               "complete": False, "reason": "the next evaluation was due before this one completed"}
+    assert ctl.history[-1] == {"step": 0, "mode": "greedy", "final": False, "tasks": {"A": 1.0}, "success": {},
+                               "episodes": {"A": 1, "B": 0, "C": 0}, "stderr": {}, "complete": False, "reason": "the next evaluation was due before this one completed"}
     ctl.advance(100, 350)  # 200 and 300 due in one jump: 100 closes empty, 200 skipped, 300 is open
     assert [h["step"] for h in ctl.history] == [0, 100, 200]
     assert ctl.history[-1]["tasks"] == {} and ctl.pending_eval_tasks() == ["A", "B", "C"]
 
 
 def test_single_actor_evaluates_and_after_the_budget_everyone_does() -> None:
-    ctl = Controller(eval_cfg(episodes=1, actors=1))
+    ctl = Controller(eval_cfg(episodes=1, actors=1, both_modes=False, final_episodes=1))
     ctl.advance(-1, 0)
     assert ctl.assign(0, ["solo"])["solo"].mode == "eval"  # training waits for the round
     clock(ctl, 100)

@@ -126,6 +126,8 @@ def test_learner_evaluation_records_are_read_too() -> None:
                 "tasks": {t: {"return": v, "success": None, "episodes": 3} for t, v in h["tasks"].items()}}
                for i, h in enumerate(HISTORY)]
     records[-1]["tasks"]["B"]["return"] = None  # not evaluated in the last round
-    assert compute_results(records, SCHEDULE)["tasks"] == compute_results(
-        [*HISTORY[:-1], {"step": 600, "tasks": {"A": 0.7, "C": 1.0}}], SCHEDULE)["tasks"]
+    rows = [{k: v for k, v in r.items() if k != "final_n"} for r in compute_results(records, SCHEDULE)["tasks"]]
+    assert rows == [{k: v for k, v in r.items() if k != "final_n"} for r in compute_results(
+        [*HISTORY[:-1], {"step": 600, "tasks": {"A": 0.7, "C": 1.0}}], SCHEDULE)["tasks"]]
+    assert [r["final_n"] for r in compute_results(records, SCHEDULE)["tasks"]] == [3, 3, 3]  # episodes read
     assert final_rewards(records)["B"] == 0.6

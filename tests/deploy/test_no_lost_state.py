@@ -39,7 +39,7 @@ curriculum:
   order: explicit
   steps_per_task: 2000
   regularizer: {kind: ewc, lambda_: 10, fisher_samples: 32, min_task_steps: 0}
-  evaluation: {episodes: 1, actors: 1}
+  evaluation: {episodes: 1, final_episodes: 1, actors: 1}
 """
 
 ENDLESS = """

@@ -71,9 +71,13 @@ def test_report_over_seeds_gives_mean_and_std(tmp_path: Path, make_synthetic_run
         assert row["values"] == vals
         assert row["mean"] == pytest.approx(np.mean(vals)) and row["std"] == pytest.approx(np.std(vals))
         line = next(l for l in md.splitlines() if l.startswith(f"| {row['task']} |"))
-        assert f"{np.mean(vals):.3f} ± {np.std(vals):.3f}" in line
+        assert f"{np.mean(vals):.3f} ± {np.std(vals):.3f} (n=3)" in line and row["n"] == 3
     r = [t["results"]["R_final"] for t in truths]
-    assert table["R_final"]["mean"] == pytest.approx(np.mean(r))
+    assert table["R_final"]["mean"] == pytest.approx(np.mean(r)) and table["R_final"]["std"] == pytest.approx(np.std(r))
+    assert len(set(r)) == 3 and table["R_final"]["n"] == 3 and table["std_ddof"] == 0
+    line = next(l for l in md.splitlines() if l.startswith("| **R_final**"))
+    assert line.rstrip(" |").endswith(f"{np.mean(r):.3f} ± {np.std(r):.3f} (n=3)")
+    assert "population standard deviation (ddof 0" in md  # the convention is stated
     assert_png(out / "reward_curves.png", figs.figure_pixels(figs.WIDE, 3))  # one panel per run (Fig. 6)
 
 
@@ -102,13 +106,14 @@ def test_report_rejects_a_missing_run_directory(tmp_path: Path) -> None:
 
 
 def test_results_and_evaluations_are_read_in_every_shape_the_learner_writes() -> None:
-    rows = {"tasks": [{"task": "A", "final": 0.5, "forgetting": 0.1, "forward_transfer": None},
-                      {"task": "B", "final": None, "forgetting": None, "forward_transfer": 0.2}], "R_final": 0.5}
+    rows = {"tasks": [{"task": "A", "final": 0.5, "final_se": 0.02, "forgetting": 0.1, "forward_transfer": None},
+                      {"task": "B", "final": None, "forgetting": None, "forward_transfer": 0.2}], "R_final": 0.5,
+            "R_final_se": 0.02}
     assert results_from_file(rows) == {"final": {"A": 0.5}, "R_final": 0.5, "forgetting": {"A": 0.1},
-                                       "forward_transfer": {"B": 0.2}}
+                                       "forward_transfer": {"B": 0.2}, "final_se": {"A": 0.02}, "R_final_se": 0.02}
     mapping = {"final": {"A": 0.25, "B": 0.75}, "forgetting": {"A": 0.0}}
     assert results_from_file(mapping) == {"final": {"A": 0.25, "B": 0.75}, "R_final": 0.5, "forgetting": {"A": 0.0},
-                                          "forward_transfer": {}}
+                                          "forward_transfer": {}, "final_se": {}, "R_final_se": None}
     assert results_from_file({"unrelated": 1}) is None and results_from_file([1]) is None
     learner = [{"step": 10, "round": 0, "tasks": {"A": {"return": 0.5, "success": 1.0, "episodes": 4},
                                                   "B": {"return": None, "success": None, "episodes": 0}},

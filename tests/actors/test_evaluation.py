@@ -1,0 +1,123 @@
+"""An evaluator's greedy/sampled split on a real MiniHack task with a real policy, and the job it is sent."""
+from __future__ import annotations
+
+from collections import Counter
+
+import numpy as np
+import pytest
+import torch
+
+from actors.actor import Actor, _Task
+from actors.evaluation import EvalPlan, eval_envs
+from curricula.allocation import ActorJob
+from curricula.loader import parse_config
+from learner.models.distributions import categorical_log_probs
+from learner.run.state import Run
+from protocol.assignment import EvalSpec, TaskAssignment
+from protocol.episodes import EVAL_GREEDY, EvalReport
+
+CONFIG = """
+name: evalsplit
+seed: 5
+tasks:
+  - {id: MiniHack-Room-Random-5x5-v0, name: room}
+env: {observation: glyph-crop, max_episode_steps: 12}
+actors: {envs_per_actor: 4, unroll_length: 8}
+model: {arch: cnn, channels: [4], hidden: [16]}
+curriculum:
+  steps_per_task: 1000
+  evaluation: {episodes: 2, final_episodes: 3, every_steps: 500}
+"""
+
+
+@pytest.fixture(scope="module")
+def run() -> Run:
+    return Run("r1", parse_config(CONFIG), None, torch.device("cpu"))
+
+
+def _job(run: Run) -> TaskAssignment:
+    asg = run.payload(ActorJob("room", "eval", 0.0, False))
+    return TaskAssignment.from_wire(asg.to_wire())  # what the actor reads off the wire
+
+
+def test_the_job_asks_for_the_open_rounds_count(run: Run) -> None:
+    ctl = run.controller
+    ctl.begin_eval(500)
+    assert _job(run).eval == EvalSpec(500, 2, False, True)  # a periodic round: episodes, both modes
+    ctl.begin_eval(1000)
+    assert _job(run).eval == EvalSpec(1000, 3, False, True)  # the final round: final_episodes
+
+
+def test_plan_deals_the_slots_so_each_mode_gets_its_count() -> None:
+    for envs, both in ((4, True), (1, True), (3, True), (5, False), (2, False)):
+        spec = EvalSpec(0, 3, greedy=False, both=both)
+        e = eval_envs(spec, envs)
+        plan = EvalPlan(spec, e)
+        got: Counter = Counter()
+        rng, env = np.random.default_rng(envs), 0
+        while not plan.done:  # episodes end in any order: each env still plays its own slots
+            before = bool(plan.greedy[env])
+            mode = plan.finished(env)
+            if mode is not None:
+                assert (mode == EVAL_GREEDY) == before  # the episode counts in the mode it was played in
+                got[mode] += 1
+            env = int(rng.integers(e))
+        assert got == ({"eval": 3, EVAL_GREEDY: 3} if both else {"eval": 3})
+    split = EvalPlan(EvalSpec(0, 5, both=True), 4)
+    assert split.greedy.tolist() == [False, True, False, True]  # an even E: half greedy, half sampled
+
+
+def test_greedy_envs_take_the_argmax_and_sampled_envs_draw(run: Run) -> None:
+    run.controller.begin_eval(500)
+    task = _Task(_job(run), actor_id=0, incarnation=0, envs_override=4)
+    try:
+        policy, obs = task.policy, task.obs[0]
+        assert task.E == 4 and task.plan is not None
+        mask = np.array([True, False, True, False])
+        differs = 0
+        for _ in range(20):
+            g = torch.Generator()
+            g.set_state(policy.generator.get_state())
+            a, logp, probs = policy.act(obs, greedy=mask)
+            with torch.inference_mode():
+                logits = categorical_log_probs(policy.model(torch.from_numpy(obs)).policy, policy.mask)
+            drawn = torch.multinomial(logits.exp(), 1, generator=g).squeeze(-1).numpy()
+            best = logits.argmax(-1).numpy()
+            assert np.array_equal(a[mask], best[mask])  # greedy: argmax of the (masked) logits
+            assert np.array_equal(a[~mask], drawn[~mask])  # sampled: the policy's own draw
+            assert np.allclose(logp, logits.numpy()[np.arange(4), a], atol=1e-6)
+            differs += int(np.sum(a[~mask] != best[~mask]))
+            local = task.union.to_local(task.asg.env_id, a) if task.union is not None else a
+            obs = task.envs.step(local).obs
+        assert differs >= 10  # of 40 sampled actions of a fresh (near-uniform) policy: not the argmax
+        assert np.array_equal(policy.act(obs, greedy=True)[0], policy.act(obs, greedy=np.ones(4, bool))[0])
+        with pytest.raises(ValueError, match="entries"):
+            policy.act(obs, greedy=np.ones(3, bool))
+    finally:
+        task.close()
+
+
+def test_the_evaluator_reports_each_modes_episodes_tagged(run: Run) -> None:
+    run.controller.begin_eval(1000)  # the final round: 3 episodes per mode
+    actor = Actor("tcp://127.0.0.1:1", name="ev")  # never started: no sockets are used
+    posted = []
+    actor.control.post = posted.append  # type: ignore[method-assign]
+    task = _Task(_job(run), 0, 0, envs_override=4)
+    try:
+        task.policy.load({k: v.numpy() for k, v in run.model.state_dict().items()}, 1)
+        for _ in range(200):
+            if task.eval_done:
+                break
+            actor._evaluate(task)
+        assert task.eval_done
+    finally:
+        task.close()
+        actor.ctx.destroy(linger=0)
+    reports = [EvalReport.from_wire(m.meta["eval"]) for m in posted]
+    assert reports and all(r.round == 1000 and r.task == "room" for r in reports)
+    modes = Counter(ep.mode for r in reports for ep in r.episodes)
+    assert modes == {"eval": 3, EVAL_GREEDY: 3}
+    closed = [run.record_eval(r) for r in reports]  # the learner folds them in: the round completes
+    assert closed[-1] == (True, True) and not run.controller.eval_pending()
+    h = run.controller.history[-1]
+    assert h["final"] and h["episodes"] == {"room": 3} and h["other_mode"]["episodes"] == {"room": 3}

@@ -1,0 +1,67 @@
+"""A tiny real `dpnet run` with evaluation: the final round runs `final_episodes` per task in both modes,
+evaluations.json has both modes and standard errors, results.md/results.json the standard error of every
+final reward, and the metrics the other mode's returns."""
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+CONFIG = """
+name: eval-modes
+seed: 11
+tasks:
+  - {id: MiniHack-Room-Random-5x5-v0, name: room, type: room}
+  - {id: MiniHack-Room-Dark-5x5-v0, name: dark, type: room}
+env: {observation: glyph-crop, max_episode_steps: 20}
+actors: {count: 2, envs_per_actor: 4, unroll_length: 10}
+learner: {batch_size: 4, max_policy_lag: 50, log_every_s: 1}
+model: {arch: cnn, channels: [4], hidden: [16]}
+curriculum:
+  steps_per_task: 400
+  evaluation: {episodes: 2, final_episodes: 6, actors: 1}
+"""
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(180)
+def test_a_short_run_measures_both_modes_with_standard_errors(tmp_path: Path) -> None:
+    cfg = tmp_path / "eval.yaml"
+    cfg.write_text(CONFIG)
+    run_dir = tmp_path / "run"
+    proc = subprocess.run([sys.executable, "-m", "deploy.cli", "run", str(cfg), "--run-dir", str(run_dir)],
+                          check=False, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, timeout=150)
+    assert proc.returncode == 0, proc.stdout[-3000:]
+    evals = json.loads((run_dir / "evaluations.json").read_text())
+    assert [e["step"] for e in evals][0] == 0 and evals[-1]["step"] >= 800 and evals[-1]["final"] is True
+    start, final = evals[0], evals[-1]
+    assert start["final"] is False and all(v["episodes"] == 2 for v in start["tasks"].values())
+    assert final["complete"] is True and final["mode"] == "sampled" and final["other_mode"]["mode"] == "greedy"
+    for rec in (start, final):
+        n = 6 if rec is final else 2
+        for part in (rec, rec["other_mode"]):
+            assert {t: v["episodes"] for t, v in part["tasks"].items()} == {"room": n, "dark": n}
+            assert set(part["stderr"]) == {"room", "dark"} and all(se >= 0 for se in part["stderr"].values())
+
+    doc = json.loads((run_dir / "results.json").read_text())
+    md = (run_dir / "results.md").read_text()
+    assert "Final reward (sampled, ± s.e., n)" in md and "Final reward (greedy, ± s.e.)" in md
+    for row in doc["tasks"]:
+        t = row["task"]
+        assert row["final"] == pytest.approx(final["tasks"][t]["return"]) and row["final_n"] == 6
+        assert row["final_se"] == pytest.approx(final["stderr"][t])
+        assert row["final_other"] == pytest.approx(final["other_mode"]["tasks"][t]["return"])
+        line = next(l for l in md.splitlines() if l.startswith(f"| {t} |"))
+        assert f"{row['final']:.3f} ± {row['final_se']:.3f} (n=6)" in line
+    ses = [r["final_se"] for r in doc["tasks"]]
+    assert doc["R_final_se"] == pytest.approx(math.sqrt(sum(s * s for s in ses)) / 2)
+
+    records = [json.loads(l) for l in (run_dir / "metrics.jsonl").read_text().splitlines() if l.strip()]
+    last = [r for r in records if "eval/room/return_greedy" in r][-1]
+    assert last["eval/room/return_greedy"] == pytest.approx(final["other_mode"]["tasks"]["room"]["return"])
+    assert last["eval/room/return"] == pytest.approx(final["tasks"]["room"]["return"])
+    assert "eval/dark/success_greedy" in last and "eval/dark/return_se" in last
