@@ -1,0 +1,168 @@
+"""The paper's Table 1 and Fig. 1 analogues: four locomotion arms x seeds, TLR per terrain and terrain level.
+
+Arms (curricula/locomotion-<arm>-quick.yaml, same total steps): parallel, pretrain, progressive (ours),
+dpnet-parallel. For each arm and seed: ``dpnet run`` (skipped when the results file
+``OUT/<arm>-s<seed>.json`` exists), then ``dpnet eval-tlr RUN --terrain all --json``; the results file keeps
+the TLRs and the run's ``curriculum/terrain_level/<task>`` curve. Then ``OUT/table1.md`` (seven TLRs and
+Avg.TLR per arm, mean ± std over seeds, beside the paper's Avg.TLR) and ``OUT/fig1.png`` (mean terrain level
+over the tasks vs steps per arm, seeds shaded).
+
+``--scale`` multiplies every step budget (stages, rotation, evaluation) for a quick try of the driver, e.g.
+``python benchmarks/locomotion_compare.py --scale 0.005 --seeds 1 2 --agents 30 --episode-steps 100
+--eval-episodes 1 --eval-max-steps 100 --out /tmp/lc``.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+from typing import Any
+
+import numpy as np
+import yaml
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ARMS = ("parallel", "pretrain", "progressive", "dpnet-parallel")
+TERRAINS = ("flat", "slope", "stairs", "gap", "climb", "hurdle", "tilted_ramp")
+# the paper's Table 1, Avg.TLR over the seven terrains (per-terrain rows: see the paper; not copied here)
+PAPER_AVG = {"parallel": 3.8, "pretrain": 7.6, "progressive": 9.2}
+
+
+def scaled_config(arm: str, seed: int, scale: float, episode_steps: int | None = None,
+                  eval_episodes: int | None = None) -> dict[str, Any]:
+    """The arm's config with ``seed``, every step budget times ``scale`` and, for tiny tries, shorter
+    episodes (``env.max_episode_steps``) and evaluation rounds."""
+    with open(os.path.join(ROOT, "curricula", f"locomotion-{arm}-quick.yaml"), encoding="utf-8") as f:
+        cfg = yaml.safe_load(f)
+    cfg["seed"], cfg["name"] = seed, f"lc-{arm}-s{seed}"
+    cur = cfg["curriculum"]
+    # a rotation shorter than one learner batch (batch_size trajectories x unroll_length) broke a scaled run
+    # ("shape '[25, 256]' is invalid for input of size 1536" at 491 steps): keep at least one batch
+    batch_steps = int(cfg["learner"]["batch_size"]) * int(cfg["actors"]["unroll_length"])
+    for st in cur["stages"]:
+        st["steps"] = max(1, int(st["steps"] * scale))
+        if st.get("rotate_every_steps"):
+            st["rotate_every_steps"] = max(batch_steps, int(st["rotate_every_steps"] * scale))
+    if "evaluation" in cur:
+        cur["evaluation"]["every_steps"] = max(1, int(cur["evaluation"]["every_steps"] * scale))
+        if eval_episodes:
+            cur["evaluation"]["episodes"] = eval_episodes
+    if episode_steps:
+        cfg["env"]["max_episode_steps"] = episode_steps
+    return cfg
+
+
+def terrain_curve(run_dir: str) -> dict[str, list]:
+    """``{"steps": [...], "level": [...]}``: the mean over tasks of ``curriculum/terrain_level/<task>``."""
+    steps, levels = [], []
+    path = os.path.join(run_dir, "metrics.jsonl")
+    if not os.path.exists(path):
+        return {"steps": [], "level": []}
+    with open(path, encoding="utf-8") as f:
+        for line in f:
+            rec = json.loads(line)
+            vals = [v for k, v in rec.items() if k.startswith("curriculum/terrain_level/")]
+            if vals:
+                steps.append(int(rec["step"]))
+                levels.append(float(np.mean(vals)))
+    return {"steps": steps, "level": levels}
+
+
+def run_arm(arm: str, seed: int, args: argparse.Namespace) -> dict[str, Any]:
+    """Train (unless done) and evaluate one arm and seed; returns its results record."""
+    out = os.path.join(args.out, f"{arm}-s{seed}.json")
+    if os.path.exists(out):
+        with open(out, encoding="utf-8") as f:
+            return json.load(f)
+    run_dir = os.path.join(args.out, "runs", f"{arm}-s{seed}")
+    cfg_path = os.path.join(args.out, "configs", f"{arm}-s{seed}.yaml")
+    os.makedirs(os.path.dirname(cfg_path), exist_ok=True)
+    with open(cfg_path, "w", encoding="utf-8") as f:
+        yaml.safe_dump(scaled_config(arm, seed, args.scale, args.episode_steps, args.eval_episodes), f,
+                       sort_keys=False)
+    dpnet = [sys.executable, "-m", "deploy.cli"]
+    subprocess.run([*dpnet, "run", cfg_path, "--run-dir", run_dir], check=True, cwd=ROOT)
+    tlr_json = os.path.join(args.out, "tlr", f"{arm}-s{seed}.json")
+    os.makedirs(os.path.dirname(tlr_json), exist_ok=True)
+    extra = ["--max-steps", str(args.eval_max_steps)] if args.eval_max_steps else []
+    subprocess.run([*dpnet, "eval-tlr", run_dir, "--terrain", "all", "--agents", str(args.agents),
+                    "--json", tlr_json, *extra], check=True, cwd=ROOT)
+    with open(tlr_json, encoding="utf-8") as f:
+        tlr = json.load(f)
+    rec = {"arm": arm, "seed": seed, "scale": args.scale, "run_dir": run_dir,
+           "tlr": {t: tlr["terrains"][t]["tlr"] for t in TERRAINS}, "avg_tlr": tlr["avg_tlr"],
+           "curve": terrain_curve(run_dir)}
+    with open(out, "w", encoding="utf-8") as f:
+        json.dump(rec, f, indent=1)
+    return rec
+
+
+def _ms(vals: list[float]) -> str:
+    return f"{np.mean(vals):.1f} ± {np.std(vals):.1f}" if vals else "-"
+
+
+def table(records: list[dict[str, Any]]) -> str:
+    """Markdown Table 1 analogue."""
+    head = "| arm | seeds | " + " | ".join(TERRAINS) + " | Avg.TLR | paper Avg.TLR (Table 1) |"
+    lines = [head, "|" + "---|" * (len(TERRAINS) + 4)]
+    for arm in ARMS:
+        mine = [r for r in records if r["arm"] == arm]
+        if not mine:
+            continue
+        cells = [_ms([r["tlr"][t] for r in mine]) for t in TERRAINS]
+        paper = PAPER_AVG.get(arm)
+        lines.append(f"| {arm} | {len(mine)} | " + " | ".join(cells) + f" | {_ms([r['avg_tlr'] for r in mine])} | "
+                     f"{paper if paper is not None else 'n/a'} |")
+    return "\n".join(lines) + "\n"
+
+
+def figure(records: list[dict[str, Any]], path: str) -> None:
+    """Fig. 1 analogue: mean terrain level vs steps per arm, the seeds' range shaded."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for arm in ARMS:
+        curves = [r["curve"] for r in records if r["arm"] == arm and r["curve"]["steps"]]
+        if not curves:
+            continue
+        grid = np.linspace(0, min(c["steps"][-1] for c in curves), 50)
+        ys = np.array([np.interp(grid, c["steps"], c["level"]) for c in curves])
+        ax.plot(grid, ys.mean(0), label=arm)
+        ax.fill_between(grid, ys.min(0), ys.max(0), alpha=0.2)
+    ax.set_xlabel("environment steps")
+    ax.set_ylabel("mean terrain level (1-10)")
+    ax.set_title("terrain curriculum level (Fig. 1 analogue)")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--arms", nargs="+", default=list(ARMS), choices=ARMS)
+    p.add_argument("--seeds", nargs="+", type=int, default=[1, 2, 3])
+    p.add_argument("--scale", type=float, default=1.0, help="multiply every step budget (tiny tries)")
+    p.add_argument("--agents", type=int, default=250, help="eval-tlr agents per terrain")
+    p.add_argument("--episode-steps", type=int, default=None, help="env.max_episode_steps (tiny tries)")
+    p.add_argument("--eval-episodes", type=int, default=None, help="episodes per evaluation round (tiny tries)")
+    p.add_argument("--eval-max-steps", type=int, default=None, help="eval-tlr --max-steps (tiny tries)")
+    p.add_argument("--out", default=os.path.join(ROOT, "benchmarks", "results", "locomotion_compare"))
+    args = p.parse_args()
+    os.makedirs(args.out, exist_ok=True)
+    records = [run_arm(arm, seed, args) for arm in args.arms for seed in args.seeds]
+    md = table(records)
+    with open(os.path.join(args.out, "table1.md"), "w", encoding="utf-8") as f:
+        f.write(md)
+    figure(records, os.path.join(args.out, "fig1.png"))
+    print(md)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
