@@ -1,6 +1,7 @@
 """DPNet config validation, slice encoders, the shipped model YAML files and the ablation files."""
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import gymnasium as gym
@@ -79,8 +80,12 @@ def test_shipped_model_files_build_and_run(path: Path) -> None:
     obs_space, action_space = spaces_from_spec(doc["example_spaces"])
     model = build_model(doc["model"], obs_space, action_space)
     obs = torch.as_tensor(np.stack([obs_space.sample() for _ in range(2)]))
-    with torch.no_grad():
-        out = model(obs, record=True)
+    with torch.no_grad():  # a recurrent model runs as a sequence of one step
+        if model.recurrent:
+            seq = model.forward_sequence(obs.unsqueeze(0), None, model.initial_state(2), record=True)[0]
+            out = dataclasses.replace(seq, policy=seq.policy[0], value=seq.value[0])
+        else:
+            out = model(obs, record=True)
     assert out.policy.shape == (2, model.num_actions) and out.value.shape == (2,)
     assert torch.isfinite(out.policy).all() and torch.isfinite(out.value).all()
 
