@@ -18,8 +18,8 @@ counts are within 10% of each other (checked before anything runs):
 A run whose results file exists under ``benchmarks/results/compare/`` is skipped, so a table that does
 not fit one session is completed by running the same command again. The table (per task: final reward
 mean ± std over seeds, forgetting; R_final) is printed beside the random policy and the paper's
-Table S3, written to ``benchmarks/results/compare.json`` / ``compare.md`` and drawn in
-``benchmarks/results/compare.png``.
+Table S3, written to ``benchmarks/results/compare-spt<N>.json`` / ``.md`` and drawn in ``.png`` (N: the
+steps per task, part of every file name so that budgets never mix).
 
     python benchmarks/compare.py [--arms naive ewc joint dpnet] [--seeds 1 2 3] [--steps-per-task N]
 """
@@ -101,12 +101,13 @@ def parameter_count(cfg: dict[str, Any]) -> int:
     return int(sum(p.numel() for p in build_model(rc.model, info.obs_space, info.action_space).parameters()))
 
 
-def result_path(arm: str, seed: int) -> str:
-    """Where one finished run's summary is kept (in the repository, so later sessions skip it)."""
-    return os.path.join(OUT_DIR, f"{arm}-seed{seed}.json")
+def result_path(arm: str, seed: int, steps_per_task: int) -> str:
+    """Where one finished run's summary is kept (in the repository, so later sessions skip it); the budget
+    is part of the name, so runs of different budgets never mix in one table."""
+    return os.path.join(OUT_DIR, f"{arm}-spt{steps_per_task}-seed{seed}.json")
 
 
-def run_arm(cfg: dict[str, Any], arm: str, seed: int, max_seconds: float) -> Optional[dict[str, Any]]:
+def run_arm(cfg: dict[str, Any], arm: str, seed: int, max_seconds: float, out_path: str) -> Optional[dict[str, Any]]:
     """Train one arm and seed with ``dpnet run``; returns its summary (None if it did not finish)."""
     run_dir = os.path.join(bench_dir(), f"compare-{arm}-seed{seed}-{time.strftime('%Y%m%d-%H%M%S')}")
     res = run_dpnet(cfg, run_dir, max_seconds, progress=True)
@@ -121,7 +122,7 @@ def run_arm(cfg: dict[str, Any], arm: str, seed: int, max_seconds: float) -> Opt
            "avg_sps": sps[-1] if sps else None, "results": results, "config": cfg,
            "evaluations": _read(os.path.join(run_dir, "evaluations.json")), "machine": machine()}
     os.makedirs(OUT_DIR, exist_ok=True)
-    with open(result_path(arm, seed), "w", encoding="utf-8") as f:
+    with open(out_path, "w", encoding="utf-8") as f:
         json.dump(out, f, indent=1)
     return out
 
@@ -253,27 +254,29 @@ def main() -> None:
         with open(rand_path, "w", encoding="utf-8") as f:
             json.dump(rand, f, indent=1)
 
-    todo = [(a, s) for s in args.seeds for a in args.arms if not os.path.exists(result_path(a, s))]
+    spt = args.steps_per_task
+    todo = [(a, s) for s in args.seeds for a in args.arms if not os.path.exists(result_path(a, s, spt))]
     if not args.report_only:
         total = args.steps_per_task * len(base["tasks"]) * int(base["curriculum"].get("cycles", 2))
         print(f"{len(todo)} run(s) to do ({len(cfgs) - len(todo)} recorded), {total:,} steps each", flush=True)
         t0 = time.time()
         for k, (arm, seed) in enumerate(todo):
             print(f"[{k + 1}/{len(todo)}] {arm} seed {seed} ({(time.time() - t0) / 60:.0f} min so far)", flush=True)
-            run_arm(cfgs[(arm, seed)], arm, seed, args.max_seconds)
-    runs = [r for (a, s) in cfgs if (r := _read(result_path(a, s))) is not None]
+            run_arm(cfgs[(arm, seed)], arm, seed, args.max_seconds, result_path(arm, seed, spt))
+    runs = [r for (a, s) in cfgs if (r := _read(result_path(a, s, spt))) is not None]
     tab = table(runs, list(args.arms), rand)
     md = markdown(tab, list(args.arms))
     print("\n" + md)
     out = {"settings": {**vars(args), "parameters": counts}, "machine": machine(), "table": tab,
            "runs": [{k: r[k] for k in ("arm", "seed", "wall_s", "env_steps", "avg_sps")} for r in runs]}
-    with open(os.path.join(RESULTS, "compare.json"), "w", encoding="utf-8") as f:
+    stem = os.path.join(RESULTS, f"compare-spt{spt}")
+    with open(stem + ".json", "w", encoding="utf-8") as f:
         json.dump(out, f, indent=1)
-    with open(os.path.join(RESULTS, "compare.md"), "w", encoding="utf-8") as f:
+    with open(stem + ".md", "w", encoding="utf-8") as f:
         f.write(md)
     if runs:
-        draw(tab, list(args.arms), os.path.join(RESULTS, "compare.png"))
-    print(f"written to {os.path.join(RESULTS, 'compare.json')}, compare.md, compare.png")
+        draw(tab, list(args.arms), stem + ".png")
+    print(f"written to {stem}.json, .md, .png")
 
 
 if __name__ == "__main__":
