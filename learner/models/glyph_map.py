@@ -189,17 +189,22 @@ class PlainGlyphMapTrunk(nn.Module):
         return self.mlp(torch.cat([self.reduce(self.convs(grid)), side], dim=1))
 
 
-def build_plain_trunk(layout: GlyphMapConfig, p: dict[str, Any], act: type[nn.Module]) -> PlainGlyphMapTrunk:
-    """The plain ``cnn`` trunk for a glyph-map (``p``: the merged ``cnn`` keys; ``pool`` after conv 1)."""
-    adapter = GlyphMapInput(layout, int(p["embedding_dim"]), int(p["num_embeddings"]), act)
+def plain_conv_layers(c: int, p: dict[str, Any], act: type[nn.Module]) -> list[nn.Module]:
+    """The plain ``cnn`` convolutions from ``c`` input channels (``p``: the merged ``cnn`` keys): conv + activation
+    per ``channels`` entry, ``pool`` after conv 1."""
     layers: list[nn.Module] = []
-    c = adapter.out_shape[0]
     for i, out in enumerate(p["channels"]):
         layers += [nn.Conv2d(c, int(out), int(p["kernel"]), int(p["stride"]), int(p["padding"])), act()]
         if i == 0 and p["pool"]:
             layers.append(nn.MaxPool2d(int(p["pool"][0]), int(p["pool"][1])))
         c = int(out)
-    convs = nn.Sequential(*layers)
+    return layers
+
+
+def build_plain_trunk(layout: GlyphMapConfig, p: dict[str, Any], act: type[nn.Module]) -> PlainGlyphMapTrunk:
+    """The plain ``cnn`` trunk for a glyph-map (``p``: the merged ``cnn`` keys; ``pool`` after conv 1)."""
+    adapter = GlyphMapInput(layout, int(p["embedding_dim"]), int(p["num_embeddings"]), act)
+    convs = nn.Sequential(*plain_conv_layers(adapter.out_shape[0], p, act))
     try:
         with torch.no_grad():
             flat = map_reducer(layout)(convs(torch.zeros(1, *adapter.out_shape))).shape[-1]

@@ -34,7 +34,7 @@ from torch import nn
 from learner.models.base import ActorCritic, ModelOutput, check_head_gain, init_heads
 from learner.models.core import NO_CORE, CoreConfig, TrunkCoreActorCritic, parse_core
 from learner.models.errors import ModelConfigError
-from learner.models.glyph_map import build_plain_trunk, glyph_map_layout, parse_glyph_map
+from learner.models.glyph_map import build_plain_trunk, glyph_map_layout, parse_glyph_map, plain_conv_layers
 from learner.models.inputs import ObservationInput, head_for
 from learner.models.plain_config import CNN_DEFAULTS, MLP_DEFAULTS
 
@@ -104,13 +104,7 @@ def build_cnn(params: Mapping[str, Any], obs_space: gym.spaces.Box, action_space
 
     def make_trunk() -> nn.Module:
         adapter = ObservationInput(obs_space, int(p["embedding_dim"]), int(p["num_embeddings"]), cnn_arch="cnn")
-        layers: list[nn.Module] = []
-        c = adapter.out_shape[0]
-        for i, out in enumerate(p["channels"]):
-            layers += [nn.Conv2d(c, int(out), int(p["kernel"]), int(p["stride"]), int(p["padding"])), act()]
-            if i == 0 and p["pool"]:
-                layers.append(nn.MaxPool2d(int(p["pool"][0]), int(p["pool"][1])))
-            c = int(out)
+        layers = plain_conv_layers(adapter.out_shape[0], p, act)
         layers.append(nn.Flatten())
         with torch.no_grad():
             flat = nn.Sequential(*layers)(torch.zeros(1, *adapter.out_shape)).shape[-1]
