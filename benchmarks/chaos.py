@@ -55,8 +55,8 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 import yaml  # noqa: E402
 
-from benchmarks.common import (ROOT, RESULTS, Progress, bench_dir, parent_pid, pid_alive, read_json,  # noqa: E402
-                               read_metrics, save_results, scaled_config, start_group, stop_group)
+from benchmarks.common import (ROOT, RESULTS, Progress, bench_dir, interrupt_on_sigterm, parent_pid, pid_alive,  # noqa: E402
+                               read_json, read_metrics, save_results, scaled_config, start_group, stop_group)
 
 FATES = ("batched", "discarded", "dropped_lag", "dropped_task", "rejected", "leftover")
 DPNET = [sys.executable, "-m", "deploy.cli"]
@@ -565,14 +565,10 @@ def parse_args() -> argparse.Namespace:
     return a
 
 
-def _interrupt(signum: int, _frame: Any) -> None:
-    raise KeyboardInterrupt(f"signal {signum}")
-
-
 def main() -> int:
     """Baseline (optional), the disturbed run, the report."""
     args = parse_args()
-    signal.signal(signal.SIGTERM, _interrupt)  # a `kill` of this script also stops what it started
+    interrupt_on_sigterm()
     overrides = {"learner.checkpoint_every_s": args.checkpoint_every} if args.checkpoint_every else {}
     cfg = scaled_config(args.config, args.steps, overrides)
     key = f"chaos-baseline-{cfg.get('name', 'run')}-{args.steps or 'full'}"

@@ -120,6 +120,16 @@ class Progress:
               f" | ETA {eta_txt}{' | ' + extra if extra else ''}", flush=True)
 
 
+def _interrupt(signum: int, _frame: Any) -> None:
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
+def interrupt_on_sigterm() -> None:
+    """Turn SIGTERM into KeyboardInterrupt, so that a `kill` of a benchmark script also stops what it started
+    (its ``finally`` blocks run)."""
+    signal.signal(signal.SIGTERM, _interrupt)
+
+
 def read_json(path: str) -> Optional[Any]:
     """The JSON content of ``path``, or None if it is missing or (half-)written."""
     try:

@@ -60,8 +60,9 @@ import msgpack  # noqa: E402
 import yaml  # noqa: E402
 import zmq  # noqa: E402
 
-from benchmarks.common import (ROOT, Progress, bench_dir, learner_status, pid_alive, read_json,  # noqa: E402
-                               read_metrics, rss_kb, save_results, scaled_config, start_group, stop_group)
+from benchmarks.common import (ROOT, Progress, bench_dir, interrupt_on_sigterm, learner_status, pid_alive,  # noqa: E402
+                               read_json, read_metrics, rss_kb, save_results, scaled_config, start_group,
+                               stop_group)
 
 DPNET = [sys.executable, "-m", "deploy.cli"]
 PORTS = ("control", "trajectories", "parameters", "metrics")
@@ -583,14 +584,10 @@ def parse_args() -> argparse.Namespace:
     return a
 
 
-def _interrupt(signum: int, _frame: Any) -> None:
-    raise KeyboardInterrupt(f"signal {signum}")
-
-
 def main() -> int:
     """Fuzz a plain learner, then (``--curve``) a CURVE one; print and write the figures."""
     args = parse_args()
-    signal.signal(signal.SIGTERM, _interrupt)  # a `kill` of this script also stops what it started
+    interrupt_on_sigterm()
     cfg = scaled_config(args.config, args.steps)
     out: dict[str, Any] = {"config": args.config, "steps": args.steps, "frames_per_port": args.frames,
                            "seed": args.seed, "ports": args.ports}
