@@ -159,6 +159,13 @@ def apply_update(model: ActorCritic, optimizer: torch.optim.Optimizer, batch: Ba
                          "use minibatch_unit: columns")
     epochs = max(1, int(epochs))
     targets = batch_targets(model, batch, cfg, reward_clip) if epochs * parts > 1 else None
+    recorded = None
+    if record and epochs * parts > 1:
+        # the analysis record (EDD) must cover the whole [T+1, B] batch, column by column: a minibatch's
+        # forward covers a subset (random steps or columns), so record a no-grad forward of the batch
+        with torch.no_grad():
+            recorded = forward_batch(model, batch, record=True)
+        record = False
     results: list[UpdateResult] = []
     for _ in range(epochs):
         if parts == 1:
@@ -188,7 +195,7 @@ def apply_update(model: ActorCritic, optimizer: torch.optim.Optimizer, batch: Ba
     terms["gradient_steps"] = float(len(results))
     terms["approx_kl_start"] = results[0].terms["approx_kl"]  # behaviour vs learner before any step
     return UpdateResult(terms=terms, grad_norm=sum(r.grad_norm for r in results) / len(results),
-                        output=results[0].output)
+                        output=recorded)
 
 
 def _gradient_step(model: ActorCritic, optimizer: torch.optim.Optimizer, batch: Batch, cfg: LossConfig,

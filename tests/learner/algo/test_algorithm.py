@@ -85,3 +85,19 @@ def test_state_round_trip_continues_exactly() -> None:
     b.update(_batch(1))
     for (name, x), y in zip(a.model.state_dict().items(), b.model.state_dict().values()):
         assert torch.equal(x, y), name
+
+
+@pytest.mark.parametrize("unit", ["steps", "columns"])
+def test_a_recorded_update_with_minibatches_records_the_whole_batch(unit: str) -> None:
+    """The EDD record of a multi-step update covers all [T+1, B] samples (not one minibatch's subset)."""
+    torch.manual_seed(0)
+    model = build_model({"arch": "dpnet-mlp", "hidden": [8, 8], "span": 1},
+                        gym.spaces.Box(-1, 1, (3,), np.float32), gym.spaces.Discrete(4))
+    learner = LearnerConfig(epochs=2, minibatches=2, minibatch_unit=unit)
+    algo = Algorithm(model, LossConfig(), OPT, learner, seed=0)
+    batch = _batch(0)
+    res = algo.update(batch, record=True)
+    from learner.models.edd import effective_decision_depth
+
+    assert effective_decision_depth(res.output.record).numel() == batch.obs.shape[0] * batch.obs.shape[1]
+    assert algo.update(batch, record=False).output is None
