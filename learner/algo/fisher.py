@@ -136,6 +136,16 @@ def _per_state_fisher_fn(model_fn: ModelFn, policy: str, estimator: str) -> Call
     return f
 
 
+def check_options(policy: str, estimator: str, normalise: str | None) -> None:
+    """Refuse an unknown ``policy``, ``estimator`` or ``normalise`` (ValueError naming the valid ones)."""
+    if policy not in POLICIES:
+        raise ValueError(f"unknown policy {policy!r}; valid: {', '.join(POLICIES)}")
+    if estimator not in ESTIMATORS:
+        raise ValueError(f"unknown estimator {estimator!r}; valid: {', '.join(ESTIMATORS)}")
+    if normalise is not None and normalise not in NORMALISATIONS:
+        raise ValueError(f"unknown normalise {normalise!r}; valid: None, {', '.join(NORMALISATIONS)}")
+
+
 def _sample_actions(
     model_fn: ModelFn, params: Params, obs: Any, mask: Tensor | None, policy: str, n: int, gen: torch.Generator | None
 ) -> Tensor:
@@ -182,12 +192,7 @@ def diagonal_fisher(
     tensor by its own L2 norm, which is what CORA's ``normalize_fisher_method="full"`` does. An all-zero
     Fisher is returned unchanged.
     """
-    if policy not in POLICIES:
-        raise ValueError(f"unknown policy {policy!r}; valid: {', '.join(POLICIES)}")
-    if estimator not in ESTIMATORS:
-        raise ValueError(f"unknown estimator {estimator!r}; valid: {', '.join(ESTIMATORS)}")
-    if normalise is not None and normalise not in NORMALISATIONS:
-        raise ValueError(f"unknown normalise {normalise!r}; valid: None, {', '.join(NORMALISATIONS)}")
+    check_options(policy, estimator, normalise)
     if action_samples < 1:
         raise ValueError(f"action_samples must be >= 1, got {action_samples}")
     p = {k: v.detach() for k, v in params.items()}

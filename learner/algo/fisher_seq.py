@@ -23,7 +23,7 @@ import torch
 from torch import Tensor, nn
 from torch.func import functional_call, jacrev
 
-from learner.algo.fisher import ESTIMATORS, NORMALISATIONS, POLICIES, Params, _normalise
+from learner.algo.fisher import Params, _normalise, check_options
 from learner.models.distributions import categorical_log_probs
 
 
@@ -51,12 +51,7 @@ def sequence_fisher(model: nn.Module, params: Mapping[str, Tensor], windows: Map
     ``windows``: ``obs [N, T, ...]``, ``starts [N, T]`` bool, ``state {name: [N, ...]}`` (the core state
     before each window's first step) and optionally ``action_mask [N, A]`` bool (categorical).
     """
-    if policy not in POLICIES:
-        raise ValueError(f"unknown policy {policy!r}; valid: {', '.join(POLICIES)}")
-    if estimator not in ESTIMATORS:
-        raise ValueError(f"unknown estimator {estimator!r}; valid: {', '.join(ESTIMATORS)}")
-    if normalise is not None and normalise not in NORMALISATIONS:
-        raise ValueError(f"unknown normalise {normalise!r}; valid: None, {', '.join(NORMALISATIONS)}")
+    check_options(policy, estimator, normalise)
     obs, starts, state = windows["obs"], windows["starts"].bool(), windows["state"]
     mask = windows.get("action_mask")
     N, T = int(obs.shape[0]), int(obs.shape[1])
