@@ -13,7 +13,6 @@ is written and the accounting starts afresh for the next run.
 """
 from __future__ import annotations
 
-import json
 import logging
 import os
 import queue
@@ -38,7 +37,8 @@ from learner.run.checkpoints import latest_checkpoint
 from learner.run.rundir import make_run_dir  # deploy.cli imports it from here too
 from learner.run.state import Run, resolve_device
 from learner.run.evaluators import publish_round, watch
-from learner.run.files import write_evaluations, write_schedule
+from learner.run.files import write_evaluations, write_run_end, write_schedule
+from learner.transport.shutdown import shutdown_actors
 from learner.run.progress import report
 from protocol.endpoints import derive_endpoints
 from protocol.episodes import EvalReport
@@ -242,9 +242,18 @@ class LearnerService:
             self.finished.append({"run_id": run_id, "name": cfg.name, "state": "failed", "error": str(exc)})
             self.run = None
             return
+        lcfg = cfg.learner
+        try:
+            self._train_loop(run, lcfg)
+        except Exception as exc:  # a bug or a bad state fails this run (logged with its traceback), not the learner
+            log.exception("run %s (%s) failed at step %s", run.run_id, cfg.name, f"{run.env_steps:,}")
+            run.error = f"{type(exc).__name__}: {exc}"
+        self._finish(run)
+
+    def _train_loop(self, run: Run, lcfg: Any) -> None:
+        """Train ``run`` until it is done or the learner stops (the body of :meth:`_train_run`)."""
         last_log = last_pub = last_ckpt = time.monotonic()
         window_steps, window_t = 0, time.monotonic()
-        lcfg = cfg.learner
         while not run.done and not self._stop.is_set():
             batch = self.receiver.take(0.05)  # None, or a batch the run still wants
             self._drain_episodes(run)
@@ -275,7 +284,6 @@ class LearnerService:
             if now - last_ckpt >= lcfg.checkpoint_every_s:
                 run.save_checkpoint()
                 last_ckpt = now
-        self._finish(run)
 
     def _eval_reports(self, run: Optional[Run]) -> bool:
         """Fold evaluators' reports of ``run`` into the open round (others are dropped and counted); log and
@@ -316,7 +324,8 @@ class LearnerService:
         report(run, self.sinks, sps, self._protocol(), self.control.snapshot(), self.control.rejected)
 
     def _finish(self, run: Run) -> None:
-        state = "cancelled" if run.cancelled else ("stopped" if self._stop.is_set() else "finished")
+        state = ("failed" if run.error else "cancelled" if run.cancelled else
+                 "stopped" if self._stop.is_set() else "finished")
         with self.gate.lock:  # unrolls still arriving are received, but no task is trained any more
             self.gate.active_tasks = frozenset()
         last_run = self.exit_when_done and not self.pending
@@ -331,7 +340,7 @@ class LearnerService:
         self._drain_episodes(run)
         self._eval_reports(run)
         self._report(run, 0.0)
-        path = run.save_checkpoint()
+        path = None if run.error else run.save_checkpoint()  # a failed run keeps its last good checkpoint
         run.depth.write(run.run_dir)
         if run.run_dir:
             write_evaluations(run.run_dir, run.controller.history)
@@ -340,16 +349,13 @@ class LearnerService:
                               [t.label for t in run.cfg.tasks], title=run.cfg.name)
         summary = {"run_id": run.run_id, "name": run.cfg.name, "state": state, "env_steps": run.env_steps,
                    "updates": run.updates, "wall_s": time.time() - run.started, "run_dir": run.run_dir,
-                   "checkpoint": path, "episodes": run.episodes.metrics()}
-        if run.run_dir:
-            with open(os.path.join(run.run_dir, "accounting.json"), "w", encoding="utf-8") as f:
-                json.dump(self.acc.snapshot(), f, indent=1)
-            with open(os.path.join(run.run_dir, "summary.json"), "w", encoding="utf-8") as f:
-                json.dump(summary, f, indent=1)
+                   "checkpoint": path, "episodes": run.episodes.metrics(), **({"error": run.error} if run.error else {})}
+        write_run_end(run.run_dir, self.acc.snapshot(), summary)
         self.acc.begin(None)
         if self.sinks is not None:
             self.sinks.close()
-        self.finished.append({k: summary[k] for k in ("run_id", "name", "state", "env_steps", "run_dir")})
+        self.finished.append({k: summary[k] for k in ("run_id", "name", "state", "env_steps", "run_dir", "error")
+                              if k in summary})
         log.info("run %s %s after %s steps, %d updates", run.run_id, state, f"{run.env_steps:,}", run.updates)
         self.run = None
 
@@ -364,37 +370,7 @@ class LearnerService:
             time.sleep(0.05)
 
     def _shutdown_actors(self, wait_s: float = 5.0) -> None:
-        """Tell every actor to exit (PUB and control), then wait for their GOODBYEs."""
-        if self._actors_shut_down:
-            return
-        self._actors_shut_down = True
-        expected = set(self.control.alive_names())
-        try:
-            send(self.params_pub, Message(Kind.SHUTDOWN, sender="learner"))
-        except zmq.ZMQError:
-            pass
-        self.control.broadcast(lambda name: Message(Kind.SHUTDOWN, sender="learner"))
-        deadline = time.monotonic() + wait_s
-        while expected and time.monotonic() < deadline:
-            try:
-                name, inc, meta = self.control.goodbyes.get(timeout=0.1)
-            except queue.Empty:
-                continue
-            expected.discard(name)
-            self._goodbye(name, inc, meta)
-        while True:  # goodbyes that raced in
-            try:
-                name, inc, meta = self.control.goodbyes.get_nowait()
-            except queue.Empty:
-                break
-            self._goodbye(name, inc, meta)
-        if expected:
-            log.warning("actors that did not say goodbye: %s", sorted(expected))
-
-    def _goodbye(self, name: str, incarnation: int, meta: dict[str, Any]) -> None:
-        """Record an actor's count of unrolls sent for the current run (``sent_by_run`` of its GOODBYE)."""
-        by_run = meta.get("sent_by_run")
-        if isinstance(by_run, dict) and self.acc.run_id is not None:
-            sent = by_run.get(self.acc.run_id, 0)
-            if isinstance(sent, int) and not isinstance(sent, bool):
-                self.acc.goodbye(name, incarnation, sent)
+        """Tell every actor to exit and collect their GOODBYEs (once per learner)."""
+        if not self._actors_shut_down:
+            self._actors_shut_down = True
+            shutdown_actors(self.control, self.params_pub, self.acc, wait_s)

@@ -22,6 +22,13 @@ def _write_json(path: str, data: Any) -> None:
     os.replace(tmp, path)
 
 
+def write_run_end(run_dir: Optional[str], accounting: Mapping[str, Any], summary: Mapping[str, Any]) -> None:
+    """``accounting.json`` (every unroll's fate) and ``summary.json`` (how the run ended), atomically."""
+    if run_dir:
+        _write_json(os.path.join(run_dir, "accounting.json"), accounting)
+        _write_json(os.path.join(run_dir, "summary.json"), summary)
+
+
 def write_schedule(run_dir: Optional[str], run: Any) -> None:
     """``curriculum.json`` for ``run`` (its controller's segments)."""
     if not run_dir:

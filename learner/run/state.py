@@ -125,6 +125,7 @@ class Run:
         self.last_terms: dict[str, float] = {}
         self.grad_norm = 0.0
         self.cancelled = False
+        self.error: Optional[str] = None  # why the run failed while training (None: it did not)
         self.depth = DepthStats(seed=cfg.seed)
         self.record_every = 10  # updates between recorded (EDD) forwards
         self.assignments: dict[str, Assignment] = {}
