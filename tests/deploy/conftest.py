@@ -2,11 +2,14 @@
 
 ``make_synthetic_run`` writes a complete, self-consistent run directory (config, metrics, evaluations,
 curriculum, results, EDD samples and analyze spectra) whose numbers the report and the dashboard must
-reproduce; ``assert_png`` checks a figure's size and that it is not blank.
+reproduce; ``assert_png`` checks a figure's size and that it is not blank; ``dpnet_popen`` starts
+``dpnet run ARGS`` in the background.
 """
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 from pathlib import Path
 from typing import Any, Callable
 
@@ -108,3 +111,15 @@ def make_synthetic_run() -> Callable[..., dict[str, Any]]:
 def assert_png() -> Callable[[Path, tuple[int, int]], None]:
     """The PNG check (see the module docstring)."""
     return _assert_png
+
+
+def _dpnet_popen(*args: str) -> subprocess.Popen:
+    """``dpnet run ARGS`` in the background, stdout and stderr together in ``proc.stdout`` (text)."""
+    return subprocess.Popen([sys.executable, "-m", "deploy.cli", "run", *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+
+
+@pytest.fixture
+def dpnet_popen() -> Callable[..., subprocess.Popen]:
+    """The background ``dpnet run`` (see :func:`_dpnet_popen`)."""
+    return _dpnet_popen

@@ -15,13 +15,14 @@ import os
 import re
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 from typing import Any, Callable
 
 import pytest
 import torch
+
+from deploy.supervisor import _alive
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(180)]
 
@@ -50,11 +51,6 @@ learner: {batch_size: 2, log_every_s: 0.5}
 model: {arch: cnn, channels: [4], hidden: [16]}
 curriculum: {steps_per_task: 100000000}
 """
-
-
-def _run(*args: str) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "deploy.cli", "run", *args], stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True)
 
 
 def _wait(what: str, pred: Callable[[], Any], timeout_s: float, proc: subprocess.Popen) -> Any:
@@ -87,24 +83,16 @@ def _pids(run_dir: Path) -> dict:
         return {}
 
 
-def _alive(pid: int) -> bool:
-    try:
-        with open(f"/proc/{pid}/stat", encoding="utf-8") as f:
-            return f.read().rsplit(")", 1)[-1].split()[0] != "Z"
-    except OSError:
-        return False
-
-
 def _training(recs: list[dict]) -> list[dict]:
     """The periodic training records (not the evaluation rounds, which carry their round's step)."""
     return [r for r in recs if "perf/updates" in r]
 
 
-def test_kill9_after_two_task_boundaries_resumes_at_the_third_task(tmp_path: Path) -> None:
+def test_kill9_after_two_task_boundaries_resumes_at_the_third_task(tmp_path: Path, dpnet_popen) -> None:
     cfg, run_dir = tmp_path / "c.yaml", tmp_path / "run"
     cfg.write_text(SEQUENTIAL)
     log = run_dir / "logs" / "learner.log"
-    p = _run(str(cfg), "--run-dir", str(run_dir))
+    p = dpnet_popen(str(cfg), "--run-dir", str(run_dir))
     try:
         boundary = re.compile(r"checkpoint at step ([\d,]+) \(task boundary")
         second = _wait("two task-boundary checkpoints", lambda: (m := boundary.findall(_read(log)))[1:] and m,
@@ -134,7 +122,7 @@ def test_kill9_after_two_task_boundaries_resumes_at_the_third_task(tmp_path: Pat
     before = _records(run_dir / "metrics.jsonl")
     assert max(r["step"] for r in _training(before)) > ckpt_step
 
-    p = _run("--resume", str(run_dir))
+    p = dpnet_popen("--resume", str(run_dir))
     try:
         _wait("the resumed run to train", lambda: any(r["step"] > ckpt_step + 1500 for r in
                                                       _training(_records(run_dir / "metrics.jsonl"))), 60, p)
@@ -168,11 +156,11 @@ def test_kill9_after_two_task_boundaries_resumes_at_the_third_task(tmp_path: Pat
     assert _training(recs)[-1]["protocol/lost"] == sum(s["lost"] for s in acc["senders"].values())
 
 
-def test_reconnect_after_a_learner_sigstop_keeps_the_incarnation(tmp_path: Path) -> None:
+def test_reconnect_after_a_learner_sigstop_keeps_the_incarnation(tmp_path: Path, dpnet_popen) -> None:
     cfg, run_dir = tmp_path / "c.yaml", tmp_path / "run"
     cfg.write_text(ENDLESS)
     log = run_dir / "logs" / "learner.log"
-    p = _run(str(cfg), "--run-dir", str(run_dir))
+    p = dpnet_popen(str(cfg), "--run-dir", str(run_dir))
     try:
         _wait("training", lambda: any(r.get("protocol/received", 0) > 5 for r in
                                       _records(run_dir / "metrics.jsonl")), 60, p)

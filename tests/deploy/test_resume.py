@@ -32,11 +32,6 @@ curriculum:
 """
 
 
-def _run(*args: str) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "deploy.cli", "run", *args], stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True)
-
-
 def _max_step(run_dir: Path) -> int:
     path = run_dir / "metrics.jsonl"
     if not path.exists():
@@ -59,15 +54,15 @@ def _final_state(run_dir: Path) -> dict:
     }
 
 
-def test_stop_and_resume_matches_a_straight_run(tmp_path: Path) -> None:
+def test_stop_and_resume_matches_a_straight_run(tmp_path: Path, dpnet_popen) -> None:
     cfg = tmp_path / "c.yaml"
     cfg.write_text(CONFIG)
     straight, resumed = tmp_path / "straight", tmp_path / "resumed"
-    p = _run(str(cfg), "--run-dir", str(straight))
+    p = dpnet_popen(str(cfg), "--run-dir", str(straight))
     out, _ = p.communicate(timeout=300)
     assert p.returncode == 0, out[-2000:]
 
-    p = _run(str(cfg), "--run-dir", str(resumed))
+    p = dpnet_popen(str(cfg), "--run-dir", str(resumed))
     deadline = time.monotonic() + 200
     # past the first task boundary (EWC snapshot, evaluation due), with 5,500 steps of headroom before the
     # end: metrics come every second and a fast machine runs a few thousand steps in that time
@@ -80,7 +75,7 @@ def test_stop_and_resume_matches_a_straight_run(tmp_path: Path) -> None:
     stopped = json.loads((resumed / "summary.json").read_text())
     assert stopped["state"] == "stopped" and 6000 < stopped["env_steps"] < 12000
 
-    p = _run("--resume", str(resumed))
+    p = dpnet_popen("--resume", str(resumed))
     out2, _ = p.communicate(timeout=300)
     assert p.returncode == 0, out2[-2000:]
     assert "resumed run" in (resumed / "logs" / "learner.log").read_text()
