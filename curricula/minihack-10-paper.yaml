@@ -19,18 +19,20 @@
 #   Learning rate 3e-4              optimizer.lr (RMSProp, IMPALA's optimiser, eps 0.01)
 #   EWC lambda 100                  curriculum.regularizer.lambda_ (against losses summed over T and B,
 #                                   loss.reduction: sum, as in IMPALA/torchbeast code)
-#   EWC, min. task steps 1e6        curriculum.regularizer.min_task_steps, scope "total" (see below)
+#   EWC, min. task steps 1e6        read as "each task trains 1e6 steps before it is consolidated" (its visit;
+#                                   the snapshot at its boundary): min_task_steps 0 (see below)
 #   Fisher samples 100              curriculum.regularizer.fisher_samples
 #   Normalize Fisher: No            curriculum.regularizer.normalize_fisher: false
 #   Replay buffer size 1e6          NOT IMPLEMENTED: dpnet has no replay buffer (the paper does not say what
 #                                   its method replays); runs of this file train without replay
 #
-# EWC minimum task steps: with scope "total" (CORA's ewc_per_task_min_frames) the penalty applies only while
-# the task trained now has trained 1e6 steps in the run so far, earlier cycles included. With 1e6 steps per
-# task this means: no penalty at all in cycle 1 (no task reaches 1e6 before its visit ends), the penalty on
-# for the whole of cycle 2 (snapshots of all ten tasks taken in cycle 1 and at every boundary since). This
-# is what Table S1's numbers do under the code they come from; we keep it to match the paper. For EWC
-# throughout, set min_task_steps: 0.
+# EWC minimum task steps: Appendix D says "in each epoch [cycle], EWC was incorporated". Under CORA's rule
+# (ewc_per_task_min_frames: the penalty applies only once the task trained now has trained 1e6 steps in the
+# run so far; min_task_steps 1_000_000 with scope total here) EWC would be off for the whole first cycle,
+# which contradicts that sentence. We ship the reading that agrees with the text: the penalty on from the
+# second task of cycle 1 on (min_task_steps 0; every task still trains its 1e6 steps before its snapshot).
+# CORA's reading is one line away (min_task_steps: 1_000_000, min_task_steps_scope: total) and is measured
+# by benchmarks/compare.py's ewc-cora arm at the quick scale.
 name: minihack-10-paper
 seed: 1
 tasks:  # Appendix D ids 1..10; type and direct reward (Table S2) drive the atomic-to-compositional order
@@ -100,7 +102,7 @@ curriculum:
     fisher_samples: 100
     normalize_fisher: false
     online: false
-    min_task_steps: 1_000_000
+    min_task_steps: 0  # the penalty from the second task on, in both cycles (see the header)
     min_task_steps_scope: total
   smoothness: {weight: 0.0}  # Sec. 4: alpha = 0 on MiniHack (low-frequency actions arise without it)
   evaluation:

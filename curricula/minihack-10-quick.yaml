@@ -9,9 +9,9 @@
 # take at most one episode time limit of the 16 envs, so evaluation costs at most a few minutes more.
 # Well under an hour in total.
 #
-# EWC minimum task steps scaled with the budget (5e4 = the steps of one visit, scope total), so as in the
-# paper file the penalty is off in cycle 1 and on throughout cycle 2; set min_task_steps: 0 for EWC
-# throughout.
+# EWC minimum task steps 0, as in the paper file: the penalty applies from the second task of cycle 1 on
+# (Appendix D: EWC "in each epoch"; CORA's rule, min_task_steps 5e4 with scope total, is off for all of cycle
+# 1 and is measured by benchmarks/compare.py's ewc-cora arm); set min_task_steps: 50_000 for CORA's rule.
 name: minihack-10-quick
 seed: 1
 tasks:  # Appendix D ids; type and direct reward of Table S2
@@ -75,7 +75,7 @@ curriculum:
     lambda_: 100
     fisher_samples: 100
     normalize_fisher: false
-    min_task_steps: 50_000
+    min_task_steps: 0
     min_task_steps_scope: total
   smoothness: {weight: 0.0}
   evaluation: {every_steps: 50_000, episodes: 5, actors: 1, greedy: false}

@@ -294,8 +294,13 @@ def test_minihack_paper_file_is_table_s1() -> None:
     assert (cfg.actors.count, cfg.learner.batch_size, cfg.actors.unroll_length, cfg.learner.threads) == (16, 25, 20, 2)
     assert (cfg.optimizer.grad_clip, cfg.learner.reward_clip, cfg.optimizer.lr) == (40, 1.0, 3e-4)
     assert (cfg.loss.entropy_cost, cfg.loss.discount, cfg.loss.reduction) == (0.01, 0.99, "sum")
-    assert (reg.lambda_, reg.min_task_steps, reg.fisher_samples, reg.normalize_fisher) == (100, 1_000_000, 100, False)
-    assert reg.min_task_steps_scope == "total"
+    assert (reg.lambda_, reg.fisher_samples, reg.normalize_fisher) == (100, 100, False)
+    # Table S1's "min. task steps 1e6" read as each task's visit before its snapshot: the penalty is on from the
+    # second task of cycle 1 (Appendix D: EWC "in each epoch"), not CORA's off-for-cycle-1 rule
+    assert reg.min_task_steps == 0
+    from curricula.controller import Controller
+    ctl = Controller(cfg)
+    assert not ctl.regularizer_active(500_000) and ctl.regularizer_active(1_000_001)  # task 2 of cycle 1
     assert (cur.steps_per_task, cur.cycles, cfg.total_steps) == (1_000_000, 2, 20_000_000)
     assert cur.evaluation.every_steps == 100_000 and cfg.env.observation == "pixel84"
     assert cfg.env.env_kwargs == {"reward_win": 1, "reward_lose": 0, "penalty_step": -0.001}
