@@ -8,9 +8,11 @@ from __future__ import annotations
 import subprocess
 import sys
 from pathlib import Path
+from typing import Callable, Optional
 
 import pytest
 import torch
+import yaml
 
 
 @pytest.fixture(autouse=True, scope="session")
@@ -21,28 +23,44 @@ def _one_torch_thread():
     torch.set_num_threads(saved)
 
 
-REAL_RUN_CONFIG = """
-name: tiny
-seed: 1
-tasks:
-  - id: MiniHack-Room-Random-5x5-v0
-    type: room
-env:
-  observation: glyph-crop
-actors:
-  count: 1
-  envs_per_actor: 4
-  unroll_length: 10
-learner:
-  batch_size: 4
-  log_every_s: 1
-model:
-  arch: cnn
-  channels: [8, 8]
-  hidden: [32]
-curriculum:
-  steps_per_task: 6000
-"""
+def tiny_run_config(name: str, seed: int, steps_per_task: int, *, actors: int = 1, env: Optional[dict] = None,
+                    learner: Optional[dict] = None, model: Optional[dict] = None) -> str:
+    """YAML of a tiny one-task run: MiniHack Room-Random-5x5, glyph-crop, ``actors`` actors of 4 envs and
+    10-step unrolls, batches of 4, a log line a second and a small cnn; ``env`` / ``learner`` / ``model``
+    update those sections."""
+    config = {
+        "name": name, "seed": seed, "tasks": [{"id": "MiniHack-Room-Random-5x5-v0", "type": "room"}],
+        "env": {"observation": "glyph-crop", **(env or {})},
+        "actors": {"count": actors, "envs_per_actor": 4, "unroll_length": 10},
+        "learner": {"batch_size": 4, "log_every_s": 1, **(learner or {})},
+        "model": {"arch": "cnn", "channels": [8, 8], "hidden": [32], **(model or {})},
+        "curriculum": {"steps_per_task": steps_per_task},
+    }
+    return yaml.safe_dump(config, sort_keys=False)
+
+
+@pytest.fixture
+def tiny_config() -> Callable[..., str]:
+    """The tiny run config writer (see :func:`tiny_run_config`)."""
+    return tiny_run_config
+
+
+def run_to_end(config: str, run_dir: Path, timeout_s: float = 150) -> Path:
+    """``dpnet run`` of ``config`` (written beside ``run_dir``) into ``run_dir``, in the foreground: it must exit 0
+    and leave a summary.json."""
+    cfg = run_dir.parent / f"{run_dir.name}.yaml"
+    cfg.write_text(config)
+    proc = subprocess.run([sys.executable, "-m", "deploy.cli", "run", str(cfg), "--run-dir", str(run_dir)],
+                          check=False, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, timeout=timeout_s)
+    assert proc.returncode == 0, proc.stdout[-4000:]
+    assert (run_dir / "summary.json").exists(), proc.stdout[-3000:]
+    return run_dir
+
+
+@pytest.fixture
+def dpnet_run_to_end() -> Callable[..., Path]:
+    """The foreground run (see :func:`run_to_end`)."""
+    return run_to_end
 
 
 def make_real_run(base: Path) -> Path:
@@ -50,13 +68,7 @@ def make_real_run(base: Path) -> Path:
     run_dir = base / "real-run"
     if (run_dir / "summary.json").exists():
         return run_dir
-    cfg = base / "tiny.yaml"
-    cfg.write_text(REAL_RUN_CONFIG)
-    proc = subprocess.run([sys.executable, "-m", "deploy.cli", "run", str(cfg), "--run-dir", str(run_dir)],
-                          capture_output=True, text=True, timeout=150)
-    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
-    assert (run_dir / "summary.json").exists(), proc.stderr[-3000:]
-    return run_dir
+    return run_to_end(tiny_run_config("tiny", 1, 6000), run_dir)
 
 
 @pytest.fixture(scope="session")

@@ -20,30 +20,8 @@ from learner.transport.accounting import FATES
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(300)]
 
-CONFIG = """
-name: e2e
-seed: 3
-tasks:
-  - id: MiniHack-Room-Random-5x5-v0
-    type: room
-env:
-  observation: glyph-crop
-actors:
-  count: 2
-  envs_per_actor: 4
-  unroll_length: 10
-learner:
-  batch_size: 8
-  max_policy_lag: 3
-  log_every_s: 2
-  checkpoint_every_s: 5
-model:
-  arch: cnn
-  channels: [8, 8]
-  hidden: [32]
-curriculum:
-  steps_per_task: 40000
-"""
+CONFIG = {"name": "e2e", "seed": 3, "steps_per_task": 40000, "actors": 2,
+          "learner": {"batch_size": 8, "max_policy_lag": 3, "log_every_s": 2, "checkpoint_every_s": 5}}
 
 
 def _alive(pid: int) -> bool:
@@ -75,9 +53,9 @@ def _read_json(path: Path):
         return None
 
 
-def test_run_survives_sigkill_and_accounts_for_every_unroll(tmp_path: Path) -> None:
+def test_run_survives_sigkill_and_accounts_for_every_unroll(tmp_path: Path, tiny_config) -> None:
     cfg = tmp_path / "e2e.yaml"
-    cfg.write_text(CONFIG)
+    cfg.write_text(tiny_config(**CONFIG))
     run_dir = tmp_path / "run"
     proc = subprocess.Popen([sys.executable, "-m", "deploy.cli", "run", str(cfg), "--run-dir", str(run_dir)],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)

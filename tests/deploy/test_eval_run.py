@@ -5,8 +5,6 @@ from __future__ import annotations
 
 import json
 import math
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -29,13 +27,8 @@ curriculum:
 
 @pytest.mark.slow
 @pytest.mark.timeout(180)
-def test_a_short_run_measures_both_modes_with_standard_errors(tmp_path: Path) -> None:
-    cfg = tmp_path / "eval.yaml"
-    cfg.write_text(CONFIG)
-    run_dir = tmp_path / "run"
-    proc = subprocess.run([sys.executable, "-m", "deploy.cli", "run", str(cfg), "--run-dir", str(run_dir)],
-                          check=False, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, timeout=150)
-    assert proc.returncode == 0, proc.stdout[-3000:]
+def test_a_short_run_measures_both_modes_with_standard_errors(tmp_path: Path, dpnet_run_to_end) -> None:
+    run_dir = dpnet_run_to_end(CONFIG, tmp_path / "run")
     evals = json.loads((run_dir / "evaluations.json").read_text())
     assert [e["step"] for e in evals][0] == 0 and evals[-1]["step"] >= 800 and evals[-1]["final"] is True
     start, final = evals[0], evals[-1]

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -13,36 +11,11 @@ from deploy.model_info import model_info_text
 
 REPO = Path(__file__).resolve().parents[2]
 
-CONFIG = """
-name: glyph-map
-seed: 5
-tasks:
-  - id: MiniHack-Room-Random-5x5-v0
-    type: room
-env:
-  observation: glyph-map
-actors:
-  count: 1
-  envs_per_actor: 4
-  unroll_length: 10
-learner:
-  batch_size: 4
-  max_policy_lag: 50
-  log_every_s: 1
-model:
-  arch: dpnet-cnn
-  embedding_dim: 4
-  channels: [8, 8]
-  block_convs: 1
-  pool: [3, 3]
-  hidden: [16]
-  span: 1
-  gate_hidden: 8
-  shared_trunk: true
-  glyph_map: {crop_channels: [4], blstats_hidden: [8], map_pool: [5, 4]}
-curriculum:
-  steps_per_task: 600
-"""
+CONFIG = {"name": "glyph-map", "seed": 5, "steps_per_task": 600, "env": {"observation": "glyph-map"},
+          "learner": {"max_policy_lag": 50},
+          "model": {"arch": "dpnet-cnn", "embedding_dim": 4, "block_convs": 1, "pool": [3, 3], "hidden": [16], "span": 1,
+                    "gate_hidden": 8, "shared_trunk": True,
+                    "glyph_map": {"crop_channels": [4], "blstats_hidden": [8], "map_pool": [5, 4]}}}
 
 
 def test_model_info_names_the_branched_map_trunk() -> None:
@@ -56,13 +29,8 @@ def test_model_info_names_the_branched_map_trunk() -> None:
 
 @pytest.mark.slow
 @pytest.mark.timeout(180)
-def test_a_short_glyph_map_run_trains(tmp_path: Path) -> None:
-    cfg = tmp_path / "glyph-map.yaml"
-    cfg.write_text(CONFIG)
-    run_dir = tmp_path / "run"
-    proc = subprocess.run([sys.executable, "-m", "deploy.cli", "run", str(cfg), "--run-dir", str(run_dir)],
-                          check=False, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, timeout=150)
-    assert proc.returncode == 0, proc.stdout[-3000:]
+def test_a_short_glyph_map_run_trains(tmp_path: Path, tiny_config, dpnet_run_to_end) -> None:
+    run_dir = dpnet_run_to_end(tiny_config(**CONFIG), tmp_path / "run")
     summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["state"] == "finished" and summary["env_steps"] >= 600
     records = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines() if line.strip()]

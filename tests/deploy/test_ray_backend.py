@@ -32,30 +32,9 @@ import pytest
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(420)]
 
 ROOT = Path(__file__).resolve().parents[2]
-CONFIG = """
-name: onray
-seed: 5
-tasks:
-  - id: MiniHack-Room-Random-5x5-v0
-    type: room
-env:
-  observation: glyph-crop
-actors:
-  count: 2
-  envs_per_actor: 4
-  unroll_length: 10
-learner:
-  batch_size: 8
-  max_policy_lag: 3
-  log_every_s: 2
-  checkpoint_every_s: 5
-model:
-  arch: cnn
-  channels: [8, 8]
-  hidden: [32]
-curriculum:
-  steps_per_task: STEPS
-"""
+CONFIG = {"name": "onray", "seed": 5, "actors": 2,
+          "learner": {"batch_size": 8, "max_policy_lag": 3, "log_every_s": 2, "checkpoint_every_s": 5}}
+STEPS = {"run": 40000, "stop": 10_000_000}  # the budget of each run; the test writes TMP/NAME.yaml for the scenario
 HOST_CLASSES = ("ray::ActorHost", "ray::LearnerHost", "ray::RunController")
 
 
@@ -99,9 +78,8 @@ def _processes(*needles: str) -> list[str]:
     return out
 
 
-def _dpnet(tmp: Path, name: str, steps: int, address: str) -> tuple[subprocess.Popen, Path]:
+def _dpnet(tmp: Path, name: str, address: str) -> tuple[subprocess.Popen, Path]:
     cfg = tmp / f"{name}.yaml"
-    cfg.write_text(CONFIG.replace("STEPS", str(steps)))
     run_dir = tmp / name
     log = open(tmp / f"{name}.out", "w")
     p = subprocess.Popen([sys.executable, "-m", "deploy.cli", "run", str(cfg), "--backend", "ray", "--ray-address",
@@ -132,7 +110,7 @@ def scenario(tmp: Path) -> None:
     try:
         # 1. a run to the end, with two restarts and a scale-up and -down
         t1 = time.monotonic()
-        p, run_dir = _dpnet(tmp, "run", 40000, cluster.address)
+        p, run_dir = _dpnet(tmp, "run", cluster.address)
         drivers.append(p)
         rec = run_dir / "ray.json"
         _wait_for(lambda: all(a["pids"] and a["state"] == "running"
@@ -162,7 +140,7 @@ def scenario(tmp: Path) -> None:
         facts["left_after_run"] = _processes(*HOST_CLASSES, str(run_dir), "--connect " + first["learner"]["address"])
 
         # 2. Ctrl-C at the driver
-        p, run_dir = _dpnet(tmp, "stop", 10_000_000, cluster.address)
+        p, run_dir = _dpnet(tmp, "stop", cluster.address)
         drivers.append(p)
         _wait_for(lambda: _updates(run_dir) >= 5, 120, "5 updates of the second run")
         p.send_signal(signal.SIGINT)
@@ -224,9 +202,12 @@ def _can_unshare() -> bool:
 
 
 @pytest.mark.skipif(not _can_unshare(), reason="needs root and unshare -n (a loopback-only network namespace)")
-def test_run_on_a_local_ray_cluster(tmp_path: Path) -> None:
+def test_run_on_a_local_ray_cluster(tmp_path: Path, tiny_config) -> None:
     pytest.importorskip("ray")
     from learner.transport.accounting import FATES
+
+    for name, steps in STEPS.items():
+        (tmp_path / f"{name}.yaml").write_text(tiny_config(steps_per_task=steps, **CONFIG))
 
     cmd = f"ip link set lo up && exec {sys.executable} {Path(__file__).resolve()} {tmp_path}"
     p = subprocess.run(["unshare", "-n", "sh", "-c", cmd], capture_output=True, text=True, timeout=400, cwd=ROOT)

@@ -6,8 +6,6 @@ the run must train to the end with no unroll rejected and a sane policy lag.
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -16,38 +14,11 @@ from learner.transport.accounting import FATES
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(180)]
 
-CONFIG = """
-name: tiny-lstm
-seed: 2
-tasks:
-  - id: MiniHack-Room-Random-5x5-v0
-    type: room
-env:
-  observation: glyph-crop
-actors:
-  count: 1
-  envs_per_actor: 4
-  unroll_length: 10
-learner:
-  batch_size: 4
-  log_every_s: 1
-model:
-  arch: cnn
-  channels: [8, 8]
-  hidden: [32]
-  core: {kind: lstm, hidden: 32}
-curriculum:
-  steps_per_task: 4000
-"""
+CONFIG = {"name": "tiny-lstm", "seed": 2, "steps_per_task": 4000, "model": {"core": {"kind": "lstm", "hidden": 32}}}
 
 
-def test_a_recurrent_run_trains_to_the_end_without_rejections(tmp_path: Path) -> None:
-    cfg = tmp_path / "lstm.yaml"
-    cfg.write_text(CONFIG)
-    run_dir = tmp_path / "run"
-    proc = subprocess.run([sys.executable, "-m", "deploy.cli", "run", str(cfg), "--run-dir", str(run_dir)],
-                          capture_output=True, text=True, timeout=150)
-    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+def test_a_recurrent_run_trains_to_the_end_without_rejections(tmp_path: Path, tiny_config, dpnet_run_to_end) -> None:
+    run_dir = dpnet_run_to_end(tiny_config(**CONFIG), tmp_path / "run")
     summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["state"] == "finished" and summary["env_steps"] >= 4000
     acc = json.loads((run_dir / "accounting.json").read_text())
