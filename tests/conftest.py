@@ -7,8 +7,10 @@ from __future__ import annotations
 
 import subprocess
 import sys
+import threading
+import time
 from pathlib import Path
-from typing import Callable, Optional
+from typing import Any, Callable, Iterator, Optional
 
 import pytest
 import torch
@@ -135,3 +137,95 @@ def make_trajectory():
     """The one builder of test unrolls: ``make_trajectory(spec, E, run_id=..., task=..., ...)`` (see
     :func:`build_trajectory`)."""
     return build_trajectory
+
+
+def _wait_for(what: str, cond: Callable[[], Any], timeout_s: float = 60.0, poll_s: float = 0.02) -> Any:
+    """Poll ``cond`` every ``poll_s`` until it is truthy and return that value; fail after ``timeout_s``."""
+    deadline = time.monotonic() + timeout_s
+    while not (value := cond()):
+        assert time.monotonic() < deadline, f"timed out waiting for {what}"
+        time.sleep(poll_s)
+    return value
+
+
+@pytest.fixture
+def wait_for() -> Callable[..., Any]:
+    """``wait_for(what, cond, timeout_s=60, poll_s=0.02)`` (see :func:`_wait_for`)."""
+    return _wait_for
+
+
+class ServedLearner:
+    """A real LearnerService on loopback serving in a thread of the test process (``service_kwargs`` go to
+    LearnerService), a zmq context for the test's sockets, ``push`` a PUSH socket to its trajectory port
+    (with ``push_hwm``), and ``run_id`` of ``config`` when one was submitted before it started serving."""
+
+    def __init__(self, root: Path, *, push_hwm: Optional[int] = None, config: Any = None,
+                 status_timeout_s: float = 10.0, **service_kwargs: Any) -> None:
+        import zmq
+
+        from learner.service import LearnerService
+        from protocol.endpoints import free_tcp_base
+        from protocol.sockets import make_socket
+
+        self.address = free_tcp_base()
+        self.svc = LearnerService(self.address, run_root=str(root), device="cpu", **service_kwargs)
+        self.cfg = config
+        self.run_id = self.svc.submit(config) if config is not None else None
+        self.status_timeout_s = status_timeout_s
+        self.thread = threading.Thread(target=self._serve, name="learner-under-test", daemon=True)
+        self.ctx = zmq.Context()
+        self.push = (make_socket(self.ctx, zmq.PUSH, self.svc.endpoints.trajectories, bind=False, hwm=push_hwm)
+                     if push_hwm else None)
+        self.error: Optional[BaseException] = None
+        self.exit_code: Optional[int] = None
+        self._stopped = False
+        self._reported = False  # stop() already raised serve()'s exception once
+        self.thread.start()
+
+    def _serve(self) -> None:
+        try:
+            self.exit_code = self.svc.serve()
+        except BaseException as exc:  # re-raised in the test's thread by stop()
+            self.error = exc
+
+    def status(self) -> dict[str, Any]:
+        from protocol.control import request
+        from protocol.messages import Kind, Message
+
+        reply = request(self.svc.endpoints.control, Message(Kind.STATUS, sender="cli-test"),
+                        timeout_s=self.status_timeout_s, ctx=self.ctx)
+        assert reply.kind is Kind.REPLY, reply
+        return reply.meta
+
+    def current(self) -> Optional[dict[str, Any]]:
+        return self.status()["current"]
+
+    def stop(self) -> None:
+        """Stop the service and join its thread; re-raise whatever ended ``serve()`` abnormally (once)."""
+        if not self._stopped:
+            self._stopped = True
+            if self.push is not None:
+                self.push.close(0)
+            self.svc.stop()
+            self.thread.join(timeout=60)
+            self.ctx.destroy(linger=0)
+            assert not self.thread.is_alive(), "serve() did not return after stop()"
+        if self.error is not None:
+            err, self.error, self._reported = self.error, None, True
+            raise err
+        assert self._reported or self.exit_code == 0
+
+
+@pytest.fixture
+def serve_learner(tmp_path: Path) -> Iterator[Callable[..., ServedLearner]]:
+    """``serve_learner(root=tmp_path, **kwargs)`` starts a :class:`ServedLearner`; every one started is stopped
+    (and its ``serve()`` error re-raised) at teardown."""
+    started: list[ServedLearner] = []
+
+    def start(root: Optional[Path] = None, **kwargs: Any) -> ServedLearner:
+        started.append(ServedLearner(root or tmp_path, **kwargs))
+        return started[-1]
+
+    yield start
+    for lrn in started:
+        lrn.stop()

@@ -3,10 +3,10 @@ logs, and evaluators that deliver nothing lose their jobs. Real learners on loop
 actor process; no mocks."""
 from __future__ import annotations
 
+import functools
 import json
 import logging
 import mmap
-import os
 import subprocess
 import sys
 import threading
@@ -18,9 +18,8 @@ import pytest
 import zmq
 
 from curricula.loader import parse_config
-from learner.service import LearnerService
 from learner.transport.accounting import OVERFLOW
-from protocol.codec import decode, encode
+from protocol.codec import decode
 from protocol.control import request
 from protocol.endpoints import derive_endpoints, free_tcp_base
 from protocol.messages import Kind, Message
@@ -49,14 +48,10 @@ curriculum:
 """
 
 
-def _wait_for(what: str, cond: Callable[[], Any], timeout_s: float = 60.0) -> Any:
-    deadline = time.monotonic() + timeout_s
-    while True:
-        value = cond()
-        if value:
-            return value
-        assert time.monotonic() < deadline, f"timed out waiting for {what}"
-        time.sleep(0.05)
+@pytest.fixture
+def wait_for(wait_for: Callable[..., Any]) -> Callable[..., Any]:
+    """The suite's ``wait_for``, polling every 50 ms."""
+    return functools.partial(wait_for, poll_s=0.05)
 
 
 def _status(endpoint: str, ctx: Optional[zmq.Context] = None) -> dict[str, Any]:
@@ -70,35 +65,6 @@ def _rss_kib(pid: int) -> int:
         if line.startswith("VmRSS:"):
             return int(line.split()[1])
     raise AssertionError("no VmRSS")
-
-
-class InProcess:
-    """A LearnerService serving in a thread of the test process."""
-
-    def __init__(self, tmp_path: Path, heartbeat_s: float = 1.0) -> None:
-        self.address = free_tcp_base()
-        self.svc = LearnerService(self.address, run_root=str(tmp_path), device="cpu", heartbeat_s=heartbeat_s)
-        self.ctx = zmq.Context()
-        self.error: Optional[BaseException] = None
-        self.thread = threading.Thread(target=self._serve, daemon=True)
-        self.thread.start()
-
-    def _serve(self) -> None:
-        try:
-            self.svc.serve()
-        except BaseException as exc:  # re-raised by stop()
-            self.error = exc
-
-    def status(self) -> dict[str, Any]:
-        return _status(self.svc.endpoints.control, self.ctx)
-
-    def stop(self) -> None:
-        self.svc.stop()
-        self.thread.join(60)
-        self.ctx.destroy(linger=0)
-        assert not self.thread.is_alive()
-        if self.error is not None:
-            raise self.error
 
 
 class FakeActor:
@@ -130,7 +96,7 @@ class FakeActor:
         self.sock.close(0)
 
 
-def test_a_600_mb_frame_is_refused_before_the_learner_reads_it(tmp_path: Path) -> None:
+def test_a_600_mb_frame_is_refused_before_the_learner_reads_it(tmp_path: Path, wait_for) -> None:
     cfg = tmp_path / "c.yaml"
     cfg.write_text(_config("oversize"))
     address = free_tcp_base()
@@ -140,7 +106,7 @@ def test_a_600_mb_frame_is_refused_before_the_learner_reads_it(tmp_path: Path) -
     ctx = zmq.Context()
     big = mmap.mmap(-1, 600 * 2**20)  # 600 MB of zero pages: cheap to hold here
     try:
-        _wait_for("the run to start", lambda: _status(ep.control, ctx)["current"], 120)
+        wait_for("the run to start", lambda: _status(ep.control, ctx)["current"], 120)
         time.sleep(1.0)
         before = _rss_kib(learner.pid)
         push = make_socket(ctx, zmq.PUSH, ep.trajectories, bind=False)
@@ -161,13 +127,14 @@ def test_a_600_mb_frame_is_refused_before_the_learner_reads_it(tmp_path: Path) -
         big.close()
 
 
-def test_a_flood_of_forged_names_leaves_the_learner_bounded_and_the_next_run_clean(tmp_path: Path, caplog) -> None:
+def test_a_flood_of_forged_names_leaves_the_learner_bounded_and_the_next_run_clean(caplog, serve_learner,
+                                                                                   wait_for) -> None:
     caplog.set_level(logging.INFO, logger="learner")
-    srv = InProcess(tmp_path, heartbeat_s=0.2)  # liveness 1 s
+    srv = serve_learner(heartbeat_s=0.2, status_timeout_s=20)  # liveness 1 s
     svc = srv.svc
     try:
         run1 = svc.submit(parse_config(_config("flood"), "<flood>"))
-        _wait_for("run 1", lambda: (c := srv.status()["current"]) and c["run_id"] == run1)
+        wait_for("run 1", lambda: (c := srv.status()["current"]) and c["run_id"] == run1)
         caplog.clear()
         push = make_socket(srv.ctx, zmq.PUSH, svc.endpoints.trajectories, bind=False, hwm=100_000)
         for i in range(50_000):  # decodes and names the run, but fits nothing: counted per sender, rejected
@@ -177,7 +144,7 @@ def test_a_flood_of_forged_names_leaves_the_learner_bounded_and_the_next_run_cle
             send(hello, Message(Kind.HELLO, sender=f"fake-{i}", meta={"role": "actor"}))
         for i in range(10_000):
             hello.send(b"\xc1 not msgpack")
-        _wait_for("the flood to be counted",
+        wait_for("the flood to be counted",
                   lambda: (p := srv.status()["protocol"])["rejected"] == 50_000 and p["registry_evicted"] >= 8_976
                   and svc.control.rejected >= 10_000, 120)
         protocol = srv.status()["protocol"]
@@ -192,7 +159,7 @@ def test_a_flood_of_forged_names_leaves_the_learner_bounded_and_the_next_run_cle
         time.sleep(1.5)  # the fakes are dead now
         run2 = svc.submit(parse_config(_config("after-flood"), "<after>"))
         svc._handle_request(Message(Kind.CANCEL, meta={"run_id": run1}))
-        cur = _wait_for("run 2", lambda: (c := srv.status()["current"]) and c["run_id"] == run2 and c)
+        cur = wait_for("run 2", lambda: (c := srv.status()["current"]) and c["run_id"] == run2 and c)
         status = srv.status()
         assert status["protocol"]["received"] == 0 and status["protocol"]["registry_size"] == 0
         assert status["actors"] == []
@@ -216,18 +183,18 @@ def _evaluations(run_dir: str) -> list[dict[str, Any]]:
 EVAL = "  evaluation: {episodes: 2, actors: 1, at_start: true, at_end: false, actor_timeout_s: %s}"
 
 
-def test_a_fake_evaluator_loses_its_job_and_the_round_completes(tmp_path: Path) -> None:
-    srv = InProcess(tmp_path, heartbeat_s=0.3)
+def test_a_fake_evaluator_loses_its_job_and_the_round_completes(tmp_path: Path, serve_learner, wait_for) -> None:
+    srv = serve_learner(heartbeat_s=0.3, status_timeout_s=20)
     svc = srv.svc
     fake = FakeActor(srv.ctx, svc.endpoints.control, "a-fake")  # sorts first: the first evaluator
     log_path = tmp_path / "actor.log"
     actor = subprocess.Popen([sys.executable, "-m", "deploy.cli", "actor", "--connect", srv.address, "--name", "z-real",
                               "--log-file", str(log_path)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
-        _wait_for("both actors", lambda: len(svc.control.alive_names()) == 2, 90)
+        wait_for("both actors", lambda: len(svc.control.alive_names()) == 2, 90)
         run = svc.submit(parse_config(_config("evaluate", evaluation=EVAL % 5), "<eval>"))
-        cur = _wait_for("the run", lambda: (c := srv.status()["current"]) and c["run_id"] == run and c)
-        rounds = _wait_for("the step-0 round to close", lambda: _evaluations(cur["run_dir"]), 120)
+        cur = wait_for("the run", lambda: (c := srv.status()["current"]) and c["run_id"] == run and c)
+        rounds = wait_for("the step-0 round to close", lambda: _evaluations(cur["run_dir"]), 120)
         assert rounds[0]["step"] == 0 and rounds[0]["complete"], rounds
         assert all(t["episodes"] == 2 for t in rounds[0]["tasks"].values()), rounds
         assert svc.run.evaluators.timed_out >= 1  # the fake had the job first and lost it
@@ -238,15 +205,15 @@ def test_a_fake_evaluator_loses_its_job_and_the_round_completes(tmp_path: Path) 
         actor.wait(30)
 
 
-def test_a_round_no_actor_can_run_closes_incomplete_with_a_reason(tmp_path: Path) -> None:
-    srv = InProcess(tmp_path, heartbeat_s=0.3)
+def test_a_round_no_actor_can_run_closes_incomplete_with_a_reason(serve_learner, wait_for) -> None:
+    srv = serve_learner(heartbeat_s=0.3, status_timeout_s=20)
     svc = srv.svc
     fake = FakeActor(srv.ctx, svc.endpoints.control, "only-fake")
     try:
-        _wait_for("the fake", lambda: svc.control.alive_names() == ["only-fake"])
+        wait_for("the fake", lambda: svc.control.alive_names() == ["only-fake"])
         run = svc.submit(parse_config(_config("nobody", evaluation=EVAL % 1), "<nobody>"))
-        cur = _wait_for("the run", lambda: (c := srv.status()["current"]) and c["run_id"] == run and c)
-        rounds = _wait_for("the round to be given up", lambda: _evaluations(cur["run_dir"]), 30)
+        cur = wait_for("the run", lambda: (c := srv.status()["current"]) and c["run_id"] == run and c)
+        rounds = wait_for("the round to be given up", lambda: _evaluations(cur["run_dir"]), 30)
         assert rounds[0]["complete"] is False and "no live actor produced evaluation episodes" in rounds[0]["reason"]
         assert "only-fake" in rounds[0]["reason"]
     finally:

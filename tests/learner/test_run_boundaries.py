@@ -7,19 +7,14 @@ the learner wrote: ``accounting.json`` and ``metrics.jsonl`` of each run.
 from __future__ import annotations
 
 import json
-import threading
-import time
 from pathlib import Path
-from typing import Any, Callable, Iterator
+from typing import Any, Callable
 
 import pytest
 import zmq
 
 from curricula.loader import parse_config
-from learner.service import LearnerService
 from learner.transport.accounting import FATES
-from protocol.control import request
-from protocol.endpoints import free_tcp_base
 from protocol.episodes import EpisodeStat, EvalReport
 from protocol.messages import Kind, Message
 from protocol.sockets import make_socket, send
@@ -57,57 +52,10 @@ curriculum:
 """
 
 
-def _wait_for(what: str, cond: Callable[[], Any], timeout_s: float = 60.0) -> Any:
-    deadline = time.monotonic() + timeout_s
-    while not (value := cond()):
-        assert time.monotonic() < deadline, f"timed out waiting for {what}"
-        time.sleep(0.02)
-    return value
-
-
-class Learner:
-    """A LearnerService serving in a thread, a PUSH socket to it and a STATUS helper."""
-
-    def __init__(self, root: Path) -> None:
-        self.svc = LearnerService(free_tcp_base(), run_root=str(root), device="cpu")
-        self.ctx = zmq.Context()
-        self.push = make_socket(self.ctx, zmq.PUSH, self.svc.endpoints.trajectories, bind=False, hwm=1000)
-        self.error: BaseException | None = None
-        self.thread = threading.Thread(target=self._serve, name="learner-under-test", daemon=True)
-        self.thread.start()
-
-    def _serve(self) -> None:
-        try:
-            self.svc.serve()
-        except BaseException as exc:  # re-raised by stop()
-            self.error = exc
-
-    def status(self) -> dict[str, Any]:
-        reply = request(self.svc.endpoints.control, Message(Kind.STATUS, sender="cli-test"), timeout_s=10, ctx=self.ctx)
-        assert reply.kind is Kind.REPLY, reply
-        return reply.meta
-
-    def current(self) -> dict[str, Any] | None:
-        return self.status()["current"]
-
-    def stop(self) -> None:
-        self.push.close(0)
-        self.svc.stop()
-        self.thread.join(60)
-        self.ctx.destroy(linger=0)
-        assert not self.thread.is_alive(), "serve() did not return"
-        if self.error is not None:
-            raise self.error
-
-
 @pytest.fixture
-def learner(tmp_path: Path) -> Iterator[Learner]:
-    lrn = Learner(tmp_path)
-    try:
-        yield lrn
-    finally:
-        if lrn.thread.is_alive():
-            lrn.stop()
+def learner(serve_learner: Callable[..., Any]) -> Any:
+    """A LearnerService serving in a thread, a PUSH socket to it and a STATUS helper."""
+    return serve_learner(push_hwm=1000)
 
 
 def _accounting(run_dir: str) -> dict[str, Any]:
@@ -123,25 +71,25 @@ def _check_fates(acc: dict[str, Any]) -> None:
         assert s["received"] == sum(s[f] for f in FATES), (key, s)
 
 
-def test_task_switch_with_queued_batches_is_accounted_truthfully(learner: Learner, make_trajectory) -> None:
+def test_task_switch_with_queued_batches_is_accounted_truthfully(learner, wait_for, make_trajectory) -> None:
     svc = learner.svc
     cfg = parse_config(_config("switch", ["first", "second"], steps_per_task=5 * T * E, max_lag=3), "<switch>")
     run_id = svc.submit(cfg)
-    cur = _wait_for("the run", learner.current)
+    cur = wait_for("the run", learner.current)
     spec = svc.gate.spec
     assert svc.gate.active_tasks == {"first"}
     mk = lambda sender, task, seq, version=0: make_trajectory(  # noqa: E731
         spec, E, run_id=run_id, task=task, sender=sender, seq=seq, seed=seq, version=version).to_message()
     for seq in range(12):  # far more than 5 batches: the receiver keeps the batch queue full
         send(learner.push, mk("a", "first", seq))
-    _wait_for("the switch to the second task", lambda: svc.gate.active_tasks == {"second"})
-    _wait_for("all of a's unrolls", lambda: learner.status()["protocol"]["received"] == 12)
+    wait_for("the switch to the second task", lambda: svc.gate.active_tasks == {"second"})
+    wait_for("all of a's unrolls", lambda: learner.status()["protocol"]["received"] == 12)
     version = svc.gate.version
     send(learner.push, mk("b", "second", 0, version))
     send(learner.push, mk("b", "second", 1, version))
     send(learner.push, mk("b", "second", 2, 0))  # behind by more than max_policy_lag
-    _wait_for("b's unrolls", lambda: learner.status()["protocol"]["received"] == 15)
-    _wait_for("b's updates", lambda: svc.run.updates == 7)
+    wait_for("b's unrolls", lambda: learner.status()["protocol"]["received"] == 15)
+    wait_for("b's updates", lambda: svc.run.updates == 7)
     learner.stop()
     acc = _accounting(cur["run_dir"])
     assert acc["run_id"] == run_id
@@ -155,12 +103,12 @@ def test_task_switch_with_queued_batches_is_accounted_truthfully(learner: Learne
     assert final["protocol/discarded"] == a["discarded"] and final["protocol/received"] == 15
 
 
-def test_two_runs_one_after_another_share_nothing(learner: Learner, make_trajectory) -> None:
+def test_two_runs_one_after_another_share_nothing(learner, wait_for, make_trajectory) -> None:
     svc = learner.svc
     cfg1 = parse_config(_config("one", ["t1"], steps_per_task=2 * T * E), "<one>")
     cfg2 = parse_config(_config("two", ["t2"], steps_per_task=2 * T * E), "<two>")
     run1, run2 = svc.submit(cfg1), svc.submit(cfg2)
-    cur1 = _wait_for("run 1", lambda: (c := learner.current()) and c["run_id"] == run1 and c)
+    cur1 = wait_for("run 1", lambda: (c := learner.current()) and c["run_id"] == run1 and c)
     spec = svc.gate.spec
 
     def unroll(run_id: str, sender: str, task: str, seq: int, ret: float):
@@ -169,7 +117,7 @@ def test_two_runs_one_after_another_share_nothing(learner: Learner, make_traject
 
     for seq in range(2):  # run 1's whole budget
         send(learner.push, unroll(run1, "s1", "t1", seq, 1.0))
-    cur2 = _wait_for("run 2", lambda: (c := learner.current()) and c["run_id"] == run2 and c)
+    cur2 = wait_for("run 2", lambda: (c := learner.current()) and c["run_id"] == run2 and c)
     # forged leftovers of run 1, sent after run 2 started: unrolls with episodes, and an evaluation report
     for seq in range(2, 5):
         send(learner.push, unroll(run1, "s1", "t1", seq, 99.0))
@@ -177,13 +125,13 @@ def test_two_runs_one_after_another_share_nothing(learner: Learner, make_traject
     try:
         forged = EvalReport(run1, 0, "t1", (EpisodeStat("t1", 99.0, 5, False, "eval"),) * 4)
         send(dealer, Message(Kind.METRICS, sender="s1", meta={"eval": forged.to_wire()}))
-        _wait_for("the forgeries to be counted", lambda: (p := learner.status()["protocol"])["unrolls_other_run"] == 3
+        wait_for("the forgeries to be counted", lambda: (p := learner.status()["protocol"])["unrolls_other_run"] == 3
                   and p["episodes_dropped_run"] == 3 + 4)
     finally:
         dealer.close(0)
     for seq in range(2):  # run 2's whole budget, from another sender
         send(learner.push, unroll(run2, "s2", "t2", seq, 2.0))
-    _wait_for("run 2 to finish", lambda: len(svc.finished) == 2)
+    wait_for("run 2 to finish", lambda: len(svc.finished) == 2)
     learner.stop()
 
     acc1, acc2 = _accounting(cur1["run_dir"]), _accounting(cur2["run_dir"])

@@ -7,12 +7,11 @@ that a well-formed unroll is still trained on afterwards.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import os
 import random
-import threading
-import time
-from typing import Any, Callable, Iterator
+from typing import Any, Callable
 
 import msgpack
 import numpy as np
@@ -20,12 +19,10 @@ import pytest
 import zmq
 
 from curricula.loader import parse_config
-from learner.service import LearnerService
 from learner.transport.accounting import FATES
 from protocol.codec import decode, encode
 from protocol.episodes import EpisodeStat
 from protocol.control import request
-from protocol.endpoints import free_tcp_base
 from protocol.messages import PROTOCOL_VERSION, Kind, Message
 from protocol.sockets import make_socket, send
 
@@ -57,67 +54,16 @@ curriculum:
 """
 
 
-def _wait_for(what: str, cond: Callable[[], Any], timeout_s: float = 30.0) -> Any:
-    deadline = time.monotonic() + timeout_s
-    while True:
-        value = cond()
-        if value:
-            return value
-        assert time.monotonic() < deadline, f"timed out waiting for {what}"
-        time.sleep(0.02)
-
-
-class Service:
-    """The learner in a thread, and the sockets the test drives it with."""
-
-    def __init__(self, tmp_path) -> None:
-        self.address = free_tcp_base()
-        self.svc = LearnerService(self.address, run_root=str(tmp_path), device="cpu", exit_when_done=False)
-        self.cfg = parse_config(CONFIG, "<robustness test>")
-        self.run_id = self.svc.submit(self.cfg)
-        self.thread = threading.Thread(target=self._serve, name="learner-under-test", daemon=True)
-        self.ctx = zmq.Context()
-        self.push = make_socket(self.ctx, zmq.PUSH, self.svc.endpoints.trajectories, bind=False, hwm=100)
-        self.error: BaseException | None = None
-        self.exit_code: int | None = None
-        self._stopped = False
-        self._reported = False  # stop() already raised serve()'s exception once
-        self.thread.start()
-
-    def _serve(self) -> None:
-        try:
-            self.exit_code = self.svc.serve()
-        except BaseException as exc:  # re-raised in the test's thread by stop()
-            self.error = exc
-
-    def status(self) -> dict[str, Any]:
-        reply = request(self.svc.endpoints.control, Message(Kind.STATUS, sender="cli-test"), timeout_s=10,
-                        ctx=self.ctx)
-        assert reply.kind is Kind.REPLY, reply
-        return reply.meta
-
-    def stop(self) -> None:
-        """Stop the service and join its thread; re-raise whatever ended ``serve()`` abnormally."""
-        if not self._stopped:
-            self._stopped = True
-            self.push.close(0)
-            self.svc.stop()
-            self.thread.join(timeout=60)
-            self.ctx.destroy(linger=0)
-            assert not self.thread.is_alive(), "serve() did not return after stop()"
-        if self.error is not None:
-            err, self.error, self._reported = self.error, None, True
-            raise err
-        assert self._reported or self.exit_code == 0
+@pytest.fixture
+def wait_for(wait_for: Callable[..., Any]) -> Callable[..., Any]:
+    """The suite's ``wait_for`` with these tests' 30 s limit."""
+    return functools.partial(wait_for, timeout_s=30.0)
 
 
 @pytest.fixture
-def service(tmp_path) -> Iterator[Service]:
-    s = Service(tmp_path)
-    try:
-        yield s
-    finally:
-        s.stop()
+def service(serve_learner: Callable[..., Any]) -> Any:
+    """The learner in a thread, with the tiny run submitted, and a PUSH socket the test drives it with."""
+    return serve_learner(push_hwm=100, config=parse_config(CONFIG, "<robustness test>"), exit_when_done=False)
 
 
 def _unroll(make_trajectory, spec, run_id: str, task: str, seq: int, obs_shape=None) -> Message:
@@ -135,9 +81,9 @@ def _raw_header(**overrides: Any) -> bytes:
     return msgpack.packb(head, use_bin_type=True)
 
 
-def test_learner_survives_bad_trajectories_and_control_garbage(service: Service, make_trajectory) -> None:
+def test_learner_survives_bad_trajectories_and_control_garbage(service, make_trajectory, wait_for) -> None:
     svc = service.svc
-    current = _wait_for("the run to start", lambda: service.status()["current"])
+    current = wait_for("the run to start", lambda: service.status()["current"])
     assert current["run_id"] == service.run_id and current["name"] == "robustness"
     spec = svc.gate.spec
     assert spec is not None and spec.unroll_length == T
@@ -170,7 +116,7 @@ def test_learner_survives_bad_trajectories_and_control_garbage(service: Service,
         return p if p["malformed"] - before["malformed"] >= len(hostile) and p["rejected"] > before["rejected"] \
             and p["unrolls_other_run"] > before["unrolls_other_run"] else {}
 
-    after = _wait_for("the learner to count the hostile messages", counted)
+    after = wait_for("the learner to count the hostile messages", counted)
     assert after["malformed"] - before["malformed"] == len(hostile)
     assert after["rejected"] - before["rejected"] == 1
     assert after["unrolls_other_run"] - before["unrolls_other_run"] == 1  # not this run's: counted apart
@@ -207,7 +153,7 @@ def test_learner_survives_bad_trajectories_and_control_garbage(service: Service,
     assert service.thread.is_alive()
     updates_before = service.status()["current"]["updates"]
     send(service.push, _unroll(make_trajectory, spec, service.run_id, task, seq=5))  # one unroll = one batch
-    status = _wait_for("an update on a good unroll after the garbage",
+    status = wait_for("an update on a good unroll after the garbage",
                        lambda: (s := service.status())["current"]["updates"] > updates_before and s)
     assert status["current"]["run_id"] == service.run_id
     assert status["protocol"]["batched"] - before["batched"] == 1
@@ -227,8 +173,8 @@ def test_learner_survives_bad_trajectories_and_control_garbage(service: Service,
         assert json.load(f)["state"] == "stopped"
 
 
-def test_status_and_submit_errors_are_answered(service: Service, make_trajectory) -> None:
-    _wait_for("the run to start", lambda: service.status()["current"])
+def test_status_and_submit_errors_are_answered(service, make_trajectory, wait_for) -> None:
+    wait_for("the run to start", lambda: service.status()["current"])
     endpoint = service.svc.endpoints.control
     bad_yaml = request(endpoint, Message(Kind.SUBMIT, meta={"config": "tasks: [{type: room}]\n", "source": "x.yaml"}),
                        timeout_s=10, ctx=service.ctx)
@@ -243,31 +189,31 @@ def test_status_and_submit_errors_are_answered(service: Service, make_trajectory
     status = service.status()
     assert status["current"]["run_id"] == service.run_id and status["queued"] == []
     assert service.thread.is_alive()
-    _train_one(service, make_trajectory)
+    _train_one(service, make_trajectory, wait_for)
 
 
-def _train_one(service: Service, make_trajectory) -> None:
+def _train_one(service, make_trajectory, wait_for) -> None:
     before = service.svc.run.updates
     send(service.push, _unroll(make_trajectory, service.svc.gate.spec, service.run_id, service.cfg.tasks[0].label,
                                seq=100))
-    _wait_for("an update", lambda: not service.thread.is_alive() or service.svc.run.updates > before)
+    wait_for("an update", lambda: not service.thread.is_alive() or service.svc.run.updates > before)
 
 
-def test_stopping_a_run_before_its_first_update_is_clean(service: Service) -> None:
-    current = _wait_for("the run to start", lambda: service.status()["current"])
+def test_stopping_a_run_before_its_first_update_is_clean(service, wait_for) -> None:
+    current = wait_for("the run to start", lambda: service.status()["current"])
     service.stop()
     with open(os.path.join(current["run_dir"], "summary.json"), encoding="utf-8") as f:
         assert json.load(f)["state"] == "stopped"
 
 
-def test_an_unroll_with_a_malformed_episode_is_rejected_not_fatal(service: Service, make_trajectory) -> None:
-    _wait_for("the run to start", lambda: service.status()["current"])
+def test_an_unroll_with_a_malformed_episode_is_rejected_not_fatal(service, make_trajectory, wait_for) -> None:
+    wait_for("the run to start", lambda: service.status()["current"])
     task = service.cfg.tasks[0].label
     msg = _unroll(make_trajectory, service.svc.gate.spec, service.run_id, task, seq=1)
     msg.meta["episodes"] = [{"task": task, "return": 1.0, "length": float("inf")}]
     send(service.push, msg)
-    _wait_for("the rejection", lambda: not service.thread.is_alive() or service.status()["protocol"]["rejected"])
+    wait_for("the rejection", lambda: not service.thread.is_alive() or service.status()["protocol"]["rejected"])
     assert service.svc.run.episodes.count == {}  # nothing of the malformed unroll was recorded
-    _train_one(service, make_trajectory)  # a good unroll after it still trains
+    _train_one(service, make_trajectory, wait_for)  # a good unroll after it still trains
     assert service.svc.run.updates == 1
     service.stop()  # re-raises what killed serve()
