@@ -139,6 +139,16 @@ def make_trajectory():
     return build_trajectory
 
 
+@pytest.fixture
+def ctx() -> Iterator[Any]:
+    """A zmq context for the test's sockets, destroyed (linger 0) afterwards."""
+    import zmq
+
+    context = zmq.Context()
+    yield context
+    context.destroy(linger=0)
+
+
 def _wait_for(what: str, cond: Callable[[], Any], timeout_s: float = 60.0, poll_s: float = 0.02) -> Any:
     """Poll ``cond`` every ``poll_s`` until it is truthy and return that value; fail after ``timeout_s``."""
     deadline = time.monotonic() + timeout_s

@@ -22,13 +22,6 @@ QUIET_S = 1.0  # how long "nothing arrives" is watched
 
 
 @pytest.fixture
-def ctx() -> Iterator[zmq.Context]:
-    context = zmq.Context()
-    yield context
-    context.destroy(linger=0)
-
-
-@pytest.fixture
 def keydir(tmp_path) -> str:
     path = str(tmp_path / "keys")
     generate_keys(path)

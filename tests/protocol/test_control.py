@@ -99,13 +99,6 @@ class MiniServer:
 
 
 @pytest.fixture
-def ctx() -> Iterator[zmq.Context]:
-    context = zmq.Context()
-    yield context
-    context.destroy(linger=0)
-
-
-@pytest.fixture
 def endpoint() -> str:
     return derive_endpoints(free_tcp_base()).control
 

@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import time
-from typing import Iterator
 
 import numpy as np
 import pytest
@@ -14,13 +13,6 @@ from protocol.messages import Kind, Message
 from protocol.sockets import drain_latest, make_socket, make_sub, recv, recv_routed, send, send_routed, send_with_timeout
 
 pytestmark = pytest.mark.timeout(60)
-
-
-@pytest.fixture
-def ctx() -> Iterator[zmq.Context]:
-    context = zmq.Context()
-    yield context
-    context.destroy(linger=0)
 
 
 def _trajectory(seq: int, n: int = 6) -> Message:
