@@ -56,7 +56,8 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 import yaml  # noqa: E402
 
 from benchmarks.common import (ROOT, RESULTS, Progress, bench_dir, interrupt_on_sigterm, parent_pid, pid_alive,  # noqa: E402
-                               read_json, read_metrics, save_results, scaled_config, start_group, stop_group)
+                               read_json, read_metrics, run_main, save_results, scaled_config, start_group,
+                               stop_group)
 
 FATES = ("batched", "discarded", "dropped_lag", "dropped_task", "rejected", "leftover")
 DPNET = [sys.executable, "-m", "deploy.cli"]
@@ -650,8 +651,4 @@ def print_report(out: dict[str, Any]) -> None:
 
 
 if __name__ == "__main__":
-    try:
-        sys.exit(main())
-    except KeyboardInterrupt:
-        print("interrupted: everything this script started has been stopped", file=sys.stderr)
-        sys.exit(130)
+    run_main(main)

@@ -130,6 +130,16 @@ def interrupt_on_sigterm() -> None:
     signal.signal(signal.SIGTERM, _interrupt)
 
 
+def run_main(main: Callable[[], int]) -> None:
+    """Exit with ``main()``'s code; on KeyboardInterrupt (Ctrl-C, or SIGTERM after :func:`interrupt_on_sigterm`)
+    say so and exit 130, the ``finally`` blocks having stopped what the script started."""
+    try:
+        sys.exit(main())
+    except KeyboardInterrupt:
+        print("interrupted: everything this script started has been stopped", file=sys.stderr)
+        sys.exit(130)
+
+
 def read_json(path: str) -> Optional[Any]:
     """The JSON content of ``path``, or None if it is missing or (half-)written."""
     try:

@@ -61,8 +61,8 @@ import yaml  # noqa: E402
 import zmq  # noqa: E402
 
 from benchmarks.common import (ROOT, Progress, bench_dir, interrupt_on_sigterm, learner_status, pid_alive,  # noqa: E402
-                               read_json, read_metrics, rss_kb, save_results, scaled_config, start_group,
-                               stop_group)
+                               read_json, read_metrics, rss_kb, run_main, save_results, scaled_config,
+                               start_group, stop_group)
 
 DPNET = [sys.executable, "-m", "deploy.cli"]
 PORTS = ("control", "trajectories", "parameters", "metrics")
@@ -611,8 +611,4 @@ def main() -> int:
 
 
 if __name__ == "__main__":
-    try:
-        sys.exit(main())
-    except KeyboardInterrupt:
-        print("interrupted: everything this script started has been stopped", file=sys.stderr)
-        sys.exit(130)
+    run_main(main)
