@@ -27,7 +27,7 @@ import threading
 import time
 import uuid
 from dataclasses import dataclass, field
-from typing import Any, Callable, Optional
+from typing import Any, Callable, Mapping, Optional
 
 import zmq
 
@@ -60,6 +60,32 @@ class ActorRecord:
     token: str = ""  # the process's token from its HELLO ("": none sent, every HELLO is a new process)
 
 
+CONTROL_HWM = 100
+"""Messages libzmq queues per control peer and direction: with the frame cap this bounds what one peer's
+flood can hold in the learner's memory (the default, 1,000, let a fast fuzzer park ~26 KB each)."""
+
+
+def small_scalars(meta: Mapping[str, Any], limit: int = 16) -> dict[str, Any]:
+    """What the registry keeps of a heartbeat's status: at most ``limit`` short scalar fields."""
+    out: dict[str, Any] = {}
+    for k, v in meta.items():
+        if len(out) >= limit:
+            break
+        if isinstance(k, str) and len(k) <= 64 and (isinstance(v, (int, float, bool)) or
+                                                   (isinstance(v, str) and len(v) <= 256)):
+            out[k] = v
+    return out
+
+
+def goodbye_meta(meta: Mapping[str, Any], limit: int = 64) -> dict[str, Any]:
+    """What a GOODBYE keeps until the run ends: its ``sent_by_run`` counts only (at most ``limit`` runs)."""
+    by_run = meta.get("sent_by_run")
+    if not isinstance(by_run, dict):
+        return {}
+    return {"sent_by_run": {k: v for k, v in list(by_run.items())[:limit]
+                            if isinstance(k, str) and len(k) <= 64 and isinstance(v, int)}}
+
+
 class ControlServer(threading.Thread):
     """Runs the ROUTER socket in its own thread; other threads talk to it through thread-safe methods."""
 
@@ -70,7 +96,7 @@ class ControlServer(threading.Thread):
         self.auth = auth  # CURVE: every message carries its key's role, checked in _dispatch
         self.sock = make_socket(ctx, zmq.ROUTER, endpoint, bind=True, linger_ms=200,
                                 security=auth.security if auth is not None else None,
-                                max_frame_bytes=CONTROL_FRAME_BYTES)
+                                max_frame_bytes=CONTROL_FRAME_BYTES, hwm=CONTROL_HWM)
         self.sock.setsockopt(zmq.ROUTER_MANDATORY, 0)
         self.handler, self.assignment_fn, self.version_fn = handler, assignment_fn, version_fn
         self.liveness_s = liveness_s
@@ -196,7 +222,7 @@ class ControlServer(threading.Thread):
             with self.lock:
                 rec = self.actors.get(msg.sender)
                 if rec is not None and rec.identity == identity:
-                    rec.last_seen, rec.status, rec.heard = now, dict(msg.meta), True
+                    rec.last_seen, rec.status, rec.heard = now, small_scalars(msg.meta), True
             if rec is None or rec.identity != identity:
                 # a learner restart forgot this actor: ask it to say HELLO again
                 self._error(identity, "unknown actor: say HELLO")
@@ -211,7 +237,7 @@ class ControlServer(threading.Thread):
                     inc = rec.incarnation
             if rec is not None:
                 try:
-                    self.goodbyes.put_nowait((msg.sender, inc, dict(msg.meta)))
+                    self.goodbyes.put_nowait((msg.sender, inc, goodbye_meta(msg.meta)))
                 except queue.Full:
                     self._error(identity, "too many goodbyes waiting", "goodbyes the learner had no room for")
                 self.on_incarnation_end(msg.sender, inc)
