@@ -167,10 +167,11 @@ def wait_for() -> Callable[..., Any]:
 class ServedLearner:
     """A real LearnerService on loopback serving in a thread of the test process (``service_kwargs`` go to
     LearnerService), a zmq context for the test's sockets, ``push`` a PUSH socket to its trajectory port
-    (with ``push_hwm``), and ``run_id`` of ``config`` when one was submitted before it started serving."""
+    (with ``push_hwm``), and ``run_id`` of ``config`` when one was submitted before it started serving;
+    ``stop()`` checks that ``serve()`` returned ``expected_exit``."""
 
     def __init__(self, root: Path, *, push_hwm: Optional[int] = None, config: Any = None,
-                 status_timeout_s: float = 10.0, **service_kwargs: Any) -> None:
+                 status_timeout_s: float = 10.0, expected_exit: int = 0, **service_kwargs: Any) -> None:
         import zmq
 
         from learner.service import LearnerService
@@ -188,6 +189,7 @@ class ServedLearner:
                      if push_hwm else None)
         self.error: Optional[BaseException] = None
         self.exit_code: Optional[int] = None
+        self.expected_exit = expected_exit
         self._stopped = False
         self._reported = False  # stop() already raised serve()'s exception once
         self.thread.start()
@@ -223,7 +225,7 @@ class ServedLearner:
         if self.error is not None:
             err, self.error, self._reported = self.error, None, True
             raise err
-        assert self._reported or self.exit_code == 0
+        assert self._reported or self.exit_code == self.expected_exit
 
 
 @pytest.fixture

@@ -43,7 +43,7 @@ def test_a_run_that_fails_in_training_is_recorded_and_the_next_one_runs(
         return real_train(self, batch)
 
     monkeypatch.setattr(Run, "train", train)
-    lrn = serve_learner(push_hwm=100, exit_when_done=True)
+    lrn = serve_learner(push_hwm=100, exit_when_done=True, expected_exit=1)  # a run failed: serve() says so
     svc = lrn.svc
     broken = svc.submit(parse_config(CONFIG.format(name="broken"), "<broken>"))
     good = svc.submit(parse_config(CONFIG.format(name="good"), "<good>"))
@@ -65,7 +65,6 @@ def test_a_run_that_fails_in_training_is_recorded_and_the_next_one_runs(
     assert summary["checkpoint"] is None  # the last good checkpoint is not overwritten by a failed state
     feed(good, 3)  # the next run trains to its end: 24 steps = 3 batches
     lrn.thread.join(timeout=60)
-    assert not lrn.thread.is_alive() and lrn.exit_code == 1  # a run failed: serve() says so
+    assert not lrn.thread.is_alive() and lrn.exit_code == 1
     done = json.loads(Path(lrn.svc.finished[-1]["run_dir"], "summary.json").read_text())
     assert done["state"] == "finished" and done["env_steps"] == 24
-    lrn.exit_code = 0  # the fixture's teardown expects a clean exit; the code above was checked
