@@ -12,6 +12,7 @@
 Prints a table and writes benchmarks/results/ray_speed.json.
 
     python benchmarks/ray_speed.py [--seconds 180] [--scale-seconds 60] [--actors 1 2 4] [--repeats 1]
+        [--skip-compare | --skip-cluster] [--out ray_speed]
 """
 from __future__ import annotations
 
@@ -92,6 +93,8 @@ def main() -> int:
     ap.add_argument("--actors", type=int, nargs="+", default=[1, 2, 4], help="actor counts on the cluster")
     ap.add_argument("--repeats", type=int, default=1, help="supervisor/Ray pairs, alternating (medians reported)")
     ap.add_argument("--skip-compare", action="store_true", help="only the cluster part")
+    ap.add_argument("--skip-cluster", action="store_true", help="only the supervisor / local-Ray pairs")
+    ap.add_argument("--out", default="ray_speed", help="results file name under benchmarks/results (no .json)")
     ap.add_argument("--cluster-part", default=None, help=argparse.SUPPRESS)  # inside unshare: write JSON here
     args = ap.parse_args()
     if args.cluster_part:
@@ -116,8 +119,10 @@ def main() -> int:
                              "ray_startup_s": _median([b.get("ray_startup_s") for _, b in pairs if b.get("ray_startup_s")])}
         if sups and rays:
             data["sps_ratio_ray_over_supervisor"] = round(_median(rays) / _median(sups), 3)
-    print("local cluster (head 1 CPU + two workers x 2 CPUs, loopback namespace):", flush=True)
-    if os.geteuid() == 0 and shutil.which("unshare"):
+    if args.skip_cluster:
+        data["cluster"] = {"skipped": "--skip-cluster"}
+    elif os.geteuid() == 0 and shutil.which("unshare"):
+        print("local cluster (head 1 CPU + two workers x 2 CPUs, loopback namespace):", flush=True)
         part = os.path.join(bench_dir(), "ray_speed", "cluster.json")
         os.makedirs(os.path.dirname(part), exist_ok=True)
         cmd = (f"ip link set lo up && exec {sys.executable} {os.path.abspath(__file__)} --cluster-part {part} "
@@ -128,7 +133,7 @@ def main() -> int:
         data["cluster"] = {"skipped": "needs root and unshare -n"}
     with open("/proc/loadavg", encoding="utf-8") as f:
         data["load_after"] = f.read().split()[:3]
-    path = save_results("ray_speed", data)
+    path = save_results(args.out, data)
 
     print(f"\n{'run':<24}{'SPS':>9}{'first step s':>14}{'Ray start-up s':>16}")
     rows = [(f"{k} #{i + 1}", r) for i, p in enumerate(data.get("pairs", [])) for k, r in
