@@ -9,6 +9,9 @@ id, incarnation, sequence number and the policy version that produced it, and --
 collected is sent: whether it is still wanted is the learner's call. If the learner goes away the control client reconnects with
 back-off; the actor keeps its environments and waits instead of dying. A SHUTDOWN from the learner
 or SIGTERM/SIGINT ends it cleanly (GOODBYE with the number of unrolls sent, environments closed).
+
+Every heartbeat carries the actor's CPU-time ledger (:mod:`protocol.cputime`): thread CPU seconds of
+inference, encoding, sending and parameter loading, timed here, and the environments' own components.
 """
 from __future__ import annotations
 
@@ -32,6 +35,7 @@ from actors.quadruped_vector import make_vector_envs
 from actors.vector import EpisodeRecord
 from protocol.assignment import TaskAssignment
 from protocol.auth import Security, load_client_keys
+from protocol.cputime import ACTOR_COMPONENTS, CpuLedger, clock
 from protocol.control import ControlClient
 from protocol.endpoints import derive_endpoints
 from protocol.episodes import EpisodeStat, EvalReport
@@ -143,11 +147,24 @@ class Actor:
         self.steps = 0
         self.bad_params = 0
         self.t0 = time.monotonic()
+        self.cpu = CpuLedger(ACTOR_COMPONENTS)  # environments' components: folded in when their task closes
 
     def _status(self) -> dict[str, Any]:
-        return {"sent": self.sent, "steps": self.steps, "task": self.task.asg.task if self.task else "",
-                "version": self.task.policy.version if self.task else -1,
-                "sps": self.steps / max(1e-9, time.monotonic() - self.t0)}
+        task = self.task  # read once: the main thread may replace it
+        env_cpu = task.envs.cpu_seconds() if task is not None and hasattr(task.envs, "cpu_seconds") else {}
+        return {"sent": self.sent, "steps": self.steps, "task": task.asg.task if task else "",
+                "version": task.policy.version if task else -1,
+                "sps": self.steps / max(1e-9, time.monotonic() - self.t0), **self.cpu.status(env_cpu)}
+
+    def _close_task(self) -> None:
+        """Close the current task's environments, folding their CPU seconds into the ledger."""
+        task, self.task = self.task, None
+        if task is None:
+            return
+        task.close()
+        if hasattr(task.envs, "cpu_seconds"):
+            for k, v in task.envs.cpu_seconds().items():
+                self.cpu.add(k, v)
 
     # -- control events ----------------------------------------------------------------------------
     def _events(self) -> None:
@@ -205,8 +222,7 @@ class Actor:
         asg = self.assignment
         key = task_key(asg)
         if self.task is not None and key != self.task.key:
-            self.task.close()
-            self.task = None
+            self._close_task()
         if asg is not None and self.task is None:
             log.info("running %s (%s, run %s)", asg.task, asg.env_id, asg.run)
             self.task = _Task(asg, self.actor_id, self.incarnation, self.envs_override)
@@ -226,11 +242,15 @@ class Actor:
         try:
             while not self.stop_event.is_set():
                 self._events()
+                c = clock()
                 self._params()
+                self.cpu.lap("params", c)
                 if self.stop_event.is_set():
                     break
                 self._sync_task()
+                c = clock()
                 self._apply_params()
+                self.cpu.lap("params", c)
                 if self.task is None or self.task.policy.version < 0 or not self.control.connected.is_set():
                     self.stop_event.wait(0.05)
                     continue
@@ -243,8 +263,7 @@ class Actor:
                     self._unroll(self.task)
         finally:
             self.control.stop(goodbye={"sent": self.sent, "steps": self.steps, "sent_by_run": dict(self.sent_by_run)})
-            if self.task is not None:
-                self.task.close()
+            self._close_task()
             self.push.close(linger=2000)
             self.sub.close(0)
             self.ctx.term()
@@ -260,8 +279,10 @@ class Actor:
         obs = task.obs[0]
         done_now: list[EpisodeStat] = []
         for _ in range(task.T):
+            c = clock()
             a, _lp, _out = task.policy.act(obs, greedy=plan.greedy)  # per environment: greedy or sampled
             local = task.union.to_local(task.asg.env_id, a) if task.union is not None else a
+            self.cpu.lap("inference", c)
             res = task.envs.step(local)
             task.policy.episodes_ended(res.terminated | res.truncated)  # a recurrent core restarts there
             obs = res.obs
@@ -316,10 +337,13 @@ class Actor:
         version = task.policy.version
         task.last_unroll_version = version
         core = task.policy.core_state(E)  # a recurrent core's state before obs[0] (None: feed-forward)
+        cpu = self.cpu
         for t in range(T):
+            c = clock()
             a, lp, out = task.policy.act(task.obs[t])
             local = task.union.to_local(task.asg.env_id, a) if task.union is not None else a
-            res = task.envs.step(local, out=task.obs[t + 1])
+            cpu.lap("inference", c)
+            res = task.envs.step(local, out=task.obs[t + 1])  # the environments keep their own CPU time
             task.policy.episodes_ended(res.terminated | res.truncated)  # obs[t + 1] starts a new episode there
             r = res.reward
             if task.smooth_w:
@@ -334,6 +358,7 @@ class Actor:
                 trunc_obs.append(o)
                 trunc_idx.append((t, e))
             episodes += [task.episode(ep) for ep in res.episodes]
+        c = clock()
         obs_shape = task.obs.shape[2:]
         traj = Trajectory(
             run_id=task.asg.run, task=task.asg.task, sender=self.name, incarnation=self.incarnation,
@@ -344,6 +369,7 @@ class Actor:
             trunc_index=np.asarray(trunc_idx, np.int32).reshape(-1, 2), mask=task.mask, actor_id=self.actor_id,
             episodes=tuple(episodes), core_state=core)
         msg = traj.to_message()
+        c = cpu.lap("encode", c)
         while not self.stop_event.is_set():
             if send_with_timeout(self.push, msg, self.send_timeout_ms):
                 task.republished_at_send = self.republished
@@ -352,6 +378,7 @@ class Actor:
                 self.steps += T * E
                 break
             self._events()  # learner slow or away: keep answering control while we wait
+        cpu.lap("send", c)
         # zmq may still be reading the buffers: start the next unroll from a fresh buffer
         nxt = np.empty_like(task.obs)
         nxt[0] = task.obs[T]

@@ -4,10 +4,13 @@
 MuJoCo models. ``BatchedQuadrupedEnvs`` drives one ``QuadrupedBatch`` (one model, E robot states,
 ``mujoco.rollout`` stepping, scandots from the numpy height grid) and returns the same
 :class:`actors.vector.StepResult` as ``LockstepEnvs`` so the actor loop does not care which it has.
+Its part of the CPU-time ledger (:meth:`BatchedQuadrupedEnvs.cpu_seconds`) is coarser: the batch's
+whole step (physics, observations, rewards, auto-resets) is ``env_step``.
 """
 from __future__ import annotations
 
 import dataclasses
+import time
 from collections.abc import Mapping, Sequence
 from typing import Any, Optional
 
@@ -35,6 +38,7 @@ class BatchedQuadrupedEnvs:
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (self.batch.observation_size,), np.float32)
         self._episodes = EpisodeTracker(num_envs)
         self._closed = False
+        self._cpu = {"env_step": 0.0, "env_reset": 0.0, "env_loop": 0.0}  # thread CPU seconds (cpu_seconds)
 
     def set_smoothness_weight(self, weight: float) -> None:
         """The stage's weight of the action-smoothness reward (computed inside the batch on applied actions)."""
@@ -42,7 +46,9 @@ class BatchedQuadrupedEnvs:
 
     def reset(self, seeds: Optional[Sequence[Optional[int]]] = None, out: Optional[np.ndarray] = None) -> np.ndarray:
         """Reset every robot; ``seeds`` is accepted for interface parity (the batch is seeded at construction)."""
+        c0 = time.thread_time()
         obs = self.batch.reset()
+        self._cpu["env_reset"] += time.thread_time() - c0
         self._episodes.reset()
         if out is not None:
             out[...] = obs
@@ -51,7 +57,9 @@ class BatchedQuadrupedEnvs:
 
     def step(self, actions: np.ndarray, out: Optional[np.ndarray] = None) -> StepResult:
         """Step all robots with joint-target actions ``[E, 12]``; ended episodes restart at once."""
+        c0 = time.thread_time()
         obs, reward, term, trunc, info = self.batch.step(np.asarray(actions))
+        c1 = time.thread_time()
         self._episodes.add(reward, info.get("reward_terms"))  # weighted terms, summed per episode
         progress = info.get("max_progress", np.zeros(self.num_envs))
         episodes = self._episodes.finish(term | trunc, trunc, info["success"], progress)
@@ -61,7 +69,15 @@ class BatchedQuadrupedEnvs:
         if out is not None:
             out[...] = obs
             obs = out
-        return StepResult(obs, reward.astype(np.float32), term.astype(bool), trunc.astype(bool), final_obs, episodes)
+        result = StepResult(obs, reward.astype(np.float32), term.astype(bool), trunc.astype(bool), final_obs, episodes)
+        self._cpu["env_step"] += c1 - c0
+        self._cpu["env_loop"] += time.thread_time() - c1
+        return result
+
+    def cpu_seconds(self) -> dict[str, float]:
+        """Thread CPU seconds since construction: ``env_step`` (the batch's step), ``env_reset`` and
+        ``env_loop`` (episode bookkeeping and copies around the step)."""
+        return dict(self._cpu)
 
     def _with_curricula(self, ep: EpisodeRecord, info: Mapping[str, Any]) -> EpisodeRecord:
         """Add the curricula's state to a finished episode's extras (``curriculum/...``, see

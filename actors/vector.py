@@ -10,6 +10,10 @@ Conventions (what the actor's unrolls and the V-trace learner rely on):
   env, ``final_obs[i]`` is the real last observation of the episode so the learner can bootstrap
   from it; terminated episodes need none and get none.
 
+CPU time: :meth:`LockstepEnvs.cpu_seconds` is this object's part of the CPU-time ledger
+(:mod:`protocol.cputime`): its environments' own ``cpu_seconds`` summed, and ``env_loop``, the rest of
+the thread CPU time spent inside ``reset``/``step``.
+
 Buffers: ``reset``/``step`` write the batch into ``out`` when given (e.g. the slot of an unroll
 buffer, saving a copy) and otherwise into a fresh array. A returned array is never written
 again by this class, so callers may keep it.
@@ -18,6 +22,7 @@ again by this class, so callers may keep it.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+import time
 from dataclasses import dataclass
 from typing import Any
 
@@ -68,6 +73,7 @@ class LockstepEnvs:
         self.observation_space = space
         self._episodes = EpisodeTracker(len(self._envs))
         self._started = False
+        self._cpu_total = 0.0  # thread CPU seconds inside reset() and step()
 
     @classmethod
     def from_task(
@@ -129,11 +135,13 @@ class LockstepEnvs:
         self._check_open()
         if seeds is not None and len(seeds) != self.num_envs:
             raise ValueError(f"got {len(seeds)} seeds for {self.num_envs} envs")
+        c0 = time.thread_time()
         obs = self._buffer(out)
         for i, env in enumerate(self._envs):
             obs[i] = env.reset(seed=None if seeds is None else seeds[i])
         self._episodes.reset()
         self._started = True
+        self._cpu_total += time.thread_time() - c0
         return obs
 
     def step(
@@ -145,6 +153,7 @@ class LockstepEnvs:
             raise RuntimeError("LockstepEnvs.step() before reset()")
         if len(local_actions) != self.num_envs:
             raise ValueError(f"got {len(local_actions)} actions for {self.num_envs} envs")
+        c0 = time.thread_time()
         obs = self._buffer(out)
         raw_reward = np.empty(self.num_envs, dtype=np.float64)  # returns sum the envs' own rewards
         terminated = np.zeros(self.num_envs, dtype=bool)
@@ -164,7 +173,19 @@ class LockstepEnvs:
         self._episodes.add(raw_reward)
         episodes = self._episodes.finish(terminated | truncated, truncated, success)
         reward = raw_reward.astype(np.float32)
+        self._cpu_total += time.thread_time() - c0
         return StepResult(obs, reward, terminated, truncated, final_obs, episodes)
+
+    def cpu_seconds(self) -> dict[str, float]:
+        """Thread CPU seconds since construction: the envs' own components summed (``env_step``,
+        ``env_reset``, ``obs``: whatever their ``cpu_seconds`` hold) and ``env_loop``, the time inside
+        :meth:`reset` and :meth:`step` outside those. Safe to call from another thread."""
+        out: dict[str, float] = {}
+        for env in self._envs:
+            for k, v in dict(getattr(env, "cpu_seconds", None) or {}).items():
+                out[k] = out.get(k, 0.0) + v
+        out["env_loop"] = max(0.0, self._cpu_total - sum(out.values()))
+        return out
 
     def close(self) -> None:
         """Close every env, even if some raise (the first error is re-raised); idempotent."""

@@ -19,6 +19,7 @@ Facts about MiniHack 1.0.2 / NLE 1.3.0 that shape this module (all checked by th
 from __future__ import annotations
 
 import operator
+import time
 from collections.abc import Mapping
 from typing import Any
 
@@ -73,6 +74,10 @@ class MiniHackEnv:
     fresh random seeds), so a seeded env keeps its own stream: a seed (constructor or ``reset``)
     restarts a generator from which every later reset draws that episode's NetHack seeds, with
     NetHack's reseeding off. Same seed + same actions = same episodes. Unseeded envs are random.
+
+    ``cpu_seconds`` holds this thread's CPU seconds (``time.thread_time``) spent in NLE's step
+    (``env_step``), in seeding and NLE's reset (``env_reset``) and in the preset's transform (``obs``),
+    cumulative: the environment's part of the CPU-time ledger (:mod:`protocol.cputime`).
     """
 
     def __init__(
@@ -129,6 +134,7 @@ class MiniHackEnv:
         self._seed_stream: np.random.Generator | None = None
         self._steps = 0
         self._needs_reset = True
+        self.cpu_seconds: dict[str, float] = {"env_step": 0.0, "env_reset": 0.0, "obs": 0.0}
 
     @property
     def gym_env(self) -> gym.Env:
@@ -144,6 +150,7 @@ class MiniHackEnv:
         """Start a new episode and return its first observation."""
         if self._closed:
             raise RuntimeError(f"{self.env_id}: reset() on a closed env")
+        c0 = time.thread_time()
         if seed is None:
             seed = self._pending_seed
         self._pending_seed = None
@@ -155,7 +162,12 @@ class MiniHackEnv:
         raw, _ = self._env.reset()
         self._steps = 0
         self._needs_reset = False
-        return self.preset.transform(raw)
+        c1 = time.thread_time()
+        obs = self.preset.transform(raw)
+        cpu = self.cpu_seconds
+        cpu["env_reset"] += c1 - c0
+        cpu["obs"] += time.thread_time() - c1
+        return obs
 
     def step(self, local_action: int) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """Take the task's action ``local_action`` (in ``[0, num_actions)``)."""
@@ -165,6 +177,7 @@ class MiniHackEnv:
         action = operator.index(local_action)
         if not 0 <= action < self.num_actions:
             raise ValueError(f"{self.env_id}: action {action} not in [0, {self.num_actions})")
+        c0 = time.thread_time()
         raw, reward, done, nle_truncated, info = self._env.step(action)
         self._steps += 1
         status = int(info["end_status"])
@@ -178,7 +191,12 @@ class MiniHackEnv:
         if terminated or truncated:
             self._needs_reset = True
         info = {"success": status == _TASK_SUCCESSFUL, "end_status": status, "steps": self._steps}
-        return self.preset.transform(raw), float(reward), terminated, truncated, info
+        c1 = time.thread_time()
+        obs = self.preset.transform(raw)
+        cpu = self.cpu_seconds
+        cpu["env_step"] += c1 - c0
+        cpu["obs"] += time.thread_time() - c1
+        return obs, float(reward), terminated, truncated, info
 
     def close(self) -> None:
         """Close the NLE env and remove its temporary directory; safe to call more than once."""
