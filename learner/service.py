@@ -40,6 +40,7 @@ from learner.run.evaluators import publish_round, watch
 from learner.run.files import write_evaluations, write_run_end, write_schedule
 from learner.transport.shutdown import shutdown_actors
 from learner.run.progress import report
+from protocol.cputime import LEARNER_COMPONENTS, CpuLedger, actors_record, clock
 from protocol.endpoints import derive_endpoints
 from protocol.episodes import EvalReport
 from protocol.errors import ProtocolError
@@ -63,6 +64,7 @@ class LearnerService:
         self.auth = LearnerAuth(self.ctx, keys)  # keys: CURVE on all four sockets, roles checked
         self.acc = Accounting()
         self.gate = Gate()
+        self.cpu = CpuLedger(LEARNER_COMPONENTS)  # the CPU-time ledger, in every metrics record
         self.batches: "queue.Queue" = queue.Queue(maxsize=2)  # Batch, from the receiver
         self.episodes: "queue.Queue" = queue.Queue(maxsize=10_000)  # (run id, EpisodeStat); overflow counted
         self.pending: list[tuple[str, RunConfig, Optional[str], bool]] = []
@@ -77,7 +79,7 @@ class LearnerService:
                                      lambda: self.gate.version, liveness_s=5 * heartbeat_s, auth=self.auth)
         self.control.on_incarnation_end = self.acc.end_incarnation  # a replaced or departed actor's losses count
         self.receiver = TrajectoryReceiver(self.ctx, self.endpoints.trajectories, self.gate, self.acc,
-                                           self.batches, self.episodes, auth=self.auth)
+                                           self.batches, self.episodes, auth=self.auth, cpu=self.cpu)
         sec = self.auth.security
         self.params_pub = make_socket(self.ctx, zmq.PUB, self.endpoints.parameters, bind=True, hwm=2, security=sec)
         self.metrics_pub = make_socket(self.ctx, zmq.PUB, self.endpoints.metrics, bind=True, hwm=100, security=sec)
@@ -211,6 +213,7 @@ class LearnerService:
             self.gate.active_tasks, self.gate.run_id = run.active_tasks(), run.run_id
         self.receiver.wait_synced(run.run_id)  # the run's frame cap is in force before any actor hears of it
         self.run = run
+        run.algo.cpu = self.cpu  # backward and optimizer are timed inside the update
         n_params = sum(p.numel() for p in run.model.parameters())
         log.info("run %s (%s) in %s: %d tasks, %s steps, model %s (%d parameters) on %s", run.run_id,
                  cfg.name, run_dir, len(cfg.tasks), f"{run.controller.total_steps:,}", run.model_config.get("arch"),
@@ -220,7 +223,9 @@ class LearnerService:
         return run
 
     def _publish(self, run: Run) -> None:
+        c = clock()
         send(self.params_pub, run.parameters_message())
+        self.cpu.lap("publish", c)
 
     def _reassign(self, run: Run, force: bool = False) -> None:
         """Recompute every live actor's assignment and send the ones that changed."""
@@ -254,14 +259,19 @@ class LearnerService:
         """Train ``run`` until it is done or the learner stops (the body of :meth:`_train_run`)."""
         last_log = last_pub = last_ckpt = time.monotonic()
         window_steps, window_t = 0, time.monotonic()
+        cpu = self.cpu.seconds
         while not run.done and not self._stop.is_set():
             batch = self.receiver.take(0.05)  # None, or a batch the run still wants
+            c = clock()
             self._drain_episodes(run)
+            self.cpu.lap("metrics", c)
             now = time.monotonic()
             changed = False
             if batch is not None:
                 model_rev = run.model_rev
+                inner, c = cpu["backward"] + cpu["optimizer"], clock()
                 _res, events = run.train(batch)
+                self.cpu.add("forward", clock() - c - (cpu["backward"] + cpu["optimizer"] - inner))
                 self.receiver.trained(batch)
                 window_steps += batch.steps
                 with self.gate.lock:
@@ -321,7 +331,11 @@ class LearnerService:
                 self.acc.episodes_of_other_run()
 
     def _report(self, run: Run, sps: float) -> None:
-        report(run, self.sinks, sps, self._protocol(), self.control.snapshot(), self.control.rejected)
+        c = clock()
+        actors = self.control.snapshot()
+        report(run, self.sinks, sps, self._protocol(), actors, self.control.rejected,
+               cpu={**self.cpu.record(), **actors_record(actors)})
+        self.cpu.lap("metrics", c)
 
     def _finish(self, run: Run) -> None:
         state = ("failed" if run.error else "cancelled" if run.cancelled else

@@ -21,6 +21,7 @@ from curricula.schema_learning import LearnerConfig, LossConfig, OptimizerConfig
 from learner.algo.update import UpdateResult, adapt_lr_to_kl, apply_update, make_optimizer, set_base_lr
 from learner.models.base import ActorCritic
 from learner.transport.batching import Batch
+from protocol.cputime import CpuLedger
 
 
 class Algorithm:
@@ -32,6 +33,7 @@ class Algorithm:
         self.model = model
         self.optimizer = self._make_optimizer()
         self.shuffle = torch.Generator().manual_seed(int(seed))  # minibatch order (learner.minibatches)
+        self.cpu: Optional[CpuLedger] = None  # a CPU-time ledger charged with backward and optimizer time
 
     def _make_optimizer(self) -> torch.optim.Optimizer:
         o = self.opt_cfg
@@ -58,7 +60,7 @@ class Algorithm:
         return apply_update(self.model, self.optimizer, batch, self.loss_cfg, lcfg.reward_clip, ocfg.grad_clip,
                             extra_losses=extra_losses, record=record, epochs=lcfg.epochs,
                             minibatches=lcfg.minibatches, after_step=adapt, generator=self.shuffle,
-                            minibatch_unit=lcfg.minibatch_unit)
+                            minibatch_unit=lcfg.minibatch_unit, cpu=self.cpu)
 
     def apply_stage(self, weight_decay: float, lr: float) -> None:
         """A stage's settings: its weight decay on every group and its base learning rate."""

@@ -5,7 +5,9 @@ clipped to ``[-c, c]`` first; a step truncated by a time limit bootstraps from t
 observation: ``gamma * V(trunc_obs)`` (current network, no gradient) is added to the clipped reward
 and the discount there is zeroed -- exactly the V-trace target with a bootstrap at that step. A
 recurrent model is re-run over each column from its initial core state (:func:`forward_batch`) and its
-V(trunc_obs) uses the pre-reset state at that step (:func:`truncation_values`).
+V(trunc_obs) uses the pre-reset state at that step (:func:`truncation_values`). Given a CPU-time ledger
+(``cpu``, :mod:`protocol.cputime`), each gradient step charges its backward pass to ``backward`` and its
+clipping and optimiser step to ``optimizer``.
 """
 from __future__ import annotations
 
@@ -25,6 +27,7 @@ from learner.models.distributions import (
 from learner.algo.losses import LossConfig, LossTerms, impala_loss, vtrace_targets
 from learner.algo.vtrace import VTraceReturns
 from learner.models.base import ActorCritic, ModelOutput
+from protocol.cputime import CpuLedger, clock
 
 #: An extra loss term (EWC, ...): model -> (name, scalar tensor).
 ExtraLoss = Callable[[nn.Module], tuple[str, torch.Tensor]]
@@ -133,7 +136,8 @@ def apply_update(model: ActorCritic, optimizer: torch.optim.Optimizer, batch: Ba
                  reward_clip: Optional[float], grad_clip: Optional[float],
                  extra_losses: tuple[ExtraLoss, ...] = (), record: bool = False, epochs: int = 1,
                  minibatches: int = 1, after_step: Optional[Callable[[dict[str, float]], None]] = None,
-                 generator: Optional[torch.Generator] = None, minibatch_unit: str = "steps") -> UpdateResult:
+                 generator: Optional[torch.Generator] = None, minibatch_unit: str = "steps",
+                 cpu: Optional[CpuLedger] = None) -> UpdateResult:
     """Update on ``batch``: ``epochs`` passes, each over ``minibatches`` shuffled subsets of its steps
     (``minibatch_unit="steps"``, as PPO samples them) or of its columns (``"columns"``: whole
     trajectories) -- PPO-style; 1 x 1 is IMPALA's single step. With more than one gradient step the
@@ -170,17 +174,17 @@ def apply_update(model: ActorCritic, optimizer: torch.optim.Optimizer, batch: Ba
     for _ in range(epochs):
         if parts == 1:
             steps = [lambda: _gradient_step(model, optimizer, batch, cfg, reward_clip, grad_clip, extra_losses,
-                                            record and not results, targets)]
+                                            record and not results, targets, cpu)]
         elif by_steps:
             order = torch.randperm(T * B, generator=generator).to(batch.rewards.device)
             steps = [lambda idx=idx: _sample_gradient_step(model, optimizer, batch, idx, targets, cfg, grad_clip,
-                                                           extra_losses, record and not results)
+                                                           extra_losses, record and not results, cpu)
                      for idx in torch.tensor_split(order, parts)]
         else:
             order = torch.randperm(B, generator=generator)
             steps = [lambda c=c: _gradient_step(model, optimizer, batch.columns(c), cfg, reward_clip, grad_clip,
                                                 extra_losses, record and not results,
-                                                VTraceReturns(targets.vs[:, c], targets.pg_advantages[:, c]))
+                                                VTraceReturns(targets.vs[:, c], targets.pg_advantages[:, c]), cpu)
                      for c in torch.tensor_split(order, parts)]
         for step in steps:
             res = step()
@@ -201,16 +205,17 @@ def apply_update(model: ActorCritic, optimizer: torch.optim.Optimizer, batch: Ba
 def _gradient_step(model: ActorCritic, optimizer: torch.optim.Optimizer, batch: Batch, cfg: LossConfig,
                    reward_clip: Optional[float], grad_clip: Optional[float],
                    extra_losses: tuple[ExtraLoss, ...], record: bool,
-                   targets: Optional[VTraceReturns] = None) -> UpdateResult:
+                   targets: Optional[VTraceReturns] = None, cpu: Optional[CpuLedger] = None) -> UpdateResult:
     """One loss evaluation, backward pass and optimiser step on ``batch``."""
     out = forward_batch(model, batch, record=record)
     terms, out = compute_loss(model, batch, cfg, reward_clip, out, targets)
-    return _step(model, optimizer, terms, out, grad_clip, extra_losses, record)
+    return _step(model, optimizer, terms, out, grad_clip, extra_losses, record, cpu)
 
 
 def _sample_gradient_step(model: ActorCritic, optimizer: torch.optim.Optimizer, batch: Batch, idx: torch.Tensor,
                           targets: VTraceReturns, cfg: LossConfig, grad_clip: Optional[float],
-                          extra_losses: tuple[ExtraLoss, ...], record: bool) -> UpdateResult:
+                          extra_losses: tuple[ExtraLoss, ...], record: bool,
+                          cpu: Optional[CpuLedger] = None) -> UpdateResult:
     """One gradient step on the steps ``idx`` (flat ``t * B + b`` positions) of ``batch`` with fixed targets."""
     T, B = batch.rewards.shape
     t, b = idx // B, idx % B
@@ -223,12 +228,14 @@ def _sample_gradient_step(model: ActorCritic, optimizer: torch.optim.Optimizer, 
     terms = impala_loss(row(target_logp), row(batch.behaviour_logp[t, b]), row(entropy), row(out.value),
                         zeros[0], zeros, zeros, cfg,
                         targets=VTraceReturns(row(targets.vs[t, b]), row(targets.pg_advantages[t, b])))
-    return _step(model, optimizer, terms, out, grad_clip, extra_losses, record)
+    return _step(model, optimizer, terms, out, grad_clip, extra_losses, record, cpu)
 
 
 def _step(model: ActorCritic, optimizer: torch.optim.Optimizer, terms: LossTerms, out: ModelOutput,
-          grad_clip: Optional[float], extra_losses: tuple[ExtraLoss, ...], record: bool) -> UpdateResult:
-    """Add the extra terms to the loss, back-propagate, clip the gradient norm, step; report plain floats."""
+          grad_clip: Optional[float], extra_losses: tuple[ExtraLoss, ...], record: bool,
+          cpu: Optional[CpuLedger] = None) -> UpdateResult:
+    """Add the extra terms to the loss, back-propagate, clip the gradient norm, step; report plain floats
+    (``cpu``: charge the backward pass and the optimiser's part to the ledger)."""
     total = terms.total
     report = {"pg": terms.pg.item(), "baseline": terms.baseline.item(), "entropy": terms.entropy.item(),
               "rho_mean": terms.rho_mean.item(), "rho_clip_fraction": terms.rho_clip_fraction.item(),
@@ -242,14 +249,19 @@ def _step(model: ActorCritic, optimizer: torch.optim.Optimizer, terms: LossTerms
         name, value = fn(model)
         total = total + value
         report[name] = float(value.detach())
+    c = clock()
     optimizer.zero_grad(set_to_none=True)
     total.backward()
+    if cpu is not None:
+        c = cpu.lap("backward", c)
     params = [p for p in model.parameters() if p.grad is not None]
     if grad_clip is not None:
         norm = torch.nn.utils.clip_grad_norm_(params, grad_clip)
     else:
         norm = torch.linalg.vector_norm(torch.stack([p.grad.detach().norm() for p in params])) if params else torch.zeros(())
     optimizer.step()
+    if cpu is not None:
+        cpu.lap("optimizer", c)
     report["total"] = float(total.detach())
     return UpdateResult(terms=report, grad_norm=float(norm), output=out if record else None)
 

@@ -1,14 +1,15 @@
 """The learner's periodic report: one metrics record and one progress line per ``log_every_s``.
 
 The record holds throughput, policy lag, gradient norm, actor liveness, this run's unroll accounting
-(``protocol/...``), the last loss terms, the training episodes' statistics and the curriculum position;
+(``protocol/...``), the CPU-time ledger (``cpu/...``, :mod:`protocol.cputime`), the last loss terms,
+the training episodes' statistics and the curriculum position;
 the line is the human-readable summary (``dpnet.progress`` logger).
 """
 from __future__ import annotations
 
 import logging
 import time
-from typing import Any, Mapping, Sequence
+from typing import Any, Mapping, Optional, Sequence
 
 import numpy as np
 
@@ -26,12 +27,13 @@ def fmt_duration(s: float) -> str:
 
 
 def report(run: Any, sinks: MetricsSink, sps: float, protocol: Mapping[str, int],
-           actors: Sequence[Mapping[str, Any]], control_rejected: int = 0) -> dict[str, Any]:
+           actors: Sequence[Mapping[str, Any]], control_rejected: int = 0,
+           cpu: Optional[Mapping[str, float]] = None) -> dict[str, Any]:
     """Write one metrics record for ``run`` (a :class:`learner.run.state.Run`) and log the progress line.
 
     ``protocol`` is :meth:`Accounting.totals` of this run (with the learner's CURVE counts ``unauthenticated``
     and ``denied``, and the control server's registry counts, when given), ``actors`` the control server's
-    actor table.
+    actor table, ``cpu`` the ledger's fields (cumulative CPU seconds of the learner and of its actors).
     Returns the record's values.
     """
     total = run.controller.total_steps
@@ -59,7 +61,7 @@ def report(run: Any, sinks: MetricsSink, sps: float, protocol: Mapping[str, int]
                                                          "reports_dropped", "senders_overflow", "episodes_overflow")},
         "protocol/eval_timeouts": getattr(getattr(run, "evaluators", None), "timed_out", 0),
         **{f"loss/{k}": v for k, v in run.last_terms.items()}, **ep, **run.controller.describe(run.env_steps),
-        **run.depth.latest,
+        **run.depth.latest, **(cpu or {}),
     }
     sinks.write(run.env_steps, values)
     sinks.flush()

@@ -9,7 +9,9 @@ onto ``batches``. The learner's main loop takes batches with :meth:`TrajectoryRe
 discards one whose task stopped being trained while it was queued, and reports each trained batch with
 :meth:`TrajectoryReceiver.trained`; :meth:`TrajectoryReceiver.end_run` closes a run (what still waits is
 ``leftover``). Episode statistics of this run's unrolls go onto ``episodes`` as ``(run_id, EpisodeStat)``
-whatever the unroll's fate (they describe the actor's episodes, not the training data).
+whatever the unroll's fate (they describe the actor's episodes, not the training data). The thread
+charges its CPU time to the ledger's ``receive`` (reading, decoding, validating) and ``batching``
+(fates, columns, batches) components (:mod:`protocol.cputime`).
 """
 from __future__ import annotations
 
@@ -28,6 +30,7 @@ from learner.transport.ratelog import RateLimitedLog
 from learner.transport.security import TRAJECTORY_ROLES, LearnerAuth
 from protocol.auth import peer_role
 from protocol.codec import decode
+from protocol.cputime import LEARNER_COMPONENTS, CpuLedger, clock
 from protocol.episodes import EpisodeStat
 from protocol.errors import ProtocolError, TransportError
 from protocol.messages import DEFAULT_MAX_MESSAGE_BYTES, Kind
@@ -65,8 +68,10 @@ class TrajectoryReceiver(threading.Thread):
 
     def __init__(self, ctx: zmq.Context, endpoint: str, gate: Gate, accounting: Accounting,
                  batches: "queue.Queue[Batch]", episodes: "queue.Queue[tuple[str, EpisodeStat]]", hwm: int = 8,
-                 max_bytes: int = DEFAULT_MAX_MESSAGE_BYTES, auth: Optional[LearnerAuth] = None) -> None:
+                 max_bytes: int = DEFAULT_MAX_MESSAGE_BYTES, auth: Optional[LearnerAuth] = None,
+                 cpu: Optional[CpuLedger] = None) -> None:
         super().__init__(name="trajectories", daemon=True)
+        self.cpu = cpu if cpu is not None else CpuLedger(LEARNER_COMPONENTS)
         self.auth = auth  # CURVE: only actor and admin keys' unrolls reach the accounting
         sec = auth.security if auth is not None else None
         self._make = lambda cap: make_socket(ctx, zmq.PULL, endpoint, bind=True, hwm=hwm,  # noqa: E731
@@ -105,8 +110,10 @@ class TrajectoryReceiver(threading.Thread):
                     self._apply_cap(IDLE_FRAME_BYTES)  # no run for a while: the modest cap
                 if not self.sock.poll(100, zmq.POLLIN):
                     continue
+                c, batching = clock(), self.cpu.seconds["batching"]
                 frames = self.sock.recv_multipart(copy=False)
                 self._handle(frames)
+                self.cpu.add("receive", clock() - c - (self.cpu.seconds["batching"] - batching))
         except Exception:  # pragma: no cover - a bug here must be loud, not silent
             log.exception("trajectory thread crashed")
             raise
@@ -170,6 +177,7 @@ class TrajectoryReceiver(threading.Thread):
             self.acc.fate(run_id, msg.sender, msg.incarnation, "rejected")
             self._warn(f"from {msg.sender}#{msg.incarnation}: {exc}", "unrolls that do not fit the run")
             return
+        c = clock()
         for ep in traj.episodes:
             try:
                 self.episodes.put_nowait((run_id, ep))
@@ -183,6 +191,7 @@ class TrajectoryReceiver(threading.Thread):
             self.columns.add(traj)
             while self.columns.ready():
                 self._put(self.columns.pop_batch())
+        self.cpu.lap("batching", c)
 
     def _put(self, batch: Batch) -> None:
         while True:
