@@ -48,10 +48,14 @@ def read_metrics(run_dir: str) -> list[dict[str, Any]]:
 
 def run_dpnet(config: dict[str, Any], run_dir: str, max_seconds: float,
               stop_when: Optional[Callable[[list[dict[str, Any]]], bool]] = None,
-              extra_args: tuple[str, ...] = (), progress: bool = True) -> dict[str, Any]:
+              extra_args: tuple[str, ...] = (), progress: bool = True,
+              on_poll: Optional[Callable[[subprocess.Popen], None]] = None) -> dict[str, Any]:
     """Run ``dpnet run`` on ``config`` until it finishes, ``max_seconds`` pass, or ``stop_when(metrics)``.
 
-    Returns ``{"run_dir", "wall_s", "metrics", "stopped_early"}``; wall time counts from the process start.
+    ``on_poll(proc)`` is called every half second while it runs, last just before it is stopped (e.g. to
+    sample the CPU clocks of its processes). Returns ``{"run_dir", "wall_s", "metrics", "stopped_early",
+    "launched", "stopped_at"}``; wall time counts from the process start, ``launched`` and ``stopped_at`` (when
+    SIGINT was sent; None if it ended by itself) are unix times.
     """
     os.makedirs(run_dir, exist_ok=True)
     cfg_path = os.path.join(run_dir, "bench-config.yaml")
@@ -60,7 +64,7 @@ def run_dpnet(config: dict[str, Any], run_dir: str, max_seconds: float,
     t0 = time.time()
     proc = subprocess.Popen([sys.executable, "-m", "deploy.cli", "run", cfg_path, "--run-dir", run_dir, *extra_args],
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    stopped = False
+    stopped, stopped_at = False, None
     last_line = ""
     os.set_blocking(proc.stdout.fileno(), False)
     while proc.poll() is None:
@@ -74,14 +78,16 @@ def run_dpnet(config: dict[str, Any], run_dir: str, max_seconds: float,
                     last_line = line
                     if progress:
                         print(f"    {line.strip()}", flush=True)
+        if on_poll is not None and not stopped:
+            on_poll(proc)
         metrics = read_metrics(run_dir)
         if not stopped and ((stop_when is not None and metrics and stop_when(metrics))
                             or time.time() - t0 > max_seconds):
             proc.send_signal(signal.SIGINT)
-            stopped = True
+            stopped, stopped_at = True, time.time()
         time.sleep(0.5)
     return {"run_dir": run_dir, "wall_s": time.time() - t0, "metrics": read_metrics(run_dir), "stopped_early": stopped,
-            "returncode": proc.returncode, "last_line": last_line, "launched": t0}
+            "returncode": proc.returncode, "last_line": last_line, "launched": t0, "stopped_at": stopped_at}
 
 
 def save_results(name: str, data: dict[str, Any]) -> str:
