@@ -32,6 +32,10 @@ from typing import Optional
 log = logging.getLogger("dpnet.ray")
 NAMESPACE = "dpnet"
 PREFIX = "dpnet-run-"
+# The driver's poll of the learner (exit code, log lines, ray.json) costs a few Ray calls each time; once a
+# second keeps that overhead small on a busy host (Ray's own processes took about 0.09 of a core during a
+# measured run, part of it these calls).
+POLL_S = 1.0
 
 
 def _import_ray():
@@ -233,7 +237,7 @@ def run_on_ray(args: argparse.Namespace, cfg, config_text: Optional[str], run_di
             if time.monotonic() - last >= 1.0:
                 last = time.monotonic()
                 learner.write_json.remote("ray.json", {**record, **ray.get(controller.refresh.remote())})
-            time.sleep(0.3)
+            time.sleep(POLL_S)
         ray.get(controller.wait_exited.remote(10.0))
         learner.write_json.remote("ray.json", {**record, **ray.get(controller.refresh.remote()), "learner_exit": code})
         _drain(ray, learner, cursor)
