@@ -11,6 +11,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import difflib
 import functools
 import inspect
@@ -136,9 +137,40 @@ def construct_env(
             )
     kwargs = {**spec.kwargs, **env_kwargs, "observation_keys": tuple(observation_keys)}
     try:
-        return creator(**kwargs)
+        if "options" in kwargs:  # the user's own NetHack options, as given
+            return creator(**kwargs)
+        with _quiet_episode_end():
+            return creator(**kwargs)
     except TypeError as exc:
         raise ValueError(f"{env_id}: invalid env_kwargs {sorted(env_kwargs)}: {exc}") from exc
+
+
+# NetHack's end-of-game disclosure: MiniHack sets "disclose:+i +a +v +g +c +o", so at every episode end NLE
+# pages through six disclosure windows (inventory, attributes, vanquished, genocided, conduct, overview)
+# while it quits the game: about 0.3 ms of CPU per episode, a sixth of an episode's cost once episodes are
+# a few steps long. "-" answers "no" without asking. Observations, rewards, flags and end statuses are
+# unchanged on every step (the windows come after the last observation; tests/actors/envs/
+# test_episode_end.py checks all ten paper tasks, deaths included, against MiniHack's own options).
+QUIET_DISCLOSE = "disclose:-i -a -v -g -c -o"
+_OPTIONS_LOCK = threading.Lock()
+
+
+@contextlib.contextmanager
+def _quiet_episode_end() -> Any:
+    """Build MiniHack envs with :data:`QUIET_DISCLOSE` in place of MiniHack's disclose option, keeping the
+    rest of MiniHack's own option logic (autopickup, pet): MiniHack reads the module-level default
+    ``minihack.base.MH_NETHACKOPTIONS`` when an env is constructed, so it is swapped for the construction
+    only (under a lock; restored even on error)."""
+    import minihack.base as mh_base
+
+    with _OPTIONS_LOCK:
+        original = mh_base.MH_NETHACKOPTIONS
+        mh_base.MH_NETHACKOPTIONS = tuple(
+            QUIET_DISCLOSE if str(o).startswith("disclose:") else o for o in original)
+        try:
+            yield
+        finally:
+            mh_base.MH_NETHACKOPTIONS = original
 
 
 _ACTIONS_CACHE: dict[tuple[str, Any], tuple[int, ...]] = {}
