@@ -14,6 +14,10 @@ Facts about MiniHack 1.0.2 / NLE 1.3.0 that shape this module (all checked by th
   ``reward_lose`` added, exactly as NLE's abort would have given.
 - Each NLE env owns a temporary directory (``tempfile.gettempdir()/nle*``) holding a copy of
   libnethack; :meth:`MiniHackEnv.close` removes it and is idempotent.
+- Speed: where :func:`actors.envs.minihack_fast.direct_path` allows it (every paper task, every preset)
+  the env steps NLE's core directly (:class:`actors.envs.minihack_fast.DirectNLE`: the same NetHack
+  steps, rewards, flags and observations for about a third less CPU per step); ``fast=False`` or any
+  other task keeps MiniHack's own ``step``/``reset``. The choice is made once, at construction.
 """
 
 from __future__ import annotations
@@ -27,6 +31,7 @@ import gymnasium as gym
 import numpy as np
 
 from actors.envs.action_union import ActionUnion
+from actors.envs.minihack_fast import DirectNLE, direct_path
 from actors.envs.minihack_tasks import (
     MINIHACK_PREFIX,
     PAPER_TASKS,
@@ -78,6 +83,9 @@ class MiniHackEnv:
     ``cpu_seconds`` holds this thread's CPU seconds (``time.thread_time``) spent in NLE's step
     (``env_step``), in seeding and NLE's reset (``env_reset``) and in the preset's transform (``obs``),
     cumulative: the environment's part of the CPU-time ledger (:mod:`protocol.cputime`).
+
+    ``fast_path`` says whether steps go through :class:`~actors.envs.minihack_fast.DirectNLE` (the
+    default where it applies) or MiniHack's own ``step``; ``slow_reason`` says why not, if not.
     """
 
     def __init__(
@@ -87,9 +95,11 @@ class MiniHackEnv:
         env_kwargs: Mapping[str, Any] | None = None,
         seed: int | None = None,
         max_episode_steps: int | None = None,
+        fast: bool = True,
     ) -> None:
         """Build the env; see :func:`make_minihack`."""
         self._closed = True  # so close()/__del__ are safe if construction fails
+        self._direct: DirectNLE | None = None
         self.env_id = env_id
         if isinstance(observation, ObservationPreset):
             self.preset = observation
@@ -124,6 +134,13 @@ class MiniHackEnv:
             self.close()
             raise RuntimeError(f"{env_id}: NLE env lacks _max_episode_steps (API change?)") from exc
         self.max_episode_steps: int = limit
+        self.slow_reason: str | None = direct_path(nle_env, self.preset) if fast else "fast=False"
+        if self.slow_reason is None:
+            try:
+                self._direct = DirectNLE(nle_env, self.preset)
+            except BaseException:
+                self.close()
+                raise
         self.actions: tuple[int, ...] = actions_of(nle_env)
         remember_task_actions(env_id, env_kwargs, self.actions)
         self.num_actions: int = len(self.actions)
@@ -138,8 +155,14 @@ class MiniHackEnv:
 
     @property
     def gym_env(self) -> gym.Env:
-        """The wrapped MiniHack env (for inspection; stepping it directly bypasses this wrapper)."""
+        """The wrapped MiniHack env (for inspection; stepping it directly bypasses this wrapper, and on the
+        direct path NLE fills only the buffers :mod:`actors.envs.minihack_fast` keeps)."""
         return self._env
+
+    @property
+    def fast_path(self) -> bool:
+        """True if this env steps NLE directly (:mod:`actors.envs.minihack_fast`), False on MiniHack's path."""
+        return self._direct is not None
 
     @property
     def closed(self) -> bool:
@@ -159,7 +182,7 @@ class MiniHackEnv:
         if self._seed_stream is not None:
             core, disp = _next_nle_seeds(self._seed_stream)
             self._env.unwrapped.seed(core, disp, reseed=False)
-        raw, _ = self._env.reset()
+        raw = self._direct.reset() if self._direct is not None else self._env.reset()[0]
         self._steps = 0
         self._needs_reset = False
         c1 = time.thread_time()
@@ -178,9 +201,12 @@ class MiniHackEnv:
         if not 0 <= action < self.num_actions:
             raise ValueError(f"{self.env_id}: action {action} not in [0, {self.num_actions})")
         c0 = time.thread_time()
-        raw, reward, done, nle_truncated, info = self._env.step(action)
+        if self._direct is not None:
+            raw, reward, done, nle_truncated, status = self._direct.step(action)
+        else:
+            raw, reward, done, nle_truncated, nle_info = self._env.step(action)
+            status = int(nle_info["end_status"])
         self._steps += 1
-        status = int(info["end_status"])
         terminated = bool(done) and status != _ABORTED
         truncated = not terminated and (
             self._steps >= self.max_episode_steps or bool(nle_truncated) or status == _ABORTED
@@ -225,7 +251,7 @@ class MiniHackEnv:
         """Short description for logs."""
         return (
             f"MiniHackEnv({self.env_id!r}, preset={self.preset.name!r}, "
-            f"actions={self.num_actions}, max_episode_steps={self.max_episode_steps})"
+            f"actions={self.num_actions}, max_episode_steps={self.max_episode_steps}, fast={self.fast_path})"
         )
 
 
@@ -235,6 +261,7 @@ def make_minihack(
     env_kwargs: Mapping[str, Any] | None = None,
     seed: int | None = None,
     max_episode_steps: int | None = None,
+    fast: bool = True,
 ) -> MiniHackEnv:
     """Build a MiniHack task with an observation preset (``"glyph-crop"``, ``"glyph-map"`` or ``"pixel84"``).
 
@@ -242,8 +269,9 @@ def make_minihack(
     ``penalty_step``, ``max_episode_steps``); an unknown key is a ValueError naming the task
     and key. ``max_episode_steps`` overrides the task's own limit (it may also be given in
     ``env_kwargs``, but not both with different values). ``seed`` makes the env's stream of
-    episodes reproducible (see :class:`MiniHackEnv`).
+    episodes reproducible (see :class:`MiniHackEnv`). ``fast=False`` keeps MiniHack's own step and
+    reset even where the direct path applies (the reference the tests compare it with).
     """
     return MiniHackEnv(
-        env_id, observation, env_kwargs, seed=seed, max_episode_steps=max_episode_steps
+        env_id, observation, env_kwargs, seed=seed, max_episode_steps=max_episode_steps, fast=fast
     )
