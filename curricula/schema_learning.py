@@ -124,3 +124,9 @@ class OptimizerConfig:
     critic_lr_scale: float = _f(1.0, "the critic's lr (separate critic trunk and value head) is lr x this; "
                                      "> 1 lets the value function keep ahead of the policy", min=1e-6,
                               max=1e6)
+    gate_lr_scale: float = _f(1.0, "DPNet's gate networks (backbone and branch gates) train at lr x this: a gate "
+                                   "starts saturated (0.99 / 0.01), so its gradient is ~100x smaller than the "
+                                   "rest of the network's", min=1e-6, max=1e6)
+    gate_eps: Optional[float] = _f(None, "the optimiser's eps for DPNet's gate networks (null: eps); with RMSProp's "
+                                         "eps 0.01 the gates' small gradients move them by lr x g / 0.01",
+                                   min=0.0, max=1.0)

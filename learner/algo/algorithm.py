@@ -38,7 +38,7 @@ class Algorithm:
     def _make_optimizer(self) -> torch.optim.Optimizer:
         o = self.opt_cfg
         return make_optimizer(self.model, o.name, o.lr, o.eps, o.alpha, o.momentum, o.betas, o.weight_decay,
-                              o.critic_lr_scale)
+                              o.critic_lr_scale, o.gate_lr_scale, o.gate_eps)
 
     def rebuild(self, model: ActorCritic) -> None:
         """Train ``model`` from now on (grown or restored) with a fresh optimiser for its parameters."""

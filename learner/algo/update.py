@@ -11,6 +11,8 @@ clipping and optimiser step to ``optimizer``.
 """
 from __future__ import annotations
 
+import re
+
 from dataclasses import dataclass
 from typing import Any, Callable, Optional
 
@@ -287,26 +289,43 @@ def is_critic_parameter(name: str) -> bool:
     return "critic_trunk." in name or "critic_core." in name or "value_head." in name
 
 
+def is_gate_parameter(name: str) -> bool:
+    """Whether a parameter (by ``named_parameters`` name) belongs to one of DPNet's gate networks
+    (``backbone_gates``, ``branch_gates``, ... in :mod:`learner.models.dpnet_stack`)."""
+    return re.search(r"(^|\.)[a-z_]*gates\.", name) is not None
+
+
 def set_base_lr(optimizer: torch.optim.Optimizer, lr: float) -> None:
-    """Set every group's lr to ``lr`` times its ``lr_scale`` (1 for the actor, ``critic_lr_scale`` for the critic)."""
+    """Set every group's lr to ``lr`` times its ``lr_scale`` (1 for the actor, ``critic_lr_scale`` for the
+    critic, times ``gate_lr_scale`` for DPNet's gates)."""
     for g in optimizer.param_groups:
         g["lr"] = lr * g.get("lr_scale", 1.0)
 
 
 def make_optimizer(model: nn.Module, name: str, lr: float, eps: float, alpha: float, momentum: float,
                    betas: tuple[float, ...], weight_decay: float,
-                   critic_lr_scale: float = 1.0) -> torch.optim.Optimizer:
-    """The optimiser the config names; with ``critic_lr_scale != 1`` the critic's parameters form a second
-    group whose lr is ``lr * critic_lr_scale`` (schedules keep the ratio)."""
+                   critic_lr_scale: float = 1.0, gate_lr_scale: float = 1.0,
+                   gate_eps: Optional[float] = None) -> torch.optim.Optimizer:
+    """The optimiser the config names. With ``critic_lr_scale != 1`` the critic's parameters form a group
+    whose lr is ``lr * critic_lr_scale``; with ``gate_lr_scale != 1`` or ``gate_eps`` set, DPNet's gate
+    parameters form groups of their own with ``lr x gate_lr_scale`` (times the critic's scale for the
+    critic's gates) and ``gate_eps``. Schedules keep the ratios (``lr_scale`` per group). With every
+    scale 1 and no ``gate_eps`` there is one group, as before."""
     named = [(n, p) for n, p in model.named_parameters() if p.requires_grad]
-    if critic_lr_scale == 1.0:
+    split_gates = gate_lr_scale != 1.0 or gate_eps is not None
+    if critic_lr_scale == 1.0 and not split_gates:
         params: Any = [p for _, p in named]
     else:
-        actor = [p for n, p in named if not is_critic_parameter(n)]
-        critic = [p for n, p in named if is_critic_parameter(n)]
-        params = [g for g in ({"params": actor, "lr": lr, "lr_scale": 1.0},
-                              {"params": critic, "lr": lr * critic_lr_scale, "lr_scale": critic_lr_scale})
-                  if g["params"]]
+        groups: dict[tuple[bool, bool], list[nn.Parameter]] = {}
+        for n, p in named:
+            groups.setdefault((is_critic_parameter(n), split_gates and is_gate_parameter(n)), []).append(p)
+        params = []
+        for (critic, gate), ps in sorted(groups.items()):
+            scale = (critic_lr_scale if critic else 1.0) * (gate_lr_scale if gate else 1.0)
+            group: dict[str, Any] = {"params": ps, "lr": lr * scale, "lr_scale": scale}
+            if gate and gate_eps is not None and name != "sgd":
+                group["eps"] = float(gate_eps)
+            params.append(group)
     if name == "rmsprop":
         return torch.optim.RMSprop(params, lr=lr, alpha=alpha, eps=eps, momentum=momentum, weight_decay=weight_decay)
     if name == "adam":
