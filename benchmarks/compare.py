@@ -101,10 +101,10 @@ def parameter_count(cfg: dict[str, Any]) -> int:
     return int(sum(p.numel() for p in build_model(rc.model, info.obs_space, info.action_space).parameters()))
 
 
-def result_path(arm: str, seed: int, steps_per_task: int) -> str:
+def result_path(arm: str, seed: int, steps_per_task: int, tag: str = "") -> str:
     """Where one finished run's summary is kept (in the repository, so later sessions skip it); the budget
-    is part of the name, so runs of different budgets never mix in one table."""
-    return os.path.join(OUT_DIR, f"{arm}-spt{steps_per_task}-seed{seed}.json")
+    and the variant tag are part of the name, so runs of different budgets or settings never mix."""
+    return os.path.join(OUT_DIR, f"{arm}{'-' + tag if tag else ''}-spt{steps_per_task}-seed{seed}.json")
 
 
 def run_arm(cfg: dict[str, Any], arm: str, seed: int, max_seconds: float, out_path: str) -> Optional[dict[str, Any]]:
@@ -227,6 +227,9 @@ def main() -> None:
     p.add_argument("--random-episodes", type=int, default=50)
     p.add_argument("--max-seconds", type=float, default=3600, help="wall-time limit of one run")
     p.add_argument("--report-only", action="store_true", help="only rebuild the table from recorded runs")
+    p.add_argument("--gate-lr-scale", type=float, default=None, help="optimizer.gate_lr_scale (DPNet's gates)")
+    p.add_argument("--gate-eps", type=float, default=None, help="optimizer.gate_eps (DPNet's gates)")
+    p.add_argument("--tag", default="", help="a variant's name in its result files (e.g. gates10)")
     args = p.parse_args()
 
     with open(QUICK, encoding="utf-8") as f:
@@ -237,6 +240,11 @@ def main() -> None:
     every = args.eval_every or args.steps_per_task
     cfgs = {(a, s): arm_config(base, a, plain, dpnet, args.steps_per_task, core, args.observation, s, every,
                                args.final_episodes) for a in args.arms for s in args.seeds}
+    for cfg in cfgs.values():  # gate settings: a no-op for the plain arms (no gates), so budgets stay equal
+        if args.gate_lr_scale is not None:
+            cfg.setdefault("optimizer", {})["gate_lr_scale"] = args.gate_lr_scale
+        if args.gate_eps is not None:
+            cfg.setdefault("optimizer", {})["gate_eps"] = args.gate_eps
     counts = {a: parameter_count(cfgs[(a, args.seeds[0])]) for a in args.arms}
     print("parameters: " + ", ".join(f"{a} {n:,}" for a, n in counts.items()), flush=True)
     lo, hi = min(counts.values()), max(counts.values())
@@ -255,21 +263,21 @@ def main() -> None:
             json.dump(rand, f, indent=1)
 
     spt = args.steps_per_task
-    todo = [(a, s) for s in args.seeds for a in args.arms if not os.path.exists(result_path(a, s, spt))]
+    todo = [(a, s) for s in args.seeds for a in args.arms if not os.path.exists(result_path(a, s, spt, args.tag))]
     if not args.report_only:
         total = args.steps_per_task * len(base["tasks"]) * int(base["curriculum"].get("cycles", 2))
         print(f"{len(todo)} run(s) to do ({len(cfgs) - len(todo)} recorded), {total:,} steps each", flush=True)
         t0 = time.time()
         for k, (arm, seed) in enumerate(todo):
             print(f"[{k + 1}/{len(todo)}] {arm} seed {seed} ({(time.time() - t0) / 60:.0f} min so far)", flush=True)
-            run_arm(cfgs[(arm, seed)], arm, seed, args.max_seconds, result_path(arm, seed, spt))
-    runs = [r for (a, s) in cfgs if (r := _read(result_path(a, s, spt))) is not None]
+            run_arm(cfgs[(arm, seed)], arm, seed, args.max_seconds, result_path(arm, seed, spt, args.tag))
+    runs = [r for (a, s) in cfgs if (r := _read(result_path(a, s, spt, args.tag))) is not None]
     tab = table(runs, list(args.arms), rand)
     md = markdown(tab, list(args.arms))
     print("\n" + md)
     out = {"settings": {**vars(args), "parameters": counts}, "machine": machine(), "table": tab,
            "runs": [{k: r[k] for k in ("arm", "seed", "wall_s", "env_steps", "avg_sps")} for r in runs]}
-    stem = os.path.join(RESULTS, f"compare-spt{spt}")
+    stem = os.path.join(RESULTS, f"compare{'-' + args.tag if args.tag else ''}-spt{spt}")
     with open(stem + ".json", "w", encoding="utf-8") as f:
         json.dump(out, f, indent=1)
     with open(stem + ".md", "w", encoding="utf-8") as f:
