@@ -252,7 +252,7 @@ class Actor:
                 self._apply_params()
                 self.cpu.lap("params", c)
                 if self.task is None or self.task.policy.version < 0 or not self.control.connected.is_set():
-                    self.stop_event.wait(0.05)
+                    self.sub.poll(20)  # wakes as soon as parameters arrive (control events: within 20 ms)
                     continue
                 if self.task.mode == "eval":
                     if self.task.eval_done:

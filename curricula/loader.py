@@ -45,13 +45,36 @@ def dump_config(cfg: RunConfig) -> str:
     return yaml.safe_dump(to_plain(cfg), sort_keys=False)
 
 
+def known_without_import(env_id: str) -> bool:
+    """Whether ``env_id`` is known to be registered without importing its environment family: one of the
+    paper's MiniHack tasks (:data:`~actors.envs.minihack_tasks.PAPER_TASKS`, all registered by MiniHack) or
+    a Go1 id (:data:`~actors.envs.quadruped.registration.ENV_IDS`, registered with the package, which does
+    not import MuJoCo). Neither MiniHack nor NLE is imported to answer; the quadruped package only for a
+    ``dpnet/`` id."""
+    from actors.envs.minihack_tasks import PAPER_TASKS
+
+    if env_id in PAPER_TASKS:
+        return True
+    if env_id.startswith("dpnet/"):
+        from actors.envs.quadruped.registration import ENV_IDS
+
+        return env_id in ENV_IDS
+    return False
+
+
 def check_tasks(cfg: RunConfig, source: str = "") -> None:
-    """Check that every task id names a known environment (imports the env families).
+    """Check that every task id names a known environment.
+
+    A config whose ids are all :func:`known_without_import` passes without importing any environment family
+    (so a MiniHack config's check imports neither MuJoCo nor the quadruped package, a Go1 config's not
+    MiniHack or NLE); otherwise the families are imported and every registered id is compared.
 
     Raises:
-        ConfigError: naming the task whose id is unknown.
+        ConfigError: naming the task whose id is unknown (with the close matches among all known ids).
     """
-    from actors.envs.minihack import registered_minihack_ids
+    if all(known_without_import(t.id) for t in cfg.tasks):
+        return
+    from actors.envs.minihack_tasks import registered_minihack_ids
     import difflib
 
     known: set[str] = set(registered_minihack_ids())

@@ -44,17 +44,17 @@ def cmd_run(args: argparse.Namespace) -> int:
     from curricula.loader import dump_config
     from curricula.validate import ConfigError
     from deploy.logs import setup_logging
-    from deploy.supervisor import Supervisor
-    from learner.service import make_run_dir
+    from deploy.supervisor import Supervisor, env_families
+    from learner.run.rundir import make_run_dir  # not learner.service: the supervisor needs no torch
     from protocol.endpoints import free_tcp_base
-
-    from learner.run.checkpoints import CheckpointError, latest_checkpoint
 
     if args.backend == "ray":  # learner and actors as Ray actors (deploy/ray_backend.py)
         from deploy.ray_backend import cmd_run_ray
 
         return cmd_run_ray(args)
     if args.resume:
+        from learner.run.checkpoints import CheckpointError, latest_checkpoint  # imports torch
+
         run_dir = args.resume
         resolved = os.path.join(run_dir, "config.yaml")
         if not os.path.isfile(resolved):
@@ -90,7 +90,7 @@ def cmd_run(args: argparse.Namespace) -> int:
              args.envs or cfg.actors.envs_per_actor)
     sup = Supervisor(address, resolved, run_dir, n, cfg.actors.restart_limit, device=args.device or cfg.learner.device,
                      learner_threads=cfg.learner.threads, actor_threads=cfg.actors.threads, envs=args.envs,
-                     resume=bool(args.resume), keys=keys)
+                     resume=bool(args.resume), keys=keys, preload=env_families(t.id for t in cfg.tasks))
     code = sup.run()
     log.info("done: %s", run_dir)
     return code
@@ -146,6 +146,16 @@ def cmd_actor(args: argparse.Namespace) -> int:
     from protocol.errors import TransportError
 
     setup_logging(args.name or "actor", args.log_file)
+    if args.preload is not None:  # start-up work that needs no learner (dpnet run: overlaps the learner's)
+        from actors.preload import await_file, preload
+
+        try:
+            took = preload([f for f in args.preload.split(",") if f])
+        except ValueError as exc:
+            return _fail(str(exc))
+        log.info("preloaded %s", ", ".join(f"{k} {v:.2f}s" for k, v in took.items()))
+    if args.await_file and not await_file(args.await_file):
+        log.warning("%s did not appear; connecting anyway", args.await_file)
     try:
         actor = Actor(args.connect, name=args.name, envs=args.envs, threads=args.threads, keys=args.keys)
     except (ValueError, TransportError) as exc:  # a bad address, or unusable --keys (AuthError)
@@ -299,6 +309,11 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--threads", type=int, default=1, help="torch threads (keep 1)")
     a.add_argument("--keys", default=None, metavar="DIR", help="CURVE: actor.key_secret and learner.key are in DIR")
     a.add_argument("--log-file", default=None)
+    a.add_argument("--preload", default=None, metavar="FAMILIES",
+                   help="before connecting: import these environment families (comma-separated: minihack, "
+                        "quadruped; empty: none)")
+    a.add_argument("--await-file", default=None, metavar="PATH",
+                   help="connect only once PATH exists (dpnet run: the learner's endpoints.json, written once it is bound)")
     a.set_defaults(fn=cmd_actor)
 
     for name, fn, helptext in (("submit", cmd_submit, "queue a curriculum on a running learner"),

@@ -1,10 +1,12 @@
 """`dpnet run`: the local supervisor.
 
 Starts the learner and N actor processes on loopback (CURVE-secured with the run's throw-away keys in
-``RUN_DIR/keys`` unless ``--insecure``), restarts an actor that dies (the learner
-gives the new process a new incarnation), and shuts everything down cleanly on Ctrl-C / SIGTERM or
-when the learner finishes the budget. Children get ``PR_SET_PDEATHSIG`` so that even a killed
-supervisor leaves no orphans behind.
+``RUN_DIR/keys`` unless ``--insecure``), all at once: while the learner imports and binds its sockets the
+actors import torch and their environment families (``dpnet actor --preload``, :mod:`actors.preload`),
+and each connects once the learner has written ``RUN_DIR/endpoints.json`` (``--await-file``). It
+restarts an actor that dies (the learner gives the new process a new incarnation), and shuts everything
+down cleanly on Ctrl-C / SIGTERM or when the learner finishes the budget. Children get
+``PR_SET_PDEATHSIG`` so that even a killed supervisor leaves no orphans behind.
 """
 from __future__ import annotations
 
@@ -18,7 +20,7 @@ import subprocess
 import sys
 import time
 from dataclasses import dataclass, field
-from typing import Optional
+from typing import Iterable, Optional, Sequence
 
 log = logging.getLogger(__name__)
 
@@ -38,6 +40,12 @@ def _alive(pid: int) -> bool:
             return f.read().rsplit(")", 1)[-1].split()[0] != "Z"
     except OSError:
         return False
+
+
+def env_families(task_ids: Iterable[str]) -> list[str]:
+    """The environment families (``actors.preload`` names) the actors of a run with these task ids import."""
+    return sorted({"minihack" if i.startswith("MiniHack-") else "quadruped" for i in task_ids
+                   if i.startswith(("MiniHack-", "dpnet/Go1-"))})
 
 
 def child_env(threads: int, tmpdir: Optional[str] = None) -> dict[str, str]:
@@ -117,7 +125,9 @@ class Supervisor:
 
     def __init__(self, address: str, config_path: str, run_dir: str, num_actors: int, restart_limit: int,
                  device: str = "auto", learner_threads: int = 1, actor_threads: int = 1,
-                 envs: Optional[int] = None, resume: bool = False, keys: Optional[str] = None) -> None:
+                 envs: Optional[int] = None, resume: bool = False, keys: Optional[str] = None,
+                 preload: Sequence[str] = ()) -> None:
+        # preload: the environment families the actors import while the learner starts (actors.preload)
         self.address, self.run_dir = address, run_dir
         self.restart_limit = restart_limit
         py = [sys.executable, "-m", "deploy.cli"]
@@ -132,7 +142,8 @@ class Supervisor:
         self.learner = Child("learner", largv, None, learner_threads)
         self.actors = []
         for i in range(num_actors):
-            argv = py + ["actor", "--connect", address, "--name", f"actor-{i}", "--threads", str(actor_threads)]
+            argv = py + ["actor", "--connect", address, "--name", f"actor-{i}", "--threads", str(actor_threads),
+                         "--preload", ",".join(preload), "--await-file", os.path.join(run_dir, "endpoints.json")]
             if envs:
                 argv += ["--envs", str(envs)]
             if keys:
@@ -190,8 +201,7 @@ class Supervisor:
             if os.path.exists(marker):
                 os.remove(marker)  # a resumed run's directory still has the previous learner's
             self.learner.start()
-            self._await_learner()
-            for c in self.actors:
+            for c in self.actors:  # at once: each prepares, then waits for endpoints.json to connect
                 c.start()
             self._record()
             forwarded = False
@@ -217,22 +227,14 @@ class Supervisor:
                     c.start()
                     self._record()
                 time.sleep(0.2)
-            self._stop_actors()
+            # actors still waiting for an endpoints file the learner never wrote will not exit by themselves
+            self._stop_actors(10.0 if os.path.exists(marker) else 0.0)
             self._record()
             return int(code)
         finally:
             self._stop_all()
             for s, h in old.items():
                 signal.signal(s, h)
-
-    def _await_learner(self, timeout_s: float = 120.0) -> None:
-        """Start actors only once the learner has bound its sockets (it writes endpoints.json)."""
-        marker = os.path.join(self.run_dir, "endpoints.json")
-        deadline = time.monotonic() + timeout_s
-        while not os.path.exists(marker) and self.learner.poll() is None and time.monotonic() < deadline:
-            if self._stopping:
-                return
-            time.sleep(0.1)
 
     def _stop_actors(self, timeout_s: float = 10.0) -> None:
         deadline = time.monotonic() + timeout_s

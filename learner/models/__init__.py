@@ -5,16 +5,36 @@ loading does this, so a bad ``model:`` key fails at load with its key path);
 ``build_model(config, obs_space, action_space)`` builds the network from a ``ModelConfig`` or a plain
 mapping (parsed first), adding the checks that need the spaces. Errors are :class:`ModelConfigError`
 and name the key that is wrong.
+
+Importing the package (or :mod:`learner.models.config`, which the config loader uses to check a
+``model:`` block) does not import torch: :class:`ActorCritic` and :class:`ModelOutput` load from
+:mod:`learner.models.base` on first access, and :func:`build_model` imports the builders when called, so
+that validating a config (``dpnet run``'s supervisor, ``dpnet submit``) stays light.
 """
 from __future__ import annotations
 
-from typing import Any, Mapping, Union
+import importlib
+from typing import TYPE_CHECKING, Any, Mapping, Union
 
-import gymnasium as gym
-
-from learner.models.base import ActorCritic, ModelOutput
 from learner.models.config import ARCHS, ModelConfig, available_archs, load_function, parse_model_config
 from learner.models.errors import ModelConfigError
+
+if TYPE_CHECKING:
+    import gymnasium as gym
+
+    from learner.models.base import ActorCritic, ModelOutput
+
+#: public names loaded from their module on first access (PEP 562): they need torch
+_LAZY = {"ActorCritic": "learner.models.base", "ModelOutput": "learner.models.base"}
+
+
+def __getattr__(name: str) -> Any:
+    """Load ``ActorCritic`` / ``ModelOutput`` (and torch) on first access."""
+    if name not in _LAZY:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(_LAZY[name]), name)
+    globals()[name] = value
+    return value
 
 
 def build_model(config: Union[ModelConfig, Mapping[str, Any]], obs_space: gym.Space,

@@ -16,6 +16,8 @@ from typing import Any
 import torch
 from torch import nn
 
+from learner.models.settings import check_head_gain  # noqa: F401  (torch-free; re-exported, its old home)
+
 
 @dataclass
 class ModelOutput:
@@ -116,20 +118,6 @@ def default_value_gain(head: str) -> float | None:
     that bias at the start (CleanRL-style small-output init for the critic).
     """
     return 0.0 if head == "gaussian" else None
-
-
-def check_head_gain(value: Any, key: str) -> float | str | None:
-    """Validate a ``policy_head_gain`` / ``value_head_gain`` value: "default", null, or a number >= 0.
-
-    ``key`` is the key path used in the error message.
-    """
-    from learner.models.errors import ModelConfigError
-
-    if value == "default" or value is None:
-        return value
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not value >= 0:
-        raise ModelConfigError(f"{key}: expected a number >= 0 or null, got {value!r}")
-    return float(value)
 
 
 def init_heads(policy_head: nn.Linear, value_head: nn.Linear, head: str, policy_gain: float | str | None,

@@ -48,7 +48,7 @@ def load_function(spec: str) -> Any:
 
 def _parse_dpnet_cnn(params: Mapping[str, Any], path: str) -> Any:
     from learner.models.dpnet_config import parse_cnn
-    from learner.models.inputs import NUM_GLYPHS
+    from learner.models.settings import NUM_GLYPHS
 
     return parse_cnn(params, NUM_GLYPHS, path)
 
@@ -109,7 +109,7 @@ class ModelConfig(Mapping[str, Any]):
     @property
     def core(self) -> Any:
         """The recurrent core (a :class:`learner.models.core.CoreConfig`; ``kind: none`` without one)."""
-        from learner.models.core import NO_CORE
+        from learner.models.settings import NO_CORE
 
         return getattr(self.spec, "core", NO_CORE)
 

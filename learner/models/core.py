@@ -22,7 +22,6 @@ State rules (the same in the actor and the learner, so the learner re-runs exact
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from typing import Any, Mapping, Optional
 
 import torch
@@ -31,45 +30,10 @@ from torch import nn
 
 from learner.models.base import ActorCritic, ModelOutput
 from learner.models.errors import ModelConfigError
-from learner.models.keys import KeyReader
+# the core block's parsing is torch-free (config loading needs it); re-exported here, its old home
+from learner.models.settings import CORE_KINDS, DEFAULT_HIDDEN, NO_CORE, CoreConfig, parse_core, read_core  # noqa: F401
 
-CORE_KINDS = ("none", "lstm")
-DEFAULT_HIDDEN = 256
 CRITIC_PREFIX = "critic_"
-
-
-@dataclass(frozen=True)
-class CoreConfig:
-    """A valid ``model.core`` block: ``kind`` ``"none"`` or ``"lstm"`` with ``hidden`` units."""
-
-    kind: str = "none"
-    hidden: int = 0
-
-    @property
-    def recurrent(self) -> bool:
-        return self.kind != "none"
-
-
-NO_CORE = CoreConfig()
-
-
-def parse_core(value: Any, key: str = "model.core") -> CoreConfig:
-    """Validate a ``core`` value (None: no core) found at key path ``key``."""
-    if value is None:
-        return NO_CORE
-    r = KeyReader(value, key)
-    kind = r.choice("kind", "none", CORE_KINDS)
-    if kind == "none":
-        r.finish()  # a `hidden` without a core is a mistake worth naming
-        return NO_CORE
-    hidden = int(r.integer("hidden", DEFAULT_HIDDEN, minimum=1))  # type: ignore[arg-type]
-    r.finish()
-    return CoreConfig(kind, hidden)
-
-
-def read_core(r: KeyReader) -> CoreConfig:
-    """The ``core`` key of the block ``r`` reads."""
-    return parse_core(r.raw("core", None), r.key("core"))
 
 
 class LSTMCore(nn.Module):

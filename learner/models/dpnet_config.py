@@ -56,11 +56,9 @@ import math
 from dataclasses import dataclass
 from typing import Any, Mapping
 
-from learner.models.base import check_head_gain
-from learner.models.core import NO_CORE, CoreConfig, read_core
 from learner.models.errors import ModelConfigError
-from learner.models.glyph_map import GlyphMapConfig, parse_glyph_map
 from learner.models.keys import KeyReader
+from learner.models.settings import NO_CORE, CoreConfig, GlyphMapConfig, check_head_gain, parse_glyph_map, read_core
 
 __all__ = ["KeyReader"]  # re-exported: it lived here before learner.models.keys
 

@@ -26,7 +26,6 @@ Keys of the ``glyph_map:`` sub-block of ``cnn`` and ``dpnet-cnn`` (defaults in b
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Any
 
 import gymnasium as gym
@@ -35,65 +34,9 @@ import torch
 from torch import nn
 
 from learner.models.errors import ModelConfigError
-from learner.models.keys import KeyReader
-
-MAP_SHAPE = (21, 79)
-CROP_SHAPE = (9, 9)
-BLSTATS_SIZE = 27
-BLSTATS_ONE = 8192
-"""The wire value of a scaled blstat of 1.0 (``actors.envs.observations.BLSTATS_ONE``)."""
-
-
-@dataclass(frozen=True)
-class GlyphMapConfig:
-    """A valid ``glyph_map:`` block (see the module docstring)."""
-
-    map: tuple[int, int] = MAP_SHAPE
-    crop: tuple[int, int] = CROP_SHAPE
-    blstats: int = BLSTATS_SIZE
-    crop_channels: tuple[int, ...] = (16, 16)
-    crop_out: int | None = None
-    blstats_hidden: tuple[int, ...] = (32, 32)
-    map_pool: tuple[int, int] | None = None
-    map_input_pool: tuple[int, int] | None = None
-
-    @property
-    def size(self) -> int:
-        """Length of the packed observation."""
-        return self.map[0] * self.map[1] + self.crop[0] * self.crop[1] + self.blstats
-
-
-def _pair(r: KeyReader, name: str, default: tuple[int, int] | None, what: str) -> tuple[int, int] | None:
-    value = r.raw(name, default)
-    if value is None and default is None:
-        return None
-    if not (isinstance(value, (list, tuple)) and len(value) == 2
-            and all(isinstance(v, int) and not isinstance(v, bool) and 1 <= v <= 4096 for v in value)):
-        raise ModelConfigError(f"{r.key(name)}: expected {what}, got {value!r}")
-    return int(value[0]), int(value[1])
-
-
-def parse_glyph_map(value: Any, path: str) -> GlyphMapConfig | None:
-    """Validate a ``glyph_map:`` block (None stays None: the defaults apply if the observation is one)."""
-    if value is None:
-        return None
-    r, d = KeyReader(value, path), GlyphMapConfig()
-    r.used.discard("arch")
-    cfg = GlyphMapConfig(
-        map=_pair(r, "map", d.map, "[height, width]"),  # type: ignore[arg-type]
-        crop=_pair(r, "crop", d.crop, "[height, width]"),  # type: ignore[arg-type]
-        blstats=int(r.integer("blstats", d.blstats, minimum=0)),  # type: ignore[arg-type]
-        crop_channels=r.int_list("crop_channels", d.crop_channels, allow_empty=True),
-        crop_out=r.integer("crop_out", None, minimum=1),
-        blstats_hidden=r.int_list("blstats_hidden", d.blstats_hidden, allow_empty=True),
-        map_pool=_pair(r, "map_pool", None, "null or [kernel, stride]"),
-        map_input_pool=_pair(r, "map_input_pool", None, "null or [kernel, stride]"))
-    r.finish()
-    if 2 * len(cfg.crop_channels) >= min(cfg.crop):
-        raise ModelConfigError(f"{r.key('crop_channels')}: {len(cfg.crop_channels)} valid 3x3 convolutions "
-                               f"leave nothing of a {list(cfg.crop)} crop")
-    return cfg
-
+# the glyph_map block's parsing is torch-free (config loading needs it); re-exported here, its old home
+from learner.models.settings import (BLSTATS_ONE, BLSTATS_SIZE, CROP_SHAPE, MAP_SHAPE, GlyphMapConfig,  # noqa: F401
+                                     parse_glyph_map)
 
 def glyph_map_layout(obs_space: gym.spaces.Box, cfg: GlyphMapConfig | None, arch: str) -> GlyphMapConfig | None:
     """The glyph-map layout of ``obs_space`` (a flat integer vector), or None for any other observation.

@@ -14,8 +14,8 @@ import torch
 from torch import nn
 
 from learner.models.errors import ModelConfigError
+from learner.models.settings import NUM_GLYPHS  # noqa: F401  (torch-free; re-exported, its old home)
 
-NUM_GLYPHS = 5977  # nle.nethack.MAX_GLYPH + 1
 
 
 class ObservationInput(nn.Module):

@@ -11,13 +11,10 @@ import math
 from dataclasses import dataclass
 from typing import Any, Mapping, Optional
 
-from learner.models.base import check_head_gain
-from learner.models.core import NO_CORE, CoreConfig, read_core
 from learner.models.dpnet_config import ACTIVATIONS
 from learner.models.errors import ModelConfigError
-from learner.models.glyph_map import GlyphMapConfig, parse_glyph_map
-from learner.models.inputs import NUM_GLYPHS
 from learner.models.keys import KeyReader
+from learner.models.settings import NO_CORE, NUM_GLYPHS, CoreConfig, GlyphMapConfig, check_head_gain, parse_glyph_map, read_core
 
 CNN_DEFAULTS: dict[str, Any] = {
     "embedding_dim": 16, "num_embeddings": NUM_GLYPHS, "channels": [32, 32], "kernel": 3, "stride": 1,
