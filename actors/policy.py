@@ -4,6 +4,15 @@ A recurrent policy (``model.core``) keeps one core state per environment: :meth:
 it, :meth:`ActorPolicy.episodes_ended` zeroes the rows whose episode just ended (the vector env's next
 observation there is a new episode's first), and :meth:`ActorPolicy.core_state` is what an unroll sends
 as its initial state. New weights do not reset it (the learner re-runs from the state that was sent).
+
+:meth:`ActorPolicy.act` runs once per environment step, so it does no work a step does not need: the
+observations go to the model as they are (``torch.from_numpy``, no copy; the model's own input adapter
+converts them), a feed-forward model is called directly, the legal-action mask is inverted once when it
+is set, the categorical head is sampled with one masked log-softmax (no distribution objects, no argmax
+unless asked to be greedy; ``torch.multinomial``'s own draw without its argument checks), and the results come back as views of fresh tensors rather than copies. The
+arithmetic is that of :mod:`learner.models.distributions`, op for op, so the actions, log-probabilities
+and probabilities are bitwise those of the straightforward path (``tests/actors/test_policy.py`` keeps it
+as the reference).
 """
 from __future__ import annotations
 
@@ -14,7 +23,7 @@ import numpy as np
 import torch
 
 from actors.envs.tasks import spaces_from_meta
-from learner.models.distributions import categorical_log_probs, gaussian_log_prob, gaussian_sample
+from learner.models.distributions import gaussian_log_prob, gaussian_sample
 from learner.models import build_model
 from learner.models.base import ActorCritic
 from learner.models.core import reset_ended, step_once
@@ -30,11 +39,23 @@ class ActorPolicy:
         self.version = -1
         self.generator = torch.Generator().manual_seed(int(seed))
         self.mask: Optional[torch.Tensor] = None
+        self._illegal: Optional[torch.Tensor] = None  # ~mask, made once (None: every action legal)
+        self._recurrent = self.model.recurrent  # fixed for the model's life (a grown model is a new policy)
         self.state: Optional[dict[str, torch.Tensor]] = None  # the core's state per environment (recurrent only)
 
     def set_mask(self, mask: Optional[np.ndarray]) -> None:
-        """Use the task's legal-action mask ``[A]`` (``None``: every action legal)."""
-        self.mask = None if mask is None else torch.as_tensor(np.asarray(mask, dtype=bool))
+        """Use the task's legal-action mask ``[A]`` (``None``: every action legal).
+
+        Raises:
+            ValueError: if the mask is not one flag per action of the model's head.
+        """
+        if mask is None:
+            self.mask = self._illegal = None
+            return
+        m = torch.as_tensor(np.asarray(mask, dtype=bool))
+        if self.model.head == "categorical" and tuple(m.shape) != (self.model.num_actions,):
+            raise ValueError(f"mask: expected {self.model.num_actions} legal-action flags, got shape {tuple(m.shape)}")
+        self.mask, self._illegal = m, ~m
 
     def load(self, arrays: Mapping[str, np.ndarray], version: int) -> None:
         """Copy published weights into the model (the names and shapes must match exactly)."""
@@ -58,7 +79,7 @@ class ActorPolicy:
         """The core state of the ``num_envs`` environments before their next observation, ``{name: [E, ...]}``
         float32 copies (what an unroll sends as its initial state; zeros before the first step), or None
         for a feed-forward model."""
-        if not self.model.recurrent:
+        if not self._recurrent:
             return None
         if self.state is None or next(iter(self.state.values())).shape[0] != num_envs:
             self.begin(num_envs)
@@ -67,7 +88,7 @@ class ActorPolicy:
 
     def begin(self, num_envs: int) -> None:
         """Zero the state of ``num_envs`` environments (their first episodes start now)."""
-        self.state = self.model.initial_state(num_envs) if self.model.recurrent else None
+        self.state = self.model.initial_state(num_envs) if self._recurrent else None
 
     def episodes_ended(self, ended: np.ndarray) -> None:
         """Zero the state of the environments whose episode ended at this step (terminated | truncated):
@@ -76,7 +97,9 @@ class ActorPolicy:
             self.state = reset_ended(self.state, np.asarray(ended, dtype=bool))
 
     def _forward(self, obs: torch.Tensor) -> Any:
-        if self.model.recurrent and (self.state is None or next(iter(self.state.values())).shape[0] != obs.shape[0]):
+        if not self._recurrent:
+            return self.model(obs)  # what step_once does for a feed-forward model, one call less
+        if self.state is None or next(iter(self.state.values())).shape[0] != obs.shape[0]:
             self.begin(obs.shape[0])
         out, self.state = step_once(self.model, obs, self.state)
         return out
@@ -96,26 +119,44 @@ class ActorPolicy:
             per-step action output used by the smoothness reward (probabilities or means).
         """
         out = self._forward(torch.from_numpy(obs))
+        mask = False if greedy is False else _greedy_mask(greedy, obs.shape[0])
         if self.model.head == "categorical":
-            # one masked log-softmax serves sampling, the log-probability and the probabilities
-            # (the same arithmetic as learner.models.distributions, which the tests hold it to)
-            log_probs = categorical_log_probs(out.policy, self.mask)
+            # one masked log-softmax serves sampling, the log-probability and the probabilities: the
+            # arithmetic of learner.models.distributions.categorical_log_probs (masked_logits), op for op
+            logits = out.policy
+            if self._illegal is not None:
+                logits = logits.masked_fill(self._illegal, torch.finfo(logits.dtype).min)
+            log_probs = torch.log_softmax(logits, dim=-1)
             probs = log_probs.exp()
-            mask = _greedy_mask(greedy, obs.shape[0])
             if mask is True:
-                a = log_probs.argmax(-1)
+                a = log_probs.argmax(-1, keepdim=True)
             else:
-                a = torch.multinomial(probs, 1, generator=self.generator).squeeze(-1)
+                a = _multinomial1(probs, self.generator)  # [E, 1]
                 if isinstance(mask, torch.Tensor):
-                    a = torch.where(mask, log_probs.argmax(-1), a)
-            logp = log_probs.gather(-1, a.unsqueeze(-1)).squeeze(-1)
-            return a.numpy().astype(np.int64), logp.numpy().astype(np.float32), probs.numpy()
-        mask = _greedy_mask(greedy, obs.shape[0])
+                    a = torch.where(mask.unsqueeze(-1), log_probs.argmax(-1, keepdim=True), a)
+            logp = log_probs.gather(-1, a).squeeze(-1)
+            return a.squeeze(-1).numpy(), _f32(logp), probs.numpy()
         a = out.policy if mask is True else gaussian_sample(out.policy, out.log_std, generator=self.generator)
         if isinstance(mask, torch.Tensor):
             a = torch.where(mask.unsqueeze(-1), out.policy, a)
         logp = gaussian_log_prob(out.policy, out.log_std, a)
-        return a.numpy().astype(np.float32), logp.numpy().astype(np.float32), out.policy.numpy()
+        return _f32(a), _f32(logp), out.policy.numpy()
+
+
+def _multinomial1(probs: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
+    """``torch.multinomial(probs, 1, generator=generator)`` ``[N, 1]`` without its argument checks (four
+    reductions and two ``item()`` calls, half its cost here): the same draw, because for one sample torch
+    itself draws ``q ~ Exp(1)`` with ``exponential_`` on the generator and takes ``argmax(probs / q)``
+    (``aten/native/Distributions.cpp``; ``tests/actors/test_policy.py`` holds the two equal bitwise, the
+    generator's state included). ``probs`` come from a softmax: finite, non-negative, each row summing to 1."""
+    q = torch.empty_like(probs).exponential_(1, generator=generator)
+    torch.div(probs, q, out=q)
+    return torch.argmax(q, dim=-1, keepdim=True)
+
+
+def _f32(t: torch.Tensor) -> np.ndarray:
+    """``t`` as a float32 array: a view of a float32 tensor (act's are fresh each call), else a converted copy."""
+    return t.numpy() if t.dtype == torch.float32 else t.numpy().astype(np.float32)
 
 
 def _greedy_mask(greedy: Union[bool, np.ndarray], n: int) -> Union[bool, torch.Tensor]:
