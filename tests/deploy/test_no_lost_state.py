@@ -122,9 +122,12 @@ def test_kill9_after_two_task_boundaries_resumes_at_the_third_task(tmp_path: Pat
     before = _records(run_dir / "metrics.jsonl")
     assert max(r["step"] for r in _training(before)) > ckpt_step
 
+    resumed_at = time.time()
     p = dpnet_popen("--resume", str(run_dir))
     try:
-        _wait("the resumed run to train", lambda: any(r["step"] > ckpt_step + 1500 for r in
+        # records of the resumed learner only: until it cuts metrics.jsonl back, the killed one's are still there
+        # (one may be past ckpt_step + 1500), and supervisor.json may still name the killed run's processes
+        _wait("the resumed run to train", lambda: any(r["step"] > ckpt_step + 1500 and r["time"] > resumed_at for r in
                                                       _training(_records(run_dir / "metrics.jsonl"))), 60, p)
         os.kill(_pids(run_dir)["actors"]["actor-1"]["pids"][-1], signal.SIGKILL)  # an actor dies mid-run
         out, _ = p.communicate(timeout=90)
