@@ -64,12 +64,15 @@ class ProcTree:
         return out
 
     def _note_cmdline(self, pid: int) -> None:
-        if pid not in self.cmdlines:
-            try:
-                with open(f"/proc/{pid}/cmdline", "rb") as f:
-                    self.cmdlines[pid] = f.read().replace(b"\0", b" ").decode(errors="replace")
-            except OSError:
-                self.cmdlines[pid] = ""
+        # read at every sample, not once: a process seen between fork and exec still shows its parent's
+        # command line (the root: the benchmark's; a child: the supervisor's), which would misname its role
+        try:
+            with open(f"/proc/{pid}/cmdline", "rb") as f:
+                text = f.read().replace(b"\0", b" ").decode(errors="replace")
+        except OSError:
+            text = ""
+        if text or pid not in self.cmdlines:
+            self.cmdlines[pid] = text
 
     def role(self, pid: int) -> str:
         """The role ``classify`` gives process ``pid`` now."""

@@ -42,6 +42,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from benchmarks.common import (RESULTS, ROOT, bench_dir, read_json, run_dpnet, run_main, save_results,  # noqa: E402
                                scaled_config, stop_group)
 from benchmarks.ledger import ProcTree, dpnet_ledger, dpnet_role, draw, peer_role, proc_section  # noqa: E402
+from benchmarks.startup import first_update_time  # noqa: E402
 
 TASK = "MiniHack-Room-Random-5x5-v0"
 PEER_SCRIPT = os.path.join(ROOT, "benchmarks", "peer_sample_factory.py")
@@ -199,9 +200,12 @@ def run_dpnet_side(envs: int, actors: int, seed: int, window_s: float, target: f
     periodic = [r for r in m if r.get("perf/sps", 0) > 0 and r["step"] > 0]
     steady = ((periodic[-1]["step"] - periodic[0]["step"]) / (periodic[-1]["time"] - periodic[0]["time"])
               if len(periodic) > 1 else 0.0)
-    first = next((r for r in m if r["step"] > 0), None)
+    # the first update: the learner's log line (to the millisecond), else the first record with trained steps
+    # (which comes up to learner.log_every_s later)
+    first_rec = next((r for r in m if r["step"] > 0), None)
+    first = first_update_time(run_dir) or (first_rec["time"] if first_rec else None)
     out = {"steps": int(steps), "seconds": end - t0, "sps_from_launch": steps / max(1e-9, end - t0),
-           "sps_steady": steady, "first_trained_s": first and first["time"] - t0,
+           "sps_steady": steady, "first_trained_s": first and first - t0,
            "steady_window": [periodic[0]["time"] - t0, periodic[-1]["time"] - t0] if len(periodic) > 1 else None,
            "target": target, "target_steps": hit and hit[0], "target_wall_s": hit and hit[1],
            "target_resolution_s": log_every_s, "final_mean_return": m[-1].get(f"train/{label}/return") if m else None,
@@ -209,7 +213,7 @@ def run_dpnet_side(envs: int, actors: int, seed: int, window_s: float, target: f
     if trees:
         out["whole_run"] = proc_section(trees[0], t0, end, steps)
         if first is not None:
-            out["startup"] = proc_section(trees[0], t0, first["time"], 0)
+            out["startup"] = proc_section(trees[0], t0, first, 0)
     out["launched"] = t0
     return out
 

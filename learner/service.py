@@ -260,6 +260,7 @@ class LearnerService:
         last_log = last_pub = last_ckpt = time.monotonic()
         window_steps, window_t = 0, time.monotonic()
         cpu = self.cpu.seconds
+        first = True  # the first update of this process is logged: benchmarks/startup.py reads the line
         while not run.done and not self._stop.is_set():
             batch = self.receiver.take(0.05)  # None, or a batch the run still wants
             c = clock()
@@ -274,6 +275,10 @@ class LearnerService:
                 self.cpu.add("forward", clock() - c - (cpu["backward"] + cpu["optimizer"] - inner))
                 self.receiver.trained(batch)
                 window_steps += batch.steps
+                if first:
+                    first = False
+                    log.info("first update of run %s: %d env steps trained (at unix time %.3f)", run.run_id,
+                             run.env_steps, time.time())
                 with self.gate.lock:
                     self.gate.version, self.gate.active_tasks = run.version, run.active_tasks()
                 changed = run.handle_events(events)
