@@ -16,8 +16,9 @@ Facts about MiniHack 1.0.2 / NLE 1.3.0 that shape this module (all checked by th
   libnethack; :meth:`MiniHackEnv.close` removes it and is idempotent.
 - Speed: where :func:`actors.envs.minihack_fast.direct_path` allows it (every paper task, every preset)
   the env steps NLE's core directly (:class:`actors.envs.minihack_fast.DirectNLE`: the same NetHack
-  steps, rewards, flags and observations for about a third less CPU per step); ``fast=False`` or any
-  other task keeps MiniHack's own ``step``/``reset``. The choice is made once, at construction.
+  steps, rewards, flags and observations; NLE's part of a step about 15 us instead of 72 on
+  Room-Random-5x5); ``fast=False`` or any other task keeps MiniHack's own ``step``/``reset``. The
+  choice is made once, at construction.
 """
 
 from __future__ import annotations
