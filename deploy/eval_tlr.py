@@ -5,6 +5,11 @@ rolls the checkpoint's policy out batched (deterministic: the Gaussian mean) and
 level at which 90% of agents crossed more than 75% of the terrain, per terrain and averaged (Avg.TLR).
 Terrains run in ``--workers`` processes (default two); each level stops once its outcome is decided
 (``--full`` rolls everything out: same TLR, exact success rates).
+
+The result (TLR, success rate per level, decided steps per terrain, Avg.TLR) is saved as ``RUN_DIR/tlr.json``
+when the checkpoint is a run directory or a checkpoint file in ``RUN_DIR/checkpoints/`` (``--no-save``: not
+saved; :func:`default_save_path`), where ``dpnet report`` reads it for its Table 1; ``--json FILE`` writes
+the same content to ``FILE`` as well.
 """
 from __future__ import annotations
 
@@ -139,6 +144,19 @@ def evaluate(checkpoint: str, terrains: Sequence[str], agents: int = 250, seed: 
     return out
 
 
+def default_save_path(checkpoint: str, no_save: bool = False) -> Optional[str]:
+    """Where the result is saved by default: ``RUN_DIR/tlr.json`` for a run directory or a checkpoint file in
+    ``RUN_DIR/checkpoints/`` (a run directory holds ``config.yaml``); None with ``no_save`` or outside a run."""
+    import os
+
+    from learner.run.checkpoints import run_dir_of
+
+    if no_save:
+        return None
+    run_dir = checkpoint if os.path.isdir(checkpoint) else run_dir_of(checkpoint)
+    return os.path.join(run_dir, "tlr.json") if run_dir else None
+
+
 def main(args: argparse.Namespace) -> int:
     """CLI entry."""
     import os
@@ -158,9 +176,11 @@ def main(args: argparse.Namespace) -> int:
         print(f"{t:<12} TLR {v['tlr']:4.1f}   ({v['wall_s']:.1f} s, {v['robot_steps']} robot-steps)")
     print(f"{'Avg.TLR':<12}     {res['avg_tlr']:4.2f}  ({len(terrains)} terrains, {args.agents} agents, "
           f"{res['wall_s']:.1f} s on {res['workers']} process(es))")
-    if args.json:
-        with open(args.json, "w", encoding="utf-8") as f:
+    saved = default_save_path(args.checkpoint, args.no_save)
+    for path in dict.fromkeys(p for p in (saved, args.json) if p):
+        with open(path, "w", encoding="utf-8") as f:
             json.dump(res, f, indent=1)
+        print(f"wrote {path}")
     return 0
 
 
@@ -178,5 +198,8 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--full", action="store_true",
                    help="roll every level out to the end instead of stopping once it is decided (same TLR, "
                         "exact success rates, slower)")
-    p.add_argument("--json", default=None, help="also write the result here")
+    p.add_argument("--json", default=None, help="also write the result (JSON) here")
+    p.add_argument("--no-save", action="store_true",
+                   help="do not save the result as RUN_DIR/tlr.json (saved by default when CHECKPOINT is a run "
+                        "directory or lies in RUN_DIR/checkpoints/; dpnet report reads it for Table 1)")
     p.set_defaults(fn=main)
