@@ -11,6 +11,12 @@ Written to ``--out`` (default ``RUN_DIR/report`` of the first run):
   (Fig. S6, Fig. 4), when the run recorded EDD samples (``edd.json`` or ``dpnet analyze`` output);
 * ``action_spectrum.png`` -- the action frequency spectrum per task group (Fig. 5), when ``dpnet
   analyze`` wrote spectra into the run directory;
+* ``terrain_level.png``, ``terrain_level_by_task.png`` -- quadruped runs with a terrain curriculum: the
+  average terrain level during training per training arm (Fig. 1), and per task; runs are grouped into arms
+  by config name without a seed suffix (``lc-progressive-s1`` -> ``lc-progressive``), seeds' range shaded;
+* ``table1.json`` -- quadruped runs with a ``tlr.json`` (``dpnet eval-tlr``): terrain level reached per
+  terrain and Avg.TLR per arm, mean ± std over its runs, beside the paper's Table 1 rows
+  (:mod:`deploy.report_locomotion`);
 * ``throughput.png`` -- environment steps per second and steps over wall-clock time.
 """
 from __future__ import annotations
@@ -102,6 +108,7 @@ def write_report(run_dirs: Sequence[str], out_dir: Optional[str] = None) -> list
         FileNotFoundError: if a run directory does not exist.
     """
     from deploy import report_figures as figs  # matplotlib: imported only when a report is drawn
+    from deploy.report_locomotion import locomotion_sections
 
     runs = [load_run(d) for d in run_dirs]
     out_dir = out_dir or os.path.join(run_dirs[0], "report")
@@ -161,6 +168,9 @@ def write_report(run_dirs: Sequence[str], out_dir: Optional[str] = None) -> list
     else:
         md += [f"Action spectra: {NOT_RECORDED} (run `dpnet analyze CHECKPOINT --task TASK`).", ""]
 
+    loco_md, loco_files = locomotion_sections(runs, out_dir)
+    md += loco_md
+    written += loco_files
     written.append(figs.throughput([(run_label(r), r.records) for r in runs], path("throughput.png")))
     md += ["## Throughput", "", "![throughput](throughput.png)", ""]
     md += ["## Files", ""] + [f"- `{os.path.basename(p)}`" for p in written] + [""]

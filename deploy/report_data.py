@@ -1,8 +1,9 @@
 """Read a run directory back into plain data for ``dpnet report`` and ``dpnet watch``.
 
 A run directory holds ``config.yaml``, ``summary.json``, ``metrics.jsonl`` and, when the learner
-recorded them, ``evaluations.json``, ``curriculum.json``, ``results.json``, ``edd.json`` and the
-outputs of ``dpnet analyze`` (``analysis/<task>/{spectrum,edd}.json``). Every optional part may be
+recorded them, ``evaluations.json``, ``curriculum.json``, ``results.json``, ``edd.json``, the
+outputs of ``dpnet analyze`` (``analysis/<task>/{spectrum,edd}.json``) and of ``dpnet eval-tlr``
+(``tlr.json``). Every optional part may be
 missing: :func:`load_run` fills what it can from the other parts (the schedule from the config, the
 evaluations from ``eval/<task>/...`` metrics) and records where each part came from, or ``""`` when it
 was not recorded in this run, so the report can say so.
@@ -54,6 +55,8 @@ class RunData:
     edd: dict[str, list[float]] = field(default_factory=dict)
     edd_source: str = ""
     spectra: list[dict[str, Any]] = field(default_factory=list)
+    config_name: str = ""  # the config's top-level ``name`` ("" without a readable config.yaml)
+    tlr: Optional[dict[str, Any]] = None  # ``tlr.json`` of ``dpnet eval-tlr``: {"terrains": {t: {"tlr"}}, "avg_tlr"}
 
     def task_type(self, label: str) -> str:
         """The configured type of task ``label`` (``"default"`` when unknown)."""
@@ -100,6 +103,18 @@ def load_tasks_and_schedule(run_dir: str) -> tuple[list[TaskInfo], list[Segment]
         kind = types.get(seg.name, "default") if seg.stage is None else str(cfg.curriculum.stages[seg.stage].role)
         schedule.append(Segment(seg.name, kind, seg.start, seg.end, seg.cycle, tuple(seg.labels)))
     return tasks, schedule, ctl.total_steps
+
+
+def _config_name(run_dir: str) -> str:
+    """The top-level ``name`` of the run's ``config.yaml`` (read as plain YAML), "" when there is none."""
+    import yaml
+
+    try:
+        with open(os.path.join(run_dir, "config.yaml"), encoding="utf-8") as f:
+            data = yaml.safe_load(f)
+    except (OSError, yaml.YAMLError):
+        return ""
+    return str(data["name"]) if isinstance(data, dict) and data.get("name") else ""
 
 
 def _load_edd(run_dir: str) -> tuple[dict[str, list[float]], str]:
@@ -165,6 +180,9 @@ def load_run(run_dir: str) -> RunData:
         run.results_source = f"the last evaluation of each task ({run.eval_source})"
     run.edd, run.edd_source = _load_edd(run_dir)
     run.spectra = _load_spectra(run_dir)
+    run.config_name = _config_name(run_dir)
+    tlr = _read_json(os.path.join(run_dir, "tlr.json"))
+    run.tlr = tlr if isinstance(tlr, dict) and isinstance(tlr.get("terrains"), dict) else None
     return run
 
 

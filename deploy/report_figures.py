@@ -27,19 +27,23 @@ WIDE = (11.0, 5.0)  # inches: 1100 x 500 pixels at DPI
 SQUARE = (8.0, 5.0)
 
 
-def figure_pixels(size: tuple[float, float], panels: int = 1) -> tuple[int, int]:
-    """The pixel size (width, height) of a figure of ``size`` inches per panel, ``panels`` stacked."""
-    return int(round(size[0] * DPI)), int(round(size[1] * panels * DPI))
+def figure_pixels(size: tuple[float, float], panels: int = 1, cols: int = 1) -> tuple[int, int]:
+    """The pixel size (width, height) of a figure of ``size`` inches per panel, ``panels`` in ``cols`` columns."""
+    rows = -(-panels // cols)
+    return int(round(size[0] * cols * DPI)), int(round(size[1] * rows * DPI))
 
 
-def _figure(size: tuple[float, float], panels: int = 1) -> tuple[Figure, list[Any]]:
-    fig = Figure(figsize=(size[0], size[1] * panels), dpi=DPI, layout="constrained")
+def new_figure(size: tuple[float, float], panels: int = 1, cols: int = 1) -> tuple[Figure, list[Any]]:
+    """A figure of ``panels`` axes of ``size`` inches each, row by row in ``cols`` columns (default: stacked)."""
+    rows = -(-panels // cols)
+    fig = Figure(figsize=(size[0] * cols, size[1] * rows), dpi=DPI, layout="constrained")
     FigureCanvasAgg(fig)
-    axes = [fig.add_subplot(panels, 1, i + 1) for i in range(panels)]
+    axes = [fig.add_subplot(rows, cols, i + 1) for i in range(panels)]
     return fig, axes
 
 
-def _save(fig: Figure, path: str) -> str:
+def save_figure(fig: Figure, path: str) -> str:
+    """Save ``fig`` as a PNG of its exact pixel size (plain tick labels); returns ``path``."""
     for ax in fig.axes:  # plain tick labels: an offset like "1e-6+9.839e-1" is unreadable
         for axis in (ax.xaxis, ax.yaxis):
             fmt = axis.get_major_formatter()
@@ -114,10 +118,10 @@ def _reward_panel(ax: Any, run: RunData, order: Sequence[str]) -> None:
 
 def reward_curves(runs: Sequence[RunData], order: Sequence[str], path: str) -> str:
     """Fig. 6 style: one panel per run, a curve per task, the average in red, task boundaries marked."""
-    fig, axes = _figure(WIDE, len(runs))
+    fig, axes = new_figure(WIDE, len(runs))
     for ax, run in zip(axes, runs):
         _reward_panel(ax, run, order)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def _boxplot(ax: Any, groups: Mapping[str, Sequence[float]], colours: Sequence[str],
@@ -148,13 +152,13 @@ def _boxplot(ax: Any, groups: Mapping[str, Sequence[float]], colours: Sequence[s
 
 def edd_by_task(edd: Mapping[str, Sequence[float]], types: Mapping[str, str], path: str) -> str:
     """Fig. S6 style: one EDD box per task, coloured by task type."""
-    fig, (ax,) = _figure(WIDE)
+    fig, (ax,) = new_figure(WIDE)
     kinds = sorted(set(types.get(t, "default") for t in edd))
     _boxplot(ax, edd, [colour(kinds.index(types.get(t, "default"))) for t in edd],
              {k: colour(i) for i, k in enumerate(kinds)})
     ax.set_xlabel("task")
     ax.set_title("Effective decision depth per task (one sample per policy step, Appendix F)")
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def edd_by_type(edd: Mapping[str, Sequence[float]], types: Mapping[str, str], path: str) -> str:
@@ -162,12 +166,12 @@ def edd_by_type(edd: Mapping[str, Sequence[float]], types: Mapping[str, str], pa
     pooled: dict[str, list[float]] = {}
     for task, xs in edd.items():
         pooled.setdefault(types.get(task, "default"), []).extend(float(x) for x in xs)
-    fig, (ax,) = _figure(SQUARE)
+    fig, (ax,) = new_figure(SQUARE)
     kinds = sorted(pooled)
     _boxplot(ax, pooled, [colour(kinds.index(k)) for k in pooled], {k: colour(i) for i, k in enumerate(kinds)})
     ax.set_xlabel("task type")
     ax.set_title("Effective decision depth per task type\n(samples pooled over the type's tasks)", fontsize=11)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def spectrum(groups: Mapping[str, tuple[Sequence[float], Sequence[float]]], unit: str, path: str,
@@ -177,7 +181,7 @@ def spectrum(groups: Mapping[str, tuple[Sequence[float], Sequence[float]]], unit
     ``groups`` maps a label to ``(frequencies, d)``; ``unit`` is ``"Hz"`` or ``"cycles/step"``;
     ``n`` is the transform length (shown in the title).
     """
-    fig, (ax,) = _figure(SQUARE)
+    fig, (ax,) = new_figure(SQUARE)
     for i, (label, (freq, d)) in enumerate(groups.items()):
         f, a = np.asarray(freq, np.float64), np.asarray(d, np.float64)
         ax.plot(f[1:], a[1:], linewidth=1.5, color=colour(i), label=label)
@@ -187,7 +191,7 @@ def spectrum(groups: Mapping[str, tuple[Sequence[float], Sequence[float]]], unit
     ax.set_title(f"{title} ({length}DC bin f = 0 omitted)", fontsize=10)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, title="task group")
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def _time_unit(span_s: float) -> tuple[float, str]:
@@ -206,7 +210,7 @@ def throughput(runs: Sequence[tuple[str, Sequence[Mapping[str, Any]]]], path: st
     (``perf/sps``), dashed: the average since the start (``perf/avg_sps``). The learner's closing
     record carries ``perf/sps = 0`` (no interval measured); it is left out of the solid line.
     """
-    fig, (top, bottom) = _figure(WIDE, 2)
+    fig, (top, bottom) = new_figure(WIDE, 2)
     timed_runs = [(label, [r for r in recs if isinstance(r.get("time"), (int, float))]) for label, recs in runs]
     span = max((t[-1]["time"] - t[0]["time"] for _, t in timed_runs if t), default=0.0)
     div, unit = _time_unit(span)
@@ -235,7 +239,7 @@ def throughput(runs: Sequence[tuple[str, Sequence[Mapping[str, Any]]]], path: st
         ax.grid(alpha=0.3)
         if ax.get_legend_handles_labels()[0]:
             ax.legend(fontsize=8, loc="best")
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def edd_single(samples: Sequence[float], task: str, path: str) -> str:

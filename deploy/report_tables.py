@@ -28,7 +28,8 @@ def run_label(run: RunData) -> str:
     return os.path.basename(os.path.normpath(run.run_dir))
 
 
-def _mean_std(values: Sequence[Optional[float]]) -> tuple[Optional[float], Optional[float], int]:
+def mean_std(values: Sequence[Optional[float]]) -> tuple[Optional[float], Optional[float], int]:
+    """Mean, std (ddof :data:`STD_DDOF`) and count of the finite values; ``(None, None, 0)`` when none."""
     xs = [float(v) for v in values if v is not None and math.isfinite(float(v))]
     if not xs:
         return None, None, 0
@@ -50,11 +51,11 @@ def final_table(runs: Sequence[RunData], order: Sequence[str]) -> dict[str, Any]
         for run in runs:
             final = (run.results or {}).get("final", {})
             vals.append(float(final[task]) if task in final and final[task] is not None else None)
-        m, s, n = _mean_std(vals)
+        m, s, n = mean_std(vals)
         ses = [((run.results or {}).get("final_se") or {}).get(task) for run in runs]
         for key in ("forgetting", "forward_transfer"):
             per = [((run.results or {}).get(key) or {}).get(task) for run in runs]
-            em, es, en = _mean_std(per)
+            em, es, en = mean_std(per)
             if en:
                 extra[key] = {"values": per, "mean": em, "std": es, "n": en}
         types = {run.task_type(task) for run in runs} - {"default"}
@@ -64,19 +65,19 @@ def final_table(runs: Sequence[RunData], order: Sequence[str]) -> dict[str, Any]
     for run in runs:
         r = (run.results or {}).get("R_final")
         r_vals.append(float(r) if r is not None else None)
-    m, s, n = _mean_std(r_vals)
+    m, s, n = mean_std(r_vals)
     r_se = [(run.results or {}).get("R_final_se") for run in runs]
     return {"runs": [run_label(r) for r in runs], "sources": [r.results_source or NOT_RECORDED for r in runs],
             "std_ddof": STD_DDOF, "std_convention": STD_CONVENTION,
             "rows": rows, "R_final": {"values": r_vals, "se": r_se, "mean": m, "std": s, "n": n}}
 
 
-def fmt(x: Optional[float], std: Optional[float] = None, n: int = 1, seeds: bool = False) -> str:
+def fmt(x: Optional[float], std: Optional[float] = None, n: int = 1, seeds: bool = False, digits: int = 3) -> str:
     """``0.123``, ``0.123 ± 0.004`` (more than one value; ``seeds``: ``0.123 ± 0.004 (n=3)``, the count
-    also when it is one), or ``—`` when missing."""
+    also when it is one), or ``—`` when missing; ``digits`` decimals."""
     if x is None:
         return "—"
-    out = f"{x:.3f} ± {std:.3f}" if n > 1 and std is not None else f"{x:.3f}"
+    out = f"{x:.{digits}f} ± {std:.{digits}f}" if n > 1 and std is not None else f"{x:.{digits}f}"
     return f"{out} (n={n})" if seeds else out
 
 
