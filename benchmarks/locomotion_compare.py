@@ -7,6 +7,11 @@ the TLRs and the run's ``curriculum/terrain_level/<task>`` curve. Then ``OUT/tab
 Avg.TLR per arm, mean ± std over seeds, beside the paper's Avg.TLR) and ``OUT/fig1.png`` (mean terrain level
 over the tasks vs steps per arm, seeds shaded).
 
+Arms with a DPNet policy (progressive, dpnet-parallel) are also analysed per terrain task: ``dpnet analyze
+RUN --task T`` (action spectrum, Fig. 5, and EDD, Fig. 4) on each of the seven terrains, written into the
+run directory where ``dpnet report`` finds them. Each record keeps the wall time of training, of
+``eval-tlr`` and of the analysis.
+
 ``--scale`` multiplies every step budget (stages, rotation, evaluation) for a quick try of the driver, e.g.
 ``python benchmarks/locomotion_compare.py --scale 0.005 --seeds 1 2 --agents 30 --episode-steps 100
 --eval-episodes 1 --eval-max-steps 100 --out /tmp/lc``.
@@ -18,6 +23,7 @@ import json
 import os
 import subprocess
 import sys
+import time
 from typing import Any
 
 import numpy as np
@@ -26,6 +32,9 @@ import yaml
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 ARMS = ("parallel", "pretrain", "progressive", "dpnet-parallel")
 TERRAINS = ("flat", "slope", "stairs", "gap", "climb", "hurdle", "tilted_ramp")
+# the task label of each terrain in the arms' configs (their stage-2 names), for ``dpnet analyze``
+ANALYZE_TASKS = ("Flat", "Slope", "Stairs", "Gap", "Climb", "Hurdle", "TiltedRamp")
+DPNET_ARMS = ("progressive", "dpnet-parallel")
 # the paper's Table 1, Avg.TLR over the seven terrains (per-terrain rows: see the paper; not copied here)
 PAPER_AVG = {"parallel": 3.8, "pretrain": 7.6, "progressive": 9.2}
 
@@ -83,20 +92,35 @@ def run_arm(arm: str, seed: int, args: argparse.Namespace) -> dict[str, Any]:
         yaml.safe_dump(scaled_config(arm, seed, args.scale, args.episode_steps, args.eval_episodes), f,
                        sort_keys=False)
     dpnet = [sys.executable, "-m", "deploy.cli"]
+    t0 = time.monotonic()
     subprocess.run([*dpnet, "run", cfg_path, "--run-dir", run_dir], check=True, cwd=ROOT)
+    t1 = time.monotonic()
     tlr_json = os.path.join(args.out, "tlr", f"{arm}-s{seed}.json")
     os.makedirs(os.path.dirname(tlr_json), exist_ok=True)
     extra = ["--max-steps", str(args.eval_max_steps)] if args.eval_max_steps else []
     subprocess.run([*dpnet, "eval-tlr", run_dir, "--terrain", "all", "--agents", str(args.agents),
                     "--json", tlr_json, *extra], check=True, cwd=ROOT)
+    t2 = time.monotonic()
+    if arm in DPNET_ARMS and not args.no_analyze:
+        analyze(run_dir, args)
+    t3 = time.monotonic()
     with open(tlr_json, encoding="utf-8") as f:
         tlr = json.load(f)
     rec = {"arm": arm, "seed": seed, "scale": args.scale, "run_dir": run_dir,
            "tlr": {t: tlr["terrains"][t]["tlr"] for t in TERRAINS}, "avg_tlr": tlr["avg_tlr"],
-           "curve": terrain_curve(run_dir)}
+           "curve": terrain_curve(run_dir),
+           "wall_s": {"train": round(t1 - t0, 1), "eval_tlr": round(t2 - t1, 1), "analyze": round(t3 - t2, 1)}}
     with open(out, "w", encoding="utf-8") as f:
         json.dump(rec, f, indent=1)
     return rec
+
+
+def analyze(run_dir: str, args: argparse.Namespace) -> None:
+    """``dpnet analyze`` on each terrain task: spectrum (Fig. 5) and EDD (Fig. 4) into ``run_dir/analysis``."""
+    for task in ANALYZE_TASKS:
+        subprocess.run([sys.executable, "-m", "deploy.cli", "analyze", run_dir, "--task", task,
+                        "--envs", str(args.analyze_envs), "--steps", str(args.analyze_steps), "--act", "greedy"],
+                       check=True, cwd=ROOT)
 
 
 def _ms(vals: list[float]) -> str:
@@ -152,6 +176,9 @@ def main() -> int:
     p.add_argument("--episode-steps", type=int, default=None, help="env.max_episode_steps (tiny tries)")
     p.add_argument("--eval-episodes", type=int, default=None, help="episodes per evaluation round (tiny tries)")
     p.add_argument("--eval-max-steps", type=int, default=None, help="eval-tlr --max-steps (tiny tries)")
+    p.add_argument("--analyze-envs", type=int, default=64, help="dpnet analyze --envs (DPNet arms)")
+    p.add_argument("--analyze-steps", type=int, default=200, help="dpnet analyze --steps (DPNet arms)")
+    p.add_argument("--no-analyze", action="store_true", help="skip dpnet analyze on the DPNet arms")
     p.add_argument("--out", default=os.path.join(ROOT, "benchmarks", "results", "locomotion_compare"))
     args = p.parse_args()
     os.makedirs(args.out, exist_ok=True)
