@@ -33,6 +33,7 @@ from actors.policy import ActorPolicy
 from actors.envs.smoothness import SmoothnessTracker
 from actors.quadruped_vector import make_vector_envs
 from actors.vector import EpisodeRecord
+from actors.parking import ParkedTasks
 from protocol.assignment import TaskAssignment
 from protocol.auth import Security, load_client_keys
 from protocol.cputime import ACTOR_COMPONENTS, CpuLedger, clock
@@ -64,10 +65,10 @@ class _Task:
         self.plan = EvalPlan(self.eval, self.E) if self.eval is not None else None
         self.T = asg.unroll_length
         seed = (asg.seed * 1_000_003 + actor_id * 10_007 + incarnation * 101) % (2**31 - 1)
-        self.policy = ActorPolicy(dict(asg.model), dict(asg.spaces), seed)
+        self.seed = seed
         self.union = ActionUnion.from_dict(asg.union) if asg.union else None
         self.mask = self.union.mask(asg.env_id) if self.union is not None else None
-        self.policy.set_mask(self.mask)
+        self.policy = self._make_policy(asg)
         self.envs = make_vector_envs(asg.env_id, asg.observation, self.E, dict(asg.env_kwargs),
                                      seed=seed, max_episode_steps=asg.max_episode_steps)
         space = self.envs.observation_space
@@ -76,6 +77,20 @@ class _Task:
         self.smoother: Optional[SmoothnessTracker] = None
         self.last_unroll_version = -1  # policy version of the previous training unroll (wait_for_new_params)
         self.republished_at_send = 0  # the actor's count of unchanged re-publications when it was sent
+        self.set_smoothness(asg.smoothness_weight)
+
+    def _make_policy(self, asg: TaskAssignment) -> ActorPolicy:
+        policy = ActorPolicy(dict(asg.model), dict(asg.spaces), self.seed)
+        policy.set_mask(self.mask)
+        return policy
+
+    def rebind(self, asg: TaskAssignment) -> None:
+        """Resume this parked task under ``asg`` (same environments): a new network when the model changed
+        (growth; it waits for the learner's weights), the stage's smoothness weight."""
+        if asg.model_rev != self.asg.model_rev or dict(asg.model) != dict(self.asg.model):
+            self.policy = self._make_policy(asg)
+            self.last_unroll_version = -1
+        self.asg, self.key = asg, asg.key
         self.set_smoothness(asg.smoothness_weight)
 
     def episode(self, ep: EpisodeRecord, mode: Optional[str] = None) -> EpisodeStat:
@@ -137,7 +152,9 @@ class Actor:
         self.actor_id, self.incarnation = -1, -1
         self.assignment: Optional[TaskAssignment] = None
         self.task: Optional[_Task] = None
+        self.parked = ParkedTasks(self._fold_and_close)  # training tasks kept alive (actors.park_tasks)
         self.pending_params: Optional[Message] = None
+        self.last_params: Optional[Message] = None  # the newest weights, for a task resumed from parking
         self.republished = 0  # how often the current weights were re-published unchanged
         self.learner_token = ""  # the learner process that gave us our id and incarnation (WELCOME's "learner")
         self.sent = 0
@@ -151,7 +168,11 @@ class Actor:
 
     def _status(self) -> dict[str, Any]:
         task = self.task  # read once: the main thread may replace it
-        env_cpu = task.envs.cpu_seconds() if task is not None and hasattr(task.envs, "cpu_seconds") else {}
+        env_cpu: dict[str, float] = {}
+        for t in [task, *self.parked]:
+            if t is not None and hasattr(t.envs, "cpu_seconds"):
+                for k, v in t.envs.cpu_seconds().items():
+                    env_cpu[k] = env_cpu.get(k, 0.0) + v
         return {"sent": self.sent, "steps": self.steps, "task": task.asg.task if task else "",
                 "version": task.policy.version if task else -1,
                 "sps": self.steps / max(1e-9, time.monotonic() - self.t0), **self.cpu.status(env_cpu)}
@@ -159,8 +180,18 @@ class Actor:
     def _close_task(self) -> None:
         """Close the current task's environments, folding their CPU seconds into the ledger."""
         task, self.task = self.task, None
-        if task is None:
-            return
+        if task is not None:
+            self._fold_and_close(task)
+
+    def _leave_task(self) -> None:
+        """Move off the current task: park it (a training task, ``park_tasks`` > 0) or close it."""
+        task, self.task = self.task, None
+        if task is not None and task.mode == "train" and task.asg.park_tasks > 0:
+            self.parked.park(task, task.asg.park_tasks)
+        elif task is not None:
+            self._fold_and_close(task)
+
+    def _fold_and_close(self, task: _Task) -> None:
         task.close()
         if hasattr(task.envs, "cpu_seconds"):
             for k, v in task.envs.cpu_seconds().items():
@@ -199,7 +230,7 @@ class Actor:
         if msg.kind == Kind.SHUTDOWN:
             self.stop_event.set()
         elif msg.kind == Kind.PARAMETERS:
-            self.pending_params = msg
+            self.pending_params = self.last_params = msg
             if self.task is not None and msg.policy_version == self.task.policy.version:
                 # the learner re-publishes unchanged weights only when it has waited a second without a
                 # full batch: it needs more unrolls before it can update (see _await_new_params)
@@ -222,10 +253,17 @@ class Actor:
         asg = self.assignment
         key = task_key(asg)
         if self.task is not None and key != self.task.key:
-            self._close_task()
+            self._leave_task()
         if asg is not None and self.task is None:
-            log.info("running %s (%s, run %s)", asg.task, asg.env_id, asg.run)
-            self.task = _Task(asg, self.actor_id, self.incarnation, self.envs_override)
+            resumed = self.parked.take(asg, int(self.envs_override or asg.envs)) if asg.mode == "train" else None
+            if resumed is not None:
+                log.debug("resuming %s (%s, run %s) where it stopped", asg.task, asg.env_id, asg.run)
+                resumed.rebind(asg)
+                self.task = resumed
+                self.pending_params = self.last_params  # its weights are older than the newest ones
+            else:
+                log.info("running %s (%s, run %s)", asg.task, asg.env_id, asg.run)
+                self.task = _Task(asg, self.actor_id, self.incarnation, self.envs_override)
         elif asg is not None and self.task is not None:
             self.task.asg = asg  # same task: pick up e.g. a new smoothness weight
             self.task.set_smoothness(asg.smoothness_weight)
@@ -264,6 +302,7 @@ class Actor:
         finally:
             self.control.stop(goodbye={"sent": self.sent, "steps": self.steps, "sent_by_run": dict(self.sent_by_run)})
             self._close_task()
+            self.parked.close_all()
             self.push.close(linger=2000)
             self.sub.close(0)
             self.ctx.term()

@@ -97,6 +97,11 @@ class ActorsConfig:
                              max=3600.0)
     restart_limit: int = _f(100, "how often the supervisor restarts a dying actor before giving up", min=0,
                             max=1_000_000)
+    park_tasks: Optional[int] = _f(
+        None, "training tasks each actor keeps alive (environments, episodes in progress, terrain-curriculum "
+              "levels) when it is moved to another task, so a task it returns to resumes where it stopped; "
+              "null: as many as the largest rotating stage has tasks (rotate_every_steps), 0 without one. 0: "
+              "rebuild a task's environments at every move", min=0, max=MAX_COUNT)
 
 
 # -- curriculum ------------------------------------------------------------------------------------

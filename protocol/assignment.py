@@ -50,6 +50,9 @@ class TaskAssignment:
     smoothness_weight: float
     param_wait_s: float
     eval: Optional[EvalSpec] = None
+    # training tasks the actor keeps alive when it is moved to another task (``actors.park_tasks``): a task it
+    # returns to resumes with its environments, episodes and terrain-curriculum levels where they stopped
+    park_tasks: int = 0
 
     @property
     def key(self) -> tuple:
@@ -79,8 +82,8 @@ class TaskAssignment:
         values: dict[str, Any] = {}
         for name in names:
             if name not in data:
-                if name == "eval":
-                    values[name] = None
+                if name in _OPTIONAL:  # absent on the wire from learners that predate the key
+                    values[name] = _OPTIONAL[name]
                     continue
                 raise ProtocolError(f"assignment: missing key {name!r}")
             check, want = _CHECKS[name]
@@ -135,7 +138,9 @@ _CHECKS: dict[str, tuple[Callable[[Any], bool], str]] = {
     "smoothness_weight": (_finite, "a finite number"),
     "param_wait_s": (lambda v: _finite(v) and v >= 0, "a finite non-negative number"),
     "eval": (lambda v: v is None or isinstance(v, dict), "a map or null"),
+    "park_tasks": (lambda v: _is_int(v) and v >= 0, "a non-negative integer"),
 }
+_OPTIONAL: dict[str, Any] = {"eval": None, "park_tasks": 0}
 
 
 def _eval_from_wire(data: Mapping[str, Any]) -> EvalSpec:

@@ -214,7 +214,8 @@ class Run:
             model=dict(self.model_config), model_rev=self.model_rev, spaces=self.info.space_meta(),
             union=self.info.union.to_dict() if self.info.union is not None else None, mode=a.mode,
             seed=int(self.cfg.seed), smoothness_weight=float(a.smoothness_weight),
-            param_wait_s=float(acfg.param_wait_s) if acfg.wait_for_new_params else 0.0, eval=ev)
+            param_wait_s=float(acfg.param_wait_s) if acfg.wait_for_new_params else 0.0, eval=ev,
+            park_tasks=park_tasks(self.cfg))
 
     def record_eval(self, rep: EvalReport, sender: Optional[str] = None) -> tuple[bool, bool]:
         """Fold an evaluator's report of this run into the open round: (pending set changed, round closed).
@@ -373,3 +374,13 @@ class Run:
         path = path or os.path.join(self.run_dir, "checkpoints", "latest.pt")
         save_atomic(self.state_dict(), path)
         return path
+
+
+def park_tasks(cfg: Any) -> int:
+    """``actors.park_tasks``, or when null the task count of the largest rotating stage (0 without one): an
+    actor rotating over a stage's tasks keeps every one of them alive, so each resumes where it stopped."""
+    if cfg.actors.park_tasks is not None:
+        return int(cfg.actors.park_tasks)
+    cur = cfg.curriculum
+    stages = cur.stages if cur.staged else ()
+    return max((len(st.tasks) for st in stages if st.rotate_every_steps), default=0)
