@@ -36,8 +36,16 @@ Keys shared by both architectures (defaults in brackets):
 
 dpnet-mlp only:
     hidden [[256, 256]]        widths of the branched policy-block layers F_1..F_L.
-    encoders [none]            list of {name, start, size, hidden: [...], out?}: an MLP per observation slice
-                               [start, start+size); the codes and the unencoded rest of the vector form F_0.
+    encoders [none]            list of {name, start, size, hidden: [...], out?}: an MLP per slice
+                               [start, start+size) of the vector a trunk reads (the observation, or what
+                               actor_obs / critic_obs select); the codes and the unencoded rest form F_0.
+                               Both trunks take the same encoders, so every slice must fit both inputs.
+    actor_obs [null]           the observation values the policy trunk reads: null (all), N (the first N)
+                               or a list of non-overlapping [start, end) ranges, in order (as the plain
+                               mlp; learner.models.obs_ranges). Needs shared_trunk: false.
+    critic_obs [null]          the same for the critic trunk: an asymmetric critic reads privileged values
+                               the policy does not (the quadruped's privileged_obs: actor_obs [[0, 921]],
+                               critic_obs [[0, 936]]). Growth keeps both (not branch keys).
 
 dpnet-cnn only:
     channels [[32, 32, 32]]    output channels of each branched CNN block F_1..F_L.
@@ -58,6 +66,7 @@ from typing import Any, Mapping
 
 from learner.models.errors import ModelConfigError
 from learner.models.keys import KeyReader
+from learner.models.obs_ranges import ObsRanges, check_obs_trunks, obs_size, parse_obs_ranges
 from learner.models.settings import NO_CORE, CoreConfig, GlyphMapConfig, check_head_gain, parse_glyph_map, read_core
 
 __all__ = ["KeyReader"]  # re-exported: it lived here before learner.models.keys
@@ -205,6 +214,8 @@ class MLPConfig:
     value_head_gain: float | str | None
     branches: BranchConfig
     core: CoreConfig = NO_CORE
+    actor_obs: ObsRanges = None  # the values each trunk reads (None: all); learner.models.obs_ranges
+    critic_obs: ObsRanges = None
 
 
 @dataclass(frozen=True)
@@ -249,9 +260,26 @@ def parse_mlp(params: Mapping[str, Any], path: str = "model") -> MLPConfig:
     r = KeyReader(params, path)
     hidden = r.int_list("hidden", [256, 256])
     cfg = MLPConfig(hidden=hidden, encoders=read_encoders(r.raw("encoders", None), r.key("encoders")),
-                    branches=read_branches(r, len(hidden), proc_layers=3, gate_hidden=64), **_common(r))
+                    branches=read_branches(r, len(hidden), proc_layers=3, gate_hidden=64),
+                    actor_obs=parse_obs_ranges(r.raw("actor_obs", None), r.key("actor_obs")),
+                    critic_obs=parse_obs_ranges(r.raw("critic_obs", None), r.key("critic_obs")), **_common(r))
     r.finish()
+    check_obs_trunks(cfg.actor_obs, cfg.critic_obs, cfg.shared_trunk, path)
+    for key in ("actor_obs", "critic_obs"):
+        ranges = getattr(cfg, key)
+        if ranges is not None:  # otherwise the observation size is known at build only (SliceEncoders)
+            check_encoders_fit(cfg.encoders, obs_size(ranges, 0), f"{path}.{key}", path)
     return cfg
+
+
+def check_encoders_fit(encoders: tuple[EncoderConfig, ...], size: int, reads: str, path: str = "model") -> None:
+    """Raise unless every encoder slice lies inside the ``size`` values a trunk reads (``reads``: what
+    selects them, named in the error)."""
+    for k, enc in enumerate(encoders):
+        if enc.start + enc.size > size:
+            raise ModelConfigError(f"{path}.encoders[{k}]: slice [{enc.start}, {enc.start + enc.size}) of "
+                                   f"{enc.name!r} does not fit the {size} values {reads} selects (encoder "
+                                   "slices index into each trunk's selected vector)")
 
 
 def parse_cnn(params: Mapping[str, Any], num_glyphs: int, path: str = "model") -> CNNConfig:

@@ -1,7 +1,10 @@
 """The DPNet actor-critic: policy and value heads on one or two DPNet trunks.
 
 The paper uses separate actor and critic networks of identical architecture (Appendix B, D); that is
-the default here. ``shared_trunk: true`` puts both heads on one trunk.
+the default here. ``shared_trunk: true`` puts both heads on one trunk. With ``actor_obs`` /
+``critic_obs`` (dpnet-mlp) each trunk reads its own columns of the observation (an
+:class:`~learner.models.obs_select.ObsSelect` before it, e.g. an asymmetric critic that also reads
+privileged values); without them the trunks read the observation as it comes.
 
 Heads (usable by the V-trace learner through :class:`~learner.models.base.ModelOutput`):
 * categorical: ``policy`` = logits ``[N, A]`` over the task set's union action space; the legal-action
@@ -20,7 +23,9 @@ from torch import nn
 from learner.models.base import ModelOutput, init_heads
 from learner.models.core import NO_CORE, CoreConfig, TrunkCoreActorCritic
 from learner.models.edd import RECORD_KEY, LayerRecord
+from learner.models.errors import ModelConfigError
 from learner.models.inputs import head_for
+from learner.models.obs_select import ObsSelect
 
 CRITIC_RECORD_KEY = "dpnet_critic"
 
@@ -30,19 +35,30 @@ class DPNetActorCritic(TrunkCoreActorCritic):
     (``core``, :mod:`learner.models.core`), and linear policy and value heads.
 
     Attributes kept for growth and model-info: ``config`` (the ``model:`` block, with ``arch``),
-    ``obs_space``, ``action_space``.
+    ``obs_space``, ``action_space``, ``actor_select`` / ``critic_select`` (the columns each trunk reads:
+    an :class:`~learner.models.obs_select.ObsSelect`, or None for the whole observation).
+
+    ``make_trunk(role)`` builds the ``"actor"`` or the ``"critic"`` trunk; ``selects`` maps a role to
+    its selection (a role left out reads everything). Selections hold no parameters or persistent
+    buffers, so the state-dict keys are the same with or without them.
     """
 
-    def __init__(self, make_trunk: Callable[[], nn.Module], shared_trunk: bool, init_log_std: float,
+    def __init__(self, make_trunk: Callable[[str], nn.Module], shared_trunk: bool, init_log_std: float,
                  config: Mapping[str, Any], obs_space: gym.spaces.Box, action_space: gym.Space,
                  policy_head_gain: float | str | None = "default",
-                 value_head_gain: float | str | None = "default", core: CoreConfig = NO_CORE) -> None:
+                 value_head_gain: float | str | None = "default", core: CoreConfig = NO_CORE,
+                 selects: Optional[Mapping[str, Optional[ObsSelect]]] = None) -> None:
         super().__init__()
         self.head, self.num_actions = head_for(action_space)
         self.config = dict(config)
         self.obs_space, self.action_space = obs_space, action_space
-        self.actor_trunk = make_trunk()
-        self.critic_trunk = None if shared_trunk else make_trunk()
+        selects = dict(selects or {})
+        if shared_trunk and any(v is not None for v in selects.values()):
+            raise ModelConfigError("model.shared_trunk: actor_obs / critic_obs need shared_trunk: false "
+                                   "(the trunks read different inputs)")
+        self.actor_select, self.critic_select = selects.get("actor"), selects.get("critic")
+        self.actor_trunk = make_trunk("actor")
+        self.critic_trunk = None if shared_trunk else make_trunk("critic")
         feat = self.attach_cores(core, int(self.actor_trunk.out_dim))
         self.policy_head = nn.Linear(feat, self.num_actions)
         self.value_head = nn.Linear(feat, 1)
@@ -56,12 +72,13 @@ class DPNetActorCritic(TrunkCoreActorCritic):
         for a separate critic, of the critic (``"dpnet_critic"``) that
         :func:`learner.models.edd.effective_decision_depth` reads."""
         actor_rec: list[LayerRecord] | None = [] if record else None
-        feat = self.actor_trunk(obs, actor_rec)
+        feat = self.actor_trunk(obs if self.actor_select is None else self.actor_select(obs), actor_rec)
         out: dict[str, Any] = {}
         vfeat = None
         if self.critic_trunk is not None:
             critic_rec: list[LayerRecord] | None = [] if record else None
-            vfeat = self.critic_trunk(obs, critic_rec)
+            vobs = obs if self.critic_select is None else self.critic_select(obs)
+            vfeat = self.critic_trunk(vobs, critic_rec)
             if record:
                 out[CRITIC_RECORD_KEY] = critic_rec
         if record:

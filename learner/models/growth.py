@@ -4,7 +4,9 @@ The paper trains a plain MLP in the first stage and adds the auxiliary branches 
 second (Sec. 4, Appendix B). Here a plain network is a DPNet config with ``span: 0`` and
 ``backbone_gating: false`` (exactly a plain MLP or CNN); :func:`grow_dpnet` builds the grown config
 and copies every tensor the two networks share (encoders, input embedding, backbone layers, MLP tail,
-heads, log-std), leaving the new branches and gates at their initialisation.
+heads, log-std), leaving the new branches and gates at their initialisation. What each trunk reads
+(``actor_obs`` / ``critic_obs``, e.g. an asymmetric critic's privileged values) carries over unchanged:
+a growth that changes it is refused.
 
 Why the outputs barely move: at init the new backbone gates multiply each branched feature by about
 ``g_b = init.backbone_gate``, and every branch adds a processing output of about ``s = init.proc_scale``
@@ -37,6 +39,7 @@ import torch
 
 from learner.models.dpnet_model import DPNetActorCritic
 from learner.models.errors import ModelConfigError
+from learner.models.obs_ranges import OBS_KEYS, parse_obs_ranges
 
 # Submodules of a DPNet stack that growth may add (everything else must come from the plain network).
 BRANCH_PARTS = ("backbone_gates", "dilations", "dilation_gates", "shortcuts", "shortcut_gates", "layer_gates")
@@ -69,6 +72,11 @@ def grow_dpnet(plain_model: DPNetActorCritic, grown_config: Mapping[str, Any]) -
     merged = {**plain_model.config, **dict(grown_config)}
     if merged["arch"] != plain_model.config["arch"]:
         raise ModelConfigError(f"grow.arch: cannot grow {plain_model.config['arch']!r} into {merged['arch']!r}")
+    for key in OBS_KEYS:  # what each trunk reads carries over: the copied first layers depend on it
+        before, after = (parse_obs_ranges(c.get(key), f"grow.{key}") for c in (plain_model.config, merged))
+        if before != after:
+            raise ModelConfigError(f"grow.{key}: growth keeps what each trunk reads; the plain network has "
+                                   f"{plain_model.config.get(key)!r}, the grown config {merged.get(key)!r}")
     grown = build_model(merged, plain_model.obs_space, plain_model.action_space)
     assert isinstance(grown, DPNetActorCritic)
     src, dst = plain_model.state_dict(), grown.state_dict()

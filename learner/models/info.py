@@ -28,6 +28,8 @@ from torch import nn
 from torch.utils.flop_counter import FlopCounterMode
 
 from learner.models.errors import ModelConfigError
+from learner.models.obs_ranges import describe_obs
+from learner.models.obs_select import ObsSelect
 
 
 def count_params(module: nn.Module | None) -> int:
@@ -137,6 +139,7 @@ def describe(config: Mapping[str, Any], obs_space: gym.spaces.Box, action_space:
     lines.append(f"parameters: {_fmt(count_params(model))}")
     lines.append(f"FLOPs per forward (1 sample, actor + critic): {_fmt(flops)}; multiply-adds {_fmt(flops // 2)}")
     actor, critic = getattr(model, "actor_trunk", None), getattr(model, "critic_trunk", None)
+    lines += _input_lines(model, obs_space)
     if actor is not None and _glyph_map_input(actor) is not None:
         lines += _glyph_map_lines(actor)
     lines += _core_lines(model)
@@ -145,18 +148,48 @@ def describe(config: Mapping[str, Any], obs_space: gym.spaces.Box, action_space:
                  - count_params(getattr(model, "actor_core", None)) - count_params(getattr(model, "critic_core", None)))
         lines.append(f"  actor trunk {count_params(actor):,}, critic trunk "
                      f"{'shared' if critic is None else f'{count_params(critic):,}'}, heads {heads:,}")
-        lines.append("  per trunk: " + ", ".join(f"{k} {v:,}" for k, v in _groups(actor).items()))
+        same_inputs = critic is None or critic.stack.shapes[0] == actor.stack.shapes[0]
+        groups = (("per trunk", actor),) if same_inputs else (("actor trunk", actor), ("critic trunk", critic))
+        for name, trunk in groups:
+            lines.append(f"  {name}: " + ", ".join(f"{k} {v:,}" for k, v in _groups(trunk).items()))
         plain = build_model(plain_config(config), obs_space, action_space)
         lines.append(f"plain backbone (span 0, no gates): parameters {_fmt(count_params(plain))}, "
                      f"FLOPs {_fmt(forward_flops(plain, obs_space))}")
-        lines.append("structure of one trunk (parameters per module; F_i shapes without batch):")
+        lines.append(f"structure of {'one trunk' if same_inputs else 'the actor trunk'} (parameters per module; "
+                     "F_i shapes without batch):")
         lines += _stack_lines(actor.stack)
+        if not same_inputs:
+            lines.append(f"  critic trunk: F_0 {list(critic.stack.shapes[0])} (it reads other inputs), so B_1 and "
+                         "the branches from F_0 are wider; the rest as above")
         tail = getattr(actor, "tail", None)
         if tail is not None:
             lines.append(f"  tail {[m.out_features for m in tail if isinstance(m, nn.Linear)]}: {count_params(tail):,}")
         lines.append(f"  heads: policy {model.policy_head.in_features}->{model.num_actions}, value "
                      f"{model.value_head.in_features}->1")
     return "\n".join(lines)
+
+
+def _trunk_reads(model: nn.Module, role: str, obs_space: gym.spaces.Box) -> str:
+    """What the ``role`` (actor, critic) trunk of ``model`` reads: its ``actor_obs`` / ``critic_obs``."""
+    select = getattr(model, f"{role}_select", None)  # DPNet: before the trunk; plain MLP: inside it
+    if select is None:
+        trunk = getattr(model, f"{role}_trunk")
+        select = next((m for m in trunk.modules() if isinstance(m, ObsSelect)), None)
+    if select is not None:
+        return describe_obs(select.ranges)
+    shape = tuple(obs_space.shape)
+    return describe_obs(None, shape[0]) if len(shape) == 1 else f"the whole {list(shape)} observation"
+
+
+def _input_lines(model: nn.Module, obs_space: gym.spaces.Box) -> list[str]:
+    """Which observation values each trunk reads (``model.actor_obs`` / ``critic_obs``)."""
+    inner = getattr(model, "inner", model)  # observation normalisation wraps the network
+    if getattr(inner, "actor_trunk", None) is None:
+        return []
+    actor = _trunk_reads(inner, "actor", obs_space)
+    if getattr(inner, "critic_trunk", None) is None:
+        return [f"inputs: one shared trunk reads {actor}"]
+    return [f"inputs: actor trunk reads {actor}; critic trunk reads {_trunk_reads(inner, 'critic', obs_space)}"]
 
 
 def _core_lines(model: nn.Module) -> list[str]:

@@ -12,7 +12,8 @@ Config keys (``model:`` block):
         (bound the Gaussian mean with a tanh), actor_obs / critic_obs (the observation values the policy /
         the critic reads: N for the first N, or a list of ``[start, end)`` ranges; default all. An
         asymmetric critic reads privileged values appended to the observation, e.g. the quadruped's
-        ``privileged_obs``, that the policy does not; needs ``shared_trunk: false``)
+        ``privileged_obs``, that the policy does not; needs ``shared_trunk: false``; dpnet-mlp takes the same
+        keys: :mod:`learner.models.obs_ranges`)
 
 ``policy_head_gain`` / ``value_head_gain``: orthogonal init of the policy / value head with this gain
 (0: zeros) and zero bias, or null for PyTorch's default; the defaults are 0.01 / 0 for a Gaussian head
@@ -36,6 +37,8 @@ from learner.models.core import NO_CORE, CoreConfig, TrunkCoreActorCritic, parse
 from learner.models.errors import ModelConfigError
 from learner.models.glyph_map import build_plain_trunk, glyph_map_layout, parse_glyph_map, plain_conv_layers
 from learner.models.inputs import ObservationInput, head_for
+from learner.models.obs_ranges import check_obs_trunks
+from learner.models.obs_select import ObsSelect, obs_select
 from learner.models.plain_config import CNN_DEFAULTS, MLP_DEFAULTS
 
 _ACTIVATIONS = {"elu": nn.ELU, "relu": nn.ReLU, "tanh": nn.Tanh, "silu": nn.SiLU}
@@ -125,37 +128,6 @@ def build_cnn(params: Mapping[str, Any], obs_space: gym.spaces.Box, action_space
                             core=parse_core(p["core"]))
 
 
-class _Select(nn.Module):
-    """Keeps the listed positions of flat feature vectors (the inputs one trunk of an asymmetric model reads)."""
-
-    def __init__(self, index: list[int]) -> None:
-        super().__init__()
-        self.register_buffer("index", torch.tensor(index, dtype=torch.int64), persistent=False)
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return x.index_select(-1, self.index)
-
-
-def _obs_ranges(value: Any, key: str, in_dim: int) -> Optional[list[int]]:
-    """Validate ``model.actor_obs`` / ``critic_obs``: None (all inputs), N (the first N) or a list of
-    ``[start, end)`` ranges; returns the positions read, in order, or None for all of them."""
-    if value is None:
-        return None
-    ranges = [[0, value]] if isinstance(value, int) and not isinstance(value, bool) else value
-    ok = isinstance(ranges, (list, tuple)) and len(ranges) > 0
-    index: list[int] = []
-    for r in ranges if ok else ():
-        if (not isinstance(r, (list, tuple)) or len(r) != 2 or any(isinstance(x, bool) or not isinstance(x, int)
-                                                                   for x in r) or not 0 <= r[0] < r[1] <= in_dim):
-            ok = False
-            break
-        index += range(r[0], r[1])
-    if not ok or len(set(index)) != len(index):
-        raise ModelConfigError(f"{key}: expected N or a list of non-overlapping [start, end) ranges within the "
-                               f"{in_dim} observation values, got {value!r}")
-    return None if index == list(range(in_dim)) else index
-
-
 def build_mlp(params: Mapping[str, Any], obs_space: gym.spaces.Box, action_space: gym.Space) -> ActorCritic:
     """A plain MLP on a flat observation vector (optionally an asymmetric critic, ``actor_obs``)."""
     p = take(params, MLP_DEFAULTS, "mlp")
@@ -164,18 +136,16 @@ def build_mlp(params: Mapping[str, Any], obs_space: gym.spaces.Box, action_space
     act = activation(p["activation"])
     head, n = head_for(action_space)
     in_dim = int(np.prod(obs_space.shape))
-    actor_obs = _obs_ranges(p["actor_obs"], "model.actor_obs", in_dim)
-    critic_obs = _obs_ranges(p["critic_obs"], "model.critic_obs", in_dim)
+    actor_obs = obs_select(p["actor_obs"], "model.actor_obs", in_dim)
+    critic_obs = obs_select(p["critic_obs"], "model.critic_obs", in_dim)
     selects = actor_obs is not None or critic_obs is not None
-    if selects and p["shared_trunk"]:
-        raise ModelConfigError("model.actor_obs / critic_obs: need shared_trunk: false "
-                               "(the trunks read different inputs)")
+    check_obs_trunks(p["actor_obs"], p["critic_obs"], bool(p["shared_trunk"]))
     if selects and not p["hidden"]:
         raise ModelConfigError("model.actor_obs / critic_obs: need at least one hidden layer")
 
-    def make_trunk(index: Optional[list[int]] = None) -> nn.Module:
-        layers: list[nn.Module] = [nn.Flatten()] + ([_Select(index)] if index is not None else [])
-        d = in_dim if index is None else len(index)
+    def make_trunk(select: Optional[ObsSelect] = None) -> nn.Module:
+        layers: list[nn.Module] = [nn.Flatten()] + ([select] if select is not None else [])
+        d = in_dim if select is None else select.out_dim
         for h in p["hidden"]:
             layers += [nn.Linear(d, int(h)), act()]
             d = int(h)

@@ -14,6 +14,7 @@ from typing import Any, Mapping, Optional
 from learner.models.dpnet_config import ACTIVATIONS
 from learner.models.errors import ModelConfigError
 from learner.models.keys import KeyReader
+from learner.models.obs_ranges import ObsRanges, check_obs_trunks, parse_obs_ranges
 from learner.models.settings import NO_CORE, NUM_GLYPHS, CoreConfig, GlyphMapConfig, check_head_gain, parse_glyph_map, read_core
 
 CNN_DEFAULTS: dict[str, Any] = {
@@ -27,8 +28,6 @@ MLP_DEFAULTS: dict[str, Any] = {
     "policy_head_gain": "default", "value_head_gain": "default", "actor_obs": None, "critic_obs": None,
     "core": None}
 """The plain MLP (see :mod:`learner.models.plain`)."""
-
-ObsRanges = Optional[tuple[tuple[int, int], ...]]
 
 
 @dataclass(frozen=True)
@@ -105,26 +104,6 @@ def parse_plain_cnn(params: Mapping[str, Any], path: str = "model") -> PlainCNNC
     return cfg
 
 
-def obs_ranges(value: Any, key: str) -> ObsRanges:
-    """Validate an ``actor_obs`` / ``critic_obs`` value without the observation size: None (all
-    values), N (the first N) or a non-empty list of non-overlapping ``[start, end)`` ranges."""
-    if value is None:
-        return None
-    ranges = [[0, value]] if isinstance(value, int) and not isinstance(value, bool) else value
-    ok = isinstance(ranges, (list, tuple)) and len(ranges) > 0
-    out: list[tuple[int, int]] = []
-    for rng in ranges if ok else ():
-        if (not isinstance(rng, (list, tuple)) or len(rng) != 2
-                or any(isinstance(x, bool) or not isinstance(x, int) for x in rng) or not 0 <= rng[0] < rng[1]):
-            ok = False
-            break
-        out.append((int(rng[0]), int(rng[1])))
-    index = [i for a, b in out for i in range(a, b)]
-    if not ok or len(set(index)) != len(index):
-        raise ModelConfigError(f"{key}: expected N or a list of non-overlapping [start, end) ranges, got {value!r}")
-    return tuple(out)
-
-
 def parse_plain_mlp(params: Mapping[str, Any], path: str = "model") -> PlainMLPConfig:
     """Validate an ``mlp`` block found at key path ``path``."""
     r, d = KeyReader(params, path), MLP_DEFAULTS
@@ -135,13 +114,11 @@ def parse_plain_mlp(params: Mapping[str, Any], path: str = "model") -> PlainMLPC
     cfg = PlainMLPConfig(
         hidden=r.int_list("hidden", d["hidden"], allow_empty=True),
         mean_limit=None if limit is None else float(limit),
-        actor_obs=obs_ranges(r.raw("actor_obs", None), r.key("actor_obs")),
-        critic_obs=obs_ranges(r.raw("critic_obs", None), r.key("critic_obs")), **_common(r, d))
+        actor_obs=parse_obs_ranges(r.raw("actor_obs", None), r.key("actor_obs")),
+        critic_obs=parse_obs_ranges(r.raw("critic_obs", None), r.key("critic_obs")), **_common(r, d))
     r.finish()
+    check_obs_trunks(cfg.actor_obs, cfg.critic_obs, cfg.shared_trunk, path)
     if cfg.actor_obs is not None or cfg.critic_obs is not None:
-        if cfg.shared_trunk:
-            raise ModelConfigError(f"{r.key('shared_trunk')}: actor_obs / critic_obs need shared_trunk: false "
-                                   "(the trunks read different inputs)")
         if not cfg.hidden:
             raise ModelConfigError(f"{r.key('hidden')}: actor_obs / critic_obs need at least one hidden layer")
     return cfg
