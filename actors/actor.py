@@ -27,12 +27,8 @@ from typing import Any, Optional
 import numpy as np
 import zmq
 
-from actors.envs.minihack import ActionUnion
-from actors.evaluation import EvalPlan, eval_envs
-from actors.policy import ActorPolicy
+from actors.actor_task import ActorTask
 from actors.envs.smoothness import SmoothnessTracker
-from actors.quadruped_vector import make_vector_envs
-from actors.vector import EpisodeRecord
 from actors.parking import ParkedTasks
 from protocol.assignment import TaskAssignment
 from protocol.auth import Security, load_client_keys
@@ -47,69 +43,6 @@ from protocol.trajectory import Trajectory
 from protocol.sockets import drain_latest, make_socket, make_sub, send_with_timeout
 
 log = logging.getLogger(__name__)
-
-
-class _Task:
-    """Everything built from one assignment: environments, policy, buffers."""
-
-    def __init__(self, asg: TaskAssignment, actor_id: int, incarnation: int, envs_override: Optional[int]) -> None:
-        self.asg = asg
-        self.key = asg.key
-        self.mode = asg.mode
-        self.eval = asg.eval
-        self.eval_episodes: list[EpisodeStat] = []
-        self.eval_done = False
-        self.E = int(envs_override or asg.envs)
-        if self.eval is not None:  # no more environments than episodes to run
-            self.E = eval_envs(self.eval, self.E)
-        self.plan = EvalPlan(self.eval, self.E) if self.eval is not None else None
-        self.T = asg.unroll_length
-        seed = (asg.seed * 1_000_003 + actor_id * 10_007 + incarnation * 101) % (2**31 - 1)
-        self.seed = seed
-        self.union = ActionUnion.from_dict(asg.union) if asg.union else None
-        self.mask = self.union.mask(asg.env_id) if self.union is not None else None
-        self.policy = self._make_policy(asg)
-        self.envs = make_vector_envs(asg.env_id, asg.observation, self.E, dict(asg.env_kwargs),
-                                     seed=seed, max_episode_steps=asg.max_episode_steps)
-        space = self.envs.observation_space
-        self.obs = np.empty((self.T + 1, self.E, *space.shape), dtype=space.dtype)
-        self.envs.reset(seeds=[seed + i for i in range(self.E)], out=self.obs[0])
-        self.smoother: Optional[SmoothnessTracker] = None
-        self.last_unroll_version = -1  # policy version of the previous training unroll (wait_for_new_params)
-        self.republished_at_send = 0  # the actor's count of unchanged re-publications when it was sent
-        self.set_smoothness(asg.smoothness_weight)
-
-    def _make_policy(self, asg: TaskAssignment) -> ActorPolicy:
-        policy = ActorPolicy(dict(asg.model), dict(asg.spaces), self.seed)
-        policy.set_mask(self.mask)
-        return policy
-
-    def rebind(self, asg: TaskAssignment) -> None:
-        """Resume this parked task under ``asg`` (same environments): a new network when the model changed
-        (growth; it waits for the learner's weights), the stage's smoothness weight."""
-        if asg.model_rev != self.asg.model_rev or dict(asg.model) != dict(self.asg.model):
-            self.policy = self._make_policy(asg)
-            self.last_unroll_version = -1
-        self.asg, self.key = asg, asg.key
-        self.set_smoothness(asg.smoothness_weight)
-
-    def episode(self, ep: EpisodeRecord, mode: Optional[str] = None) -> EpisodeStat:
-        """The statistics of an episode that just finished in one of this task's environments (``mode``:
-        an evaluation episode's, "eval" or "eval-greedy"; default the task's mode)."""
-        return EpisodeStat(self.asg.task, ep.episode_return, ep.length, ep.success, mode or self.mode,
-                           dict(ep.extras))
-
-    def set_smoothness(self, weight: float) -> None:
-        """Apply the stage's smoothness weight: inside the environment where it computes the reward on the
-        actions it applies (quadruped), else here on the policy's action output."""
-        if hasattr(self.envs, "set_smoothness_weight"):
-            self.envs.set_smoothness_weight(weight)
-            self.smooth_w = 0.0
-        else:
-            self.smooth_w = weight
-
-    def close(self) -> None:
-        self.envs.close()
 
 
 def task_key(asg: Optional[TaskAssignment]) -> Optional[tuple]:
@@ -151,7 +84,7 @@ class Actor:
         self.stop_event = threading.Event()
         self.actor_id, self.incarnation = -1, -1
         self.assignment: Optional[TaskAssignment] = None
-        self.task: Optional[_Task] = None
+        self.task: Optional[ActorTask] = None
         self.parked = ParkedTasks(self._fold_and_close)  # training tasks kept alive (actors.park_tasks)
         self.pending_params: Optional[Message] = None
         self.last_params: Optional[Message] = None  # the newest weights, for a task resumed from parking
@@ -191,7 +124,7 @@ class Actor:
         elif task is not None:
             self._fold_and_close(task)
 
-    def _fold_and_close(self, task: _Task) -> None:
+    def _fold_and_close(self, task: ActorTask) -> None:
         task.close()
         if hasattr(task.envs, "cpu_seconds"):
             for k, v in task.envs.cpu_seconds().items():
@@ -263,7 +196,7 @@ class Actor:
                 self.pending_params = self.last_params  # its weights are older than the newest ones
             else:
                 log.info("running %s (%s, run %s)", asg.task, asg.env_id, asg.run)
-                self.task = _Task(asg, self.actor_id, self.incarnation, self.envs_override)
+                self.task = ActorTask(asg, self.actor_id, self.incarnation, self.envs_override)
         elif asg is not None and self.task is not None:
             self.task.asg = asg  # same task: pick up e.g. a new smoothness weight
             self.task.set_smoothness(asg.smoothness_weight)
@@ -309,7 +242,7 @@ class Actor:
         log.info("actor %s stopped after %d unrolls (%d steps)", self.name, self.sent, self.steps)
         return 0
 
-    def _evaluate(self, task: _Task) -> None:
+    def _evaluate(self, task: ActorTask) -> None:
         """Run T steps of evaluation episodes (nothing is sent for training) and report the episodes that
         finished, as they finish, each tagged with its mode; stop when every environment has played its
         slots (:mod:`actors.evaluation`: M episodes per mode; the learner reassigns this actor then)."""
@@ -340,7 +273,7 @@ class Actor:
                                       policy_version=task.policy.version, meta={"eval": report.to_wire()}))
         task.eval_done = plan.done
 
-    def _await_new_params(self, task: _Task) -> bool:
+    def _await_new_params(self, task: ActorTask) -> bool:
         """``param_wait_s > 0`` (``actors.wait_for_new_params``): before an unroll, wait until parameters newer
         than those of this task's previous unroll have arrived. A learner that cannot fill a batch without
         this actor's next unroll must not stall it: the wait also ends when the learner has re-published the
@@ -363,7 +296,7 @@ class Actor:
                 return False
         return True
 
-    def _unroll(self, task: _Task) -> None:
+    def _unroll(self, task: ActorTask) -> None:
         T, E = task.T, task.E
         head = task.policy.model.head
         actions = np.empty((T, E), np.int64) if head == "categorical" else np.empty(

@@ -40,7 +40,7 @@ class ParkedTasks:
         return iter(list(self._tasks.values()))
 
     def park(self, task: Any, capacity: int) -> None:
-        """Keep ``task`` (an actor's ``_Task`` in training mode) for later; close it if ``capacity`` is 0,
+        """Keep ``task`` (an actor's ``ActorTask`` in training mode) for later; close it if ``capacity`` is 0,
         and close the oldest parked ones beyond ``capacity``."""
         key = (task.asg.run, task.asg.task)
         old = self._tasks.pop(key, None)

@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 import torch
 
-from actors.actor import Actor, _Task
+from actors.actor import Actor
+from actors.actor_task import ActorTask as _Task
 from actors.evaluation import EvalPlan, eval_envs
 from curricula.allocation import ActorJob
 from curricula.loader import parse_config

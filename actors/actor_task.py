@@ -1,0 +1,82 @@
+"""One task as an actor runs it: the environments, the policy and the buffers built from one assignment.
+
+An actor holds the task it runs (``Actor.task``) and, with ``actors.park_tasks``, the training tasks it was
+moved off (:mod:`actors.parking`); :meth:`ActorTask.rebind` resumes a parked one under a new assignment.
+"""
+from __future__ import annotations
+
+from typing import Optional
+
+import numpy as np
+
+from actors.envs.minihack import ActionUnion
+from actors.envs.smoothness import SmoothnessTracker
+from actors.evaluation import EvalPlan, eval_envs
+from actors.policy import ActorPolicy
+from actors.quadruped_vector import make_vector_envs
+from actors.vector import EpisodeRecord
+from protocol.assignment import TaskAssignment
+from protocol.episodes import EpisodeStat
+
+
+class ActorTask:
+    """Everything built from one assignment: environments, policy, buffers."""
+
+    def __init__(self, asg: TaskAssignment, actor_id: int, incarnation: int, envs_override: Optional[int]) -> None:
+        self.asg = asg
+        self.key = asg.key
+        self.mode = asg.mode
+        self.eval = asg.eval
+        self.eval_episodes: list[EpisodeStat] = []
+        self.eval_done = False
+        self.E = int(envs_override or asg.envs)
+        if self.eval is not None:  # no more environments than episodes to run
+            self.E = eval_envs(self.eval, self.E)
+        self.plan = EvalPlan(self.eval, self.E) if self.eval is not None else None
+        self.T = asg.unroll_length
+        seed = (asg.seed * 1_000_003 + actor_id * 10_007 + incarnation * 101) % (2**31 - 1)
+        self.seed = seed
+        self.union = ActionUnion.from_dict(asg.union) if asg.union else None
+        self.mask = self.union.mask(asg.env_id) if self.union is not None else None
+        self.policy = self._make_policy(asg)
+        self.envs = make_vector_envs(asg.env_id, asg.observation, self.E, dict(asg.env_kwargs),
+                                     seed=seed, max_episode_steps=asg.max_episode_steps)
+        space = self.envs.observation_space
+        self.obs = np.empty((self.T + 1, self.E, *space.shape), dtype=space.dtype)
+        self.envs.reset(seeds=[seed + i for i in range(self.E)], out=self.obs[0])
+        self.smoother: Optional[SmoothnessTracker] = None
+        self.last_unroll_version = -1  # policy version of the previous training unroll (wait_for_new_params)
+        self.republished_at_send = 0  # the actor's count of unchanged re-publications when it was sent
+        self.set_smoothness(asg.smoothness_weight)
+
+    def _make_policy(self, asg: TaskAssignment) -> ActorPolicy:
+        policy = ActorPolicy(dict(asg.model), dict(asg.spaces), self.seed)
+        policy.set_mask(self.mask)
+        return policy
+
+    def rebind(self, asg: TaskAssignment) -> None:
+        """Resume this parked task under ``asg`` (same environments): a new network when the model changed
+        (growth; it waits for the learner's weights), the stage's smoothness weight."""
+        if asg.model_rev != self.asg.model_rev or dict(asg.model) != dict(self.asg.model):
+            self.policy = self._make_policy(asg)
+            self.last_unroll_version = -1
+        self.asg, self.key = asg, asg.key
+        self.set_smoothness(asg.smoothness_weight)
+
+    def episode(self, ep: EpisodeRecord, mode: Optional[str] = None) -> EpisodeStat:
+        """The statistics of an episode that just finished in one of this task's environments (``mode``:
+        an evaluation episode's, "eval" or "eval-greedy"; default the task's mode)."""
+        return EpisodeStat(self.asg.task, ep.episode_return, ep.length, ep.success, mode or self.mode,
+                           dict(ep.extras))
+
+    def set_smoothness(self, weight: float) -> None:
+        """Apply the stage's smoothness weight: inside the environment where it computes the reward on the
+        actions it applies (quadruped), else here on the policy's action output."""
+        if hasattr(self.envs, "set_smoothness_weight"):
+            self.envs.set_smoothness_weight(weight)
+            self.smooth_w = 0.0
+        else:
+            self.smooth_w = weight
+
+    def close(self) -> None:
+        self.envs.close()
