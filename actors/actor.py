@@ -192,6 +192,7 @@ class Actor:
             if resumed is not None:
                 log.debug("resuming %s (%s, run %s) where it stopped", asg.task, asg.env_id, asg.run)
                 resumed.rebind(asg)
+                resumed.republished_at_send = self.republished  # re-publications while parked do not count
                 self.task = resumed
                 self.pending_params = self.last_params  # its weights are older than the newest ones
             else:

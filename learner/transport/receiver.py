@@ -6,7 +6,8 @@ than the current one is not this run's (counted apart, with its episodes); one t
 is ``rejected``; one whose task is not trained now is ``dropped_task``; one whose policy is more than
 ``max_policy_lag`` versions behind the learner is ``dropped_lag``; the rest are cut into full batches
 onto ``batches``. The learner's main loop takes batches with :meth:`TrajectoryReceiver.take`, which
-discards one whose task stopped being trained while it was queued, and reports each trained batch with
+discards one whose task stopped being trained while it was queued and drops (``dropped_lag``) one that
+fell more than ``max_policy_lag`` versions behind while it was queued, and reports each trained batch with
 :meth:`TrajectoryReceiver.trained`; :meth:`TrajectoryReceiver.end_run` closes a run (what still waits is
 ``leftover``). Episode statistics of this run's unrolls go onto ``episodes`` as ``(run_id, EpisodeStat)``
 whatever the unroll's fate (they describe the actor's episodes, not the training data). The thread
@@ -217,18 +218,25 @@ class TrajectoryReceiver(threading.Thread):
         """The next batch still wanted by the current run, or None (waits up to ``timeout_s``).
 
         A batch of another run is left over; one with a column of a task that is no longer trained
-        (it changed while the batch was queued) is discarded.
+        (it changed while the batch was queued) is discarded; one with a column more than ``max_lag``
+        versions behind the learner now is dropped for lag. Without that last check a backlog, once
+        queued (the learner slowed down while actors ran on), would stay: on-policy actors
+        (``wait_for_new_params``) send one unroll per new version, as many as the learner takes, so every
+        later batch would be trained that many versions late.
         """
         try:
             batch = self.batches.get(timeout=timeout_s)
         except queue.Empty:
             return None
-        run_id, _spec, active, _version, _lag = self.gate.view()
+        run_id, _spec, active, version, max_lag = self.gate.view()
         if batch.run_id != run_id:
             self.settle(batch, "leftover")
             return None
         if not set(batch.tasks) <= active:
             self.settle(batch, "discarded")
+            return None
+        if batch.versions.numel() and version - int(batch.versions.min()) > max_lag:
+            self.settle(batch, "dropped_lag")
             return None
         return batch
 

@@ -114,3 +114,25 @@ def test_run_end_while_the_receiver_waits_for_room(wire, make_trajectory) -> Non
     s = rx.acc.snapshot()["senders"]["a#0"]
     assert s["received"] == sum(s[f] for f in FATES) and s["leftover"] == s["received"]
     assert rx.batches.empty()
+
+
+def test_a_batch_that_went_stale_in_the_queue_is_dropped_for_lag(wire, make_trajectory) -> None:
+    """A backlog queued while the learner was slow is dropped once it is more than max_policy_lag behind,
+    instead of being trained late forever (on-policy actors would keep it at that depth)."""
+    rx, push = wire
+    acc = rx.acc
+    for seq, version in enumerate((10, 9)):  # 6 columns -> b1 = u0[0:2] (v10), b2 = u0[2] + u1[0] (v10, v9)
+        send(push, make_trajectory(SPEC, E, run_id="r1", task="A", sender="a", seq=seq, version=version).to_message())
+    _wait_for("two batches queued", lambda: rx.batches.full() and acc.totals()["received"] == 2)
+    with rx.gate.lock:  # the learner trained on: b1's columns are 3 versions behind (allowed), b2's oldest 4
+        rx.gate.version = 13
+    b1 = rx.take(1.0)
+    assert b1 is not None and b1.versions.tolist() == [10, 10]
+    rx.trained(b1)
+    assert rx.take(1.0) is None  # b2 (u0's last column): dropped for lag
+    _wait_for("b3 queued", lambda: not rx.batches.empty())
+    assert rx.take(1.0) is None  # b3 = u1[1:3], version 9: 4 behind as well
+    rx.end_run()
+    s = acc.snapshot()["senders"]["a#0"]
+    assert s["received"] == sum(s[f] for f in FATES) == 2
+    assert s["dropped_lag"] == 2 and s["batched"] == 0  # both unrolls' last columns were in stale batches
