@@ -2,7 +2,8 @@
 # growth, span 3, trained in parallel from step 0): no smoothness reward, no EWC, no growth.
 # Same budget, actors, terrain and command curricula as locomotion-progressive-quick.yaml (6M steps, 2 actors x
 # 128 robots rotating over the stage's tasks every 98,304 steps; see its header), one of the four arms of
-# benchmarks/locomotion_compare.py.
+# benchmarks/locomotion_compare.py. Policy on the 921-value observation, critic also on the 15 privileged
+# values, normalised observations: as in the other arms.
 name: locomotion-dpnet-parallel-quick
 seed: 1
 tasks:
@@ -16,6 +17,7 @@ tasks:
 env:
   observation: proprio-scandots
   env_kwargs:
+    privileged_obs: true
     terrain_curriculum: true
     curriculum_levels: 10
     max_init_level: 2
@@ -50,6 +52,9 @@ optimizer:
   desired_kl: 0.01
 model:
   arch: dpnet-mlp
+  normalize_obs: true
+  actor_obs: [[0, 921]]
+  critic_obs: [[0, 936]]
   encoders:
     - {name: scandots, start: 0, size: 792, hidden: [32, 16]}
     - {name: past_joints, start: 801, size: 96, hidden: [32], out: 16}

@@ -18,8 +18,9 @@
 # lambda and the weight decay; the optimiser settings follow legged_gym's PPO (Adam, grad-norm clip 1).
 # The paper trains with PPO; dpnet is IMPALA-style and runs PPO as its clipped surrogate on V-trace targets
 # computed once per batch (loss.policy_loss: ppo-clip), 5 epochs x 4 minibatches, actors that wait for new
-# parameters between unrolls. The privileged critic of locomotion-quick.yaml is not available to the
-# DPNet MLP here (model.critic_obs is a plain-MLP option).
+# parameters between unrolls. The critic reads the policy's observation; the quick arms
+# (locomotion-*-quick.yaml) give it the 15 privileged values as well (privileged_obs with model.actor_obs /
+# critic_obs).
 name: locomotion-paper
 seed: 1
 tasks:

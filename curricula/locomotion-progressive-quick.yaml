@@ -20,8 +20,9 @@
 # curriculum/terrain_level/<task>. Command curriculum on the walking terrains: vx in [0, 1] at first, x/y
 # and yaw ranges widening by 0.1 (to [-1, 1]) whenever tracking exceeds 80% of its maximum.
 # Critic: the DPNet-MLP's critic is a second network of the same shape (shared_trunk: false), grown with
-# the policy at stage 2a; it reads the same observation (no privileged block: model.critic_obs is a
-# plain-MLP option).
+# the policy at stage 2a. As in the three other arms, the policy reads the 921-value Appendix B
+# observation and the critic also the 15 privileged values (actor_obs / critic_obs, privileged_obs), and
+# observations are normalised (normalize_obs): the arms differ in network and schedule only.
 name: locomotion-progressive-quick
 seed: 1
 tasks:
@@ -38,6 +39,7 @@ tasks:
 env:
   observation: proprio-scandots
   env_kwargs:
+    privileged_obs: true
     terrain_curriculum: true
     curriculum_levels: 10
     max_init_level: 2
@@ -72,6 +74,9 @@ optimizer:
   desired_kl: 0.01
 model:
   arch: dpnet-mlp
+  normalize_obs: true
+  actor_obs: [[0, 921]]
+  critic_obs: [[0, 936]]
   encoders:
     - {name: scandots, start: 0, size: 792, hidden: [32, 16]}
     - {name: past_joints, start: 801, size: 96, hidden: [32], out: 16}
