@@ -89,6 +89,11 @@ class Actor:
         self.pending_params: Optional[Message] = None
         self.last_params: Optional[Message] = None  # the newest weights, for a task resumed from parking
         self.republished = 0  # how often the current weights were re-published unchanged
+        # wait_for_new_params, per actor and not per task: a task the actor moves to must not start an unroll
+        # on the weights its previous task's last unroll used (each move would queue one more unroll than the
+        # learner takes per version, a backlog of lag that grew by about one version every few rotations)
+        self.last_unroll: tuple[str, int] = ("", -1)  # (run, policy version) of the previous training unroll
+        self.republished_at_send = 0  # self.republished when that unroll was sent
         self.learner_token = ""  # the learner process that gave us our id and incarnation (WELCOME's "learner")
         self.sent = 0
         # unrolls sent per run by this incarnation (GOODBYE: the learner's accounting); an unroll's sequence number
@@ -143,6 +148,7 @@ class Actor:
                     # a new incarnation, or a restarted learner that knows nothing of our earlier unrolls
                     self.actor_id, self.incarnation, self.learner_token = int(msg.meta.get("actor_id", 0)), inc, learner
                     self.sent, self.sent_by_run = 0, {}
+                    self.last_unroll = ("", -1)  # a restarted learner may count versions from an older checkpoint
                     log.info("joined as actor %d, incarnation %d", self.actor_id, self.incarnation)
                 else:
                     log.info("reconnected as actor %d, incarnation %d", self.actor_id, self.incarnation)
@@ -192,7 +198,6 @@ class Actor:
             if resumed is not None:
                 log.debug("resuming %s (%s, run %s) where it stopped", asg.task, asg.env_id, asg.run)
                 resumed.rebind(asg)
-                resumed.republished_at_send = self.republished  # re-publications while parked do not count
                 self.task = resumed
                 self.pending_params = self.last_params  # its weights are older than the newest ones
             else:
@@ -283,11 +288,12 @@ class Actor:
         and after ``param_wait_s`` at the latest. False: do not unroll now (stopping, or reassigned: the main loop
         rebuilds the task first)."""
         wait_s = task.asg.param_wait_s
-        if wait_s <= 0 or task.last_unroll_version < 0:
+        run, last = self.last_unroll
+        if wait_s <= 0 or last < 0 or run != task.asg.run:
             return True
         deadline = time.monotonic() + wait_s
-        while (task.policy.version <= task.last_unroll_version and time.monotonic() < deadline
-               and self.republished - task.republished_at_send < 2):
+        while (task.policy.version <= last and time.monotonic() < deadline
+               and self.republished - self.republished_at_send < 2):
             if self.stop_event.wait(0.002):
                 return False
             self._events()
@@ -308,7 +314,7 @@ class Actor:
         trunc = np.empty((T, E), bool)
         trunc_obs, trunc_idx, episodes = [], [], []
         version = task.policy.version
-        task.last_unroll_version = version
+        self.last_unroll = (task.asg.run, version)
         core = task.policy.core_state(E)  # a recurrent core's state before obs[0] (None: feed-forward)
         cpu = self.cpu
         for t in range(T):
@@ -345,7 +351,7 @@ class Actor:
         c = cpu.lap("encode", c)
         while not self.stop_event.is_set():
             if send_with_timeout(self.push, msg, self.send_timeout_ms):
-                task.republished_at_send = self.republished
+                self.republished_at_send = self.republished
                 self.sent += 1
                 self.sent_by_run[traj.run_id] = self.sent_by_run.get(traj.run_id, 0) + 1
                 self.steps += T * E

@@ -45,8 +45,6 @@ class ActorTask:
         self.obs = np.empty((self.T + 1, self.E, *space.shape), dtype=space.dtype)
         self.envs.reset(seeds=[seed + i for i in range(self.E)], out=self.obs[0])
         self.smoother: Optional[SmoothnessTracker] = None
-        self.last_unroll_version = -1  # policy version of the previous training unroll (wait_for_new_params)
-        self.republished_at_send = 0  # the actor's count of unchanged re-publications when it was sent
         self.set_smoothness(asg.smoothness_weight)
 
     def _make_policy(self, asg: TaskAssignment) -> ActorPolicy:
@@ -59,7 +57,6 @@ class ActorTask:
         (growth; it waits for the learner's weights), the stage's smoothness weight."""
         if asg.model_rev != self.asg.model_rev or dict(asg.model) != dict(self.asg.model):
             self.policy = self._make_policy(asg)
-            self.last_unroll_version = -1
         self.asg, self.key = asg, asg.key
         self.set_smoothness(asg.smoothness_weight)
 

@@ -92,7 +92,7 @@ def test_actor_resumes_a_parked_task_with_its_environments_and_episodes(nle_tmp)
         actor.assignment = asg(task="A", model_rev=1, model={"arch": "cnn", "channels": [4], "hidden": [8]})
         actor._sync_task()
         assert actor.task is a and a.envs is envs_a and a.policy is not policy  # grown model: new network
-        assert a.policy.version < 0 and a.last_unroll_version == -1  # waits for the learner's weights
+        assert a.policy.version < 0  # no weights yet: it waits for the learner's
         ev = asg(task="A", model_rev=1, mode="eval", eval=EvalSpec(round=0, episodes=2),
                  model={"arch": "cnn", "channels": [4], "hidden": [8]})
         actor.assignment = ev

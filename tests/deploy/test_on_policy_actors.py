@@ -86,3 +86,37 @@ def test_a_batch_larger_than_one_unroll_does_not_stall_the_waiting_actor(tmp_pat
     assert summary["state"] == "finished" and summary["env_steps"] >= 1600
     # the second unroll of each batch was made with the same parameters as the first
     assert records and max(r["perf/policy_lag_max"] for r in records) <= 1.0
+
+
+ROTATING = CONFIG.replace("""    env_kwargs: {{privileged_obs: true}}
+""", """    env_kwargs: {{privileged_obs: true}}
+  - id: dpnet/Go1-Flat-v0
+    name: Flat-B
+    type: walking
+    env_kwargs: {{privileged_obs: true}}
+""").replace("""curriculum:
+  steps_per_task: {steps}
+""", """curriculum:
+  stages:
+    - {{name: both, steps: {steps}, rotate_every_steps: 320, tasks: [{{task: Flat}}, {{task: Flat-B}}]}}
+""")
+
+
+def test_moving_between_parked_tasks_keeps_every_batch_on_policy(tmp_path: Path) -> None:
+    # one actor rotating over two tasks every 5 batches: it parks each task and resumes it, and the unroll
+    # of a task it moves to waits for weights newer than its previous task's last unroll (per actor, not
+    # per task), so no move queues an extra unroll on old weights
+    cfg = tmp_path / "rot.yaml"
+    cfg.write_text(ROTATING.format(wait=10.0, batch=8, steps=3200))
+    run_dir = tmp_path / "rot"
+    proc = subprocess.run([sys.executable, "-m", "deploy.cli", "run", str(cfg), "--run-dir", str(run_dir)],
+                          stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, timeout=240)
+    assert proc.returncode == 0, proc.stdout[-3000:]
+    records = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines() if line.strip()]
+    lags = [r["perf/policy_lag_max"] for r in records if "perf/policy_lag_max" in r]
+    assert lags and max(lags) == 0.0
+    trained = {k.split("/")[1] for r in records for k in r if k.startswith("train/") and k.endswith("/return")}
+    assert trained == {"Flat", "Flat-B"}
+    log = (run_dir / "logs" / "actor-0.log").read_text()
+    # built once each (3200 steps / 320 = 10 moves): every later visit resumed the parked task
+    assert log.count("running Flat (") == 1 and log.count("running Flat-B (") == 1
