@@ -30,6 +30,10 @@ actors:
   unroll_length: 24
   wait_for_new_params: true
 learner:
+  # two torch threads: the actors wait for new weights (wait_for_new_params) while the learner runs its
+  # PPO epochs, so the learner has both cores then (stage 2 of the progressive arm spent 0.39 learner
+  # CPU-ms per env step on one thread against the actors' 0.20)
+  threads: 2
   batch_size: 256
   epochs: 5
   minibatches: 4
