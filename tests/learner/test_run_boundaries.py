@@ -73,7 +73,9 @@ def _check_fates(acc: dict[str, Any]) -> None:
 
 def test_task_switch_with_queued_batches_is_accounted_truthfully(learner, wait_for, make_trajectory) -> None:
     svc = learner.svc
-    cfg = parse_config(_config("switch", ["first", "second"], steps_per_task=5 * T * E, max_lag=3), "<switch>")
+    # max_lag 4: a's unrolls are all stamped version 0, and the fifth batch is trained at version 4 (a batch
+    # more than max_lag behind when it is taken would be dropped for lag, and the switch would never come)
+    cfg = parse_config(_config("switch", ["first", "second"], steps_per_task=5 * T * E, max_lag=4), "<switch>")
     run_id = svc.submit(cfg)
     cur = wait_for("the run", learner.current)
     spec = svc.gate.spec
