@@ -136,6 +136,7 @@ def test_a_flood_of_forged_names_leaves_the_learner_bounded_and_the_next_run_cle
         run1 = svc.submit(parse_config(_config("flood"), "<flood>"))
         wait_for("run 1", lambda: (c := srv.status()["current"]) and c["run_id"] == run1)
         caplog.clear()
+        t0 = time.monotonic()
         push = make_socket(srv.ctx, zmq.PUSH, svc.endpoints.trajectories, bind=False, hwm=100_000)
         for i in range(50_000):  # decodes and names the run, but fits nothing: counted per sender, rejected
             send(push, Message(Kind.TRAJECTORY, sender=f"forged-{i}", meta={"run": run1, "task": "x"}))
@@ -153,7 +154,8 @@ def test_a_flood_of_forged_names_leaves_the_learner_bounded_and_the_next_run_cle
         lines = [r for r in ours if r.levelno >= logging.WARNING]
         assert len(lines) < 40, [r.getMessage() for r in lines][:80]  # 70,000 bad messages, a handful of lines
         assert any("rejected" in r.getMessage() and "in the last" in r.getMessage() for r in lines)
-        assert len(ours) - len(lines) < 64 + 30  # joins: one line each for the first 64, then one a second
+        # joins: one line each for the first 64, then one a second per kind (a loaded machine takes longer)
+        assert len(ours) - len(lines) < 64 + 3 * (time.monotonic() - t0 + 10)
         push.close(0)
         hello.close(0)
         time.sleep(1.5)  # the fakes are dead now
