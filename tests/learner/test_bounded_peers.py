@@ -152,10 +152,12 @@ def test_a_flood_of_forged_names_leaves_the_learner_bounded_and_the_next_run_cle
         assert protocol["registry_size"] <= 1024 and protocol["senders_overflow"] == 50_000 - 512
         ours = [r for r in caplog.records if r.name.startswith("learner.transport")]
         lines = [r for r in ours if r.levelno >= logging.WARNING]
-        assert len(lines) < 40, [r.getMessage() for r in lines][:80]  # 70,000 bad messages, a handful of lines
+        elapsed = time.monotonic() - t0  # the rate-limited lines come at most once a second per kind
+        # 70,000 bad messages, a handful of lines (40 on an idle machine; a loaded one takes longer)
+        assert len(lines) < 40 + 4 * max(0.0, elapsed - 10), [r.getMessage() for r in lines][:80]
         assert any("rejected" in r.getMessage() and "in the last" in r.getMessage() for r in lines)
         # joins: one line each for the first 64, then one a second per kind (a loaded machine takes longer)
-        assert len(ours) - len(lines) < 64 + 3 * (time.monotonic() - t0 + 10)
+        assert len(ours) - len(lines) < 64 + 3 * (elapsed + 10)
         push.close(0)
         hello.close(0)
         time.sleep(1.5)  # the fakes are dead now
