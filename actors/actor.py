@@ -108,8 +108,8 @@ class Actor:
         task = self.task  # read once: the main thread may replace it
         env_cpu: dict[str, float] = {}
         for t in [task, *self.parked]:
-            if t is not None and hasattr(t.envs, "cpu_seconds"):
-                for k, v in t.envs.cpu_seconds().items():
+            if t is not None:
+                for k, v in t.env_cpu_seconds().items():
                     env_cpu[k] = env_cpu.get(k, 0.0) + v
         return {"sent": self.sent, "steps": self.steps, "task": task.asg.task if task else "",
                 "version": task.policy.version if task else -1,
@@ -131,9 +131,8 @@ class Actor:
 
     def _fold_and_close(self, task: ActorTask) -> None:
         task.close()
-        if hasattr(task.envs, "cpu_seconds"):
-            for k, v in task.envs.cpu_seconds().items():
-                self.cpu.add(k, v)
+        for k, v in task.env_cpu_seconds().items():
+            self.cpu.add(k, v)
 
     # -- control events ----------------------------------------------------------------------------
     def _events(self) -> None:
@@ -281,7 +280,7 @@ class Actor:
 
     def _await_new_params(self, task: ActorTask) -> bool:
         """``param_wait_s > 0`` (``actors.wait_for_new_params``): before an unroll, wait until parameters newer
-        than those of this task's previous unroll have arrived. A learner that cannot fill a batch without
+        than those of this actor's previous unroll (whichever task it was on) have arrived. A learner that cannot fill a batch without
         this actor's next unroll must not stall it: the wait also ends when the learner has re-published the
         same weights twice since the unroll was sent (it does so every second without a full batch: two
         mean it has been starved for more than a second, which an ordinary slower actor rarely causes),

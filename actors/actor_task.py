@@ -75,5 +75,9 @@ class ActorTask:
         else:
             self.smooth_w = weight
 
+    def env_cpu_seconds(self) -> dict[str, float]:
+        """The environments' own CPU seconds per ledger component (``{}`` where they keep none)."""
+        return self.envs.cpu_seconds() if hasattr(self.envs, "cpu_seconds") else {}
+
     def close(self) -> None:
         self.envs.close()

@@ -7,7 +7,7 @@ The model block travels as the plain mapping the learner built the network from.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, fields
+from dataclasses import MISSING, asdict, dataclass, fields
 from typing import Any, Callable, Mapping, Optional
 
 from protocol.errors import ProtocolError
@@ -140,7 +140,8 @@ _CHECKS: dict[str, tuple[Callable[[Any], bool], str]] = {
     "eval": (lambda v: v is None or isinstance(v, dict), "a map or null"),
     "park_tasks": (lambda v: _is_int(v) and v >= 0, "a non-negative integer"),
 }
-_OPTIONAL: dict[str, Any] = {"eval": None, "park_tasks": 0}
+# keys a learner that predates them leaves out: the fields with a default take it
+_OPTIONAL: dict[str, Any] = {f.name: f.default for f in fields(TaskAssignment) if f.default is not MISSING}
 
 
 def _eval_from_wire(data: Mapping[str, Any]) -> EvalSpec:

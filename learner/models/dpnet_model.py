@@ -23,8 +23,8 @@ from torch import nn
 from learner.models.base import ModelOutput, init_heads
 from learner.models.core import NO_CORE, CoreConfig, TrunkCoreActorCritic
 from learner.models.edd import RECORD_KEY, LayerRecord
-from learner.models.errors import ModelConfigError
 from learner.models.inputs import head_for
+from learner.models.obs_ranges import check_obs_trunks
 from learner.models.obs_select import ObsSelect
 
 CRITIC_RECORD_KEY = "dpnet_critic"
@@ -53,10 +53,9 @@ class DPNetActorCritic(TrunkCoreActorCritic):
         self.config = dict(config)
         self.obs_space, self.action_space = obs_space, action_space
         selects = dict(selects or {})
-        if shared_trunk and any(v is not None for v in selects.values()):
-            raise ModelConfigError("model.shared_trunk: actor_obs / critic_obs need shared_trunk: false "
-                                   "(the trunks read different inputs)")
         self.actor_select, self.critic_select = selects.get("actor"), selects.get("critic")
+        check_obs_trunks(*(s.ranges if s is not None else None for s in (self.actor_select, self.critic_select)),
+                         shared_trunk)
         self.actor_trunk = make_trunk("actor")
         self.critic_trunk = None if shared_trunk else make_trunk("critic")
         feat = self.attach_cores(core, int(self.actor_trunk.out_dim))

@@ -7,7 +7,8 @@ asymmetric critic reads privileged values appended to the observation (the quadr
 ``shared_trunk: false``.
 
 Config loading checks the syntax (:func:`parse_obs_ranges`); the builders check the ranges against
-the observation size (:func:`fit_obs_ranges`) and select the values with
+the observation size (:func:`parse_obs_ranges` with ``in_dim``, through
+:func:`learner.models.obs_select.obs_select`) and select the values with
 :class:`learner.models.obs_select.ObsSelect`.
 """
 from __future__ import annotations

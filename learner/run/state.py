@@ -99,6 +99,7 @@ class Run:
 
     def __init__(self, run_id: str, cfg: RunConfig, run_dir: Optional[str], device: torch.device) -> None:
         self.run_id, self.cfg, self.run_dir, self.device = run_id, cfg, run_dir, device
+        self.park_tasks = park_tasks(cfg)  # the same in every assignment of the run
         self.tasks = task_specs(cfg)
         self.by_label = {t.label: t for t in self.tasks}
         self.info = describe_task_set(self.tasks, cfg.env.observation)
@@ -215,7 +216,7 @@ class Run:
             union=self.info.union.to_dict() if self.info.union is not None else None, mode=a.mode,
             seed=int(self.cfg.seed), smoothness_weight=float(a.smoothness_weight),
             param_wait_s=float(acfg.param_wait_s) if acfg.wait_for_new_params else 0.0, eval=ev,
-            park_tasks=park_tasks(self.cfg))
+            park_tasks=self.park_tasks)
 
     def record_eval(self, rep: EvalReport, sender: Optional[str] = None) -> tuple[bool, bool]:
         """Fold an evaluator's report of this run into the open round: (pending set changed, round closed).
