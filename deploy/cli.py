@@ -31,6 +31,21 @@ def _fail(text: str, code: int = 2) -> int:
     return code
 
 
+def _lock_run_dir(run_dir: Optional[str], role: str):
+    """Own ``run_dir`` as ``role`` for the rest of this process (:mod:`learner.run.dirlock`); returns the lock
+    (keep it referenced), ``None`` without a run directory, or the refusal's text as a ``str``."""
+    from learner.run.dirlock import RunDirBusy, RunDirLock
+
+    if not run_dir:
+        return None
+    try:
+        return RunDirLock(run_dir, role).acquire()
+    except RunDirBusy as exc:
+        return str(exc)
+    except OSError as exc:
+        return f"run directory {run_dir}: {exc}"
+
+
 def _load_checked(path: str):
     from curricula.loader import check_tasks, load_config
 
@@ -48,6 +63,13 @@ def cmd_run(args: argparse.Namespace) -> int:
     from learner.run.rundir import make_run_dir  # not learner.service: the supervisor needs no torch
     from protocol.endpoints import free_tcp_base
 
+    if args.resume and not os.path.isfile(os.path.join(args.resume, "config.yaml")):
+        return _fail(f"--resume {args.resume}: not a run directory (no config.yaml)")
+    # one supervisor per run directory, taken before anything in it is written (a second one is refused)
+    existing = args.resume or (args.run_dir if args.run_dir and os.path.isdir(args.run_dir) else None)
+    lock = _lock_run_dir(existing, "supervisor")
+    if isinstance(lock, str):
+        return _fail(lock)
     if args.backend == "ray":  # learner and actors as Ray actors (deploy/ray_backend.py)
         from deploy.ray_backend import cmd_run_ray
 
@@ -57,8 +79,6 @@ def cmd_run(args: argparse.Namespace) -> int:
 
         run_dir = args.resume
         resolved = os.path.join(run_dir, "config.yaml")
-        if not os.path.isfile(resolved):
-            return _fail(f"--resume {run_dir}: not a run directory (no config.yaml)")
         try:
             cfg = _load_checked(resolved)
             latest_checkpoint(run_dir)  # fail here, clearly, rather than in the learner
@@ -71,6 +91,10 @@ def cmd_run(args: argparse.Namespace) -> int:
             return _fail(str(exc))
         run_dir = args.run_dir or make_run_dir(args.runs_root, cfg.name, f"{os.getpid():06d}")
         os.makedirs(run_dir, exist_ok=True)
+        if lock is None:  # a directory made just now
+            lock = _lock_run_dir(run_dir, "supervisor")
+            if isinstance(lock, str):
+                return _fail(lock)
         resolved = os.path.join(run_dir, "config.yaml")
         with open(resolved, "w", encoding="utf-8") as f:
             f.write(dump_config(cfg))
@@ -115,6 +139,11 @@ def cmd_learner(args: argparse.Namespace) -> int:
             return _fail(str(exc))
         if args.resume and not args.run_dir:
             return _fail("--resume needs --run-dir (the run directory to continue)")
+    if cfg is not None and args.run_dir:
+        os.makedirs(args.run_dir, exist_ok=True)
+    lock = _lock_run_dir(args.run_dir if cfg is not None else None, "learner")  # one learner per run directory
+    if isinstance(lock, str):
+        return _fail(lock)
     # the device is the process's: --device, else the given config's learner.device, else auto
     device = args.device or (cfg.learner.device if cfg is not None else "auto")
     from learner.transport.security import check_bind
