@@ -2,10 +2,12 @@
 
 Arms (curricula/locomotion-<arm>-quick.yaml, same total steps): parallel, pretrain, progressive (ours),
 dpnet-parallel. For each arm and seed: ``dpnet run`` (skipped when the results file
-``OUT/<arm>-s<seed>.json`` exists), then ``dpnet eval-tlr RUN --terrain all --json``; the results file keeps
-the TLRs and the run's ``curriculum/terrain_level/<task>`` curve. Then ``OUT/table1.md`` (seven TLRs and
-Avg.TLR per arm, mean ± std over seeds, beside the paper's Avg.TLR) and ``OUT/fig1.png`` (mean terrain level
-over the tasks vs steps per arm, seeds shaded).
+``OUT/<arm>-s<seed>.json`` exists; a run an earlier invocation left unfinished in ``OUT/runs/<arm>-s<seed>``,
+e.g. when a session ended, is resumed from its last checkpoint), then ``dpnet eval-tlr RUN --terrain all
+--json``; the results file keeps the TLRs and the run's ``curriculum/terrain_level/<task>`` curve. Then
+``OUT/table1.md`` (seven TLRs and Avg.TLR per arm, mean ± std over seeds, beside the paper's Avg.TLR) and
+``OUT/fig1.png`` (mean terrain level over the tasks vs steps per arm, seeds shaded), over every record in
+``OUT``, those of earlier invocations included.
 
 Arms with a DPNet policy (progressive, dpnet-parallel) are also analysed per terrain task: ``dpnet analyze
 RUN --task T`` (action spectrum, Fig. 5, and EDD, Fig. 4) on each of the seven terrains, written into the
@@ -21,6 +23,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import subprocess
 import sys
 import time
@@ -93,7 +96,7 @@ def run_arm(arm: str, seed: int, args: argparse.Namespace) -> dict[str, Any]:
                        sort_keys=False)
     dpnet = [sys.executable, "-m", "deploy.cli"]
     t0 = time.monotonic()
-    subprocess.run([*dpnet, "run", cfg_path, "--run-dir", run_dir], check=True, cwd=ROOT)
+    how = train(cfg_path, run_dir)
     t1 = time.monotonic()
     tlr_json = os.path.join(args.out, "tlr", f"{arm}-s{seed}.json")
     os.makedirs(os.path.dirname(tlr_json), exist_ok=True)
@@ -109,10 +112,60 @@ def run_arm(arm: str, seed: int, args: argparse.Namespace) -> dict[str, Any]:
     rec = {"arm": arm, "seed": seed, "scale": args.scale, "run_dir": run_dir,
            "tlr": {t: tlr["terrains"][t]["tlr"] for t in TERRAINS}, "avg_tlr": tlr["avg_tlr"],
            "curve": terrain_curve(run_dir),
+           "training": how,  # fresh, resumed (the wall time is this invocation's part) or found finished
            "wall_s": {"train": round(t1 - t0, 1), "eval_tlr": round(t2 - t1, 1), "analyze": round(t3 - t2, 1)}}
     with open(out, "w", encoding="utf-8") as f:
         json.dump(rec, f, indent=1)
     return rec
+
+
+def run_state(run_dir: str) -> str:
+    """``finished`` (summary.json says so), ``checkpointed`` (a run stopped or killed after a checkpoint),
+    ``stale`` (a directory without a checkpoint) or ``absent``."""
+    try:
+        with open(os.path.join(run_dir, "summary.json"), encoding="utf-8") as f:
+            if json.load(f).get("state") == "finished":
+                return "finished"
+    except (OSError, ValueError, AttributeError):
+        pass
+    if os.path.isfile(os.path.join(run_dir, "checkpoints", "latest.pt")):
+        return "checkpointed"
+    return "stale" if os.path.exists(run_dir) else "absent"
+
+
+def train(cfg_path: str, run_dir: str) -> str:
+    """Bring the run in ``run_dir`` to its end: resume one an earlier invocation left unfinished (a session
+    that ended mid-run), start it afresh otherwise; returns how (``fresh``, ``resumed``, ``finished``)."""
+    dpnet = [sys.executable, "-m", "deploy.cli", "run"]
+    state = run_state(run_dir)
+    if state == "finished":
+        return "finished"
+    if state == "checkpointed":
+        print(f"resuming the unfinished run in {run_dir}", flush=True)
+        subprocess.run([*dpnet, "--resume", run_dir], check=True, cwd=ROOT)
+        how = "resumed"
+    else:
+        if state == "stale":  # killed before its first checkpoint: nothing to continue from
+            shutil.rmtree(run_dir)
+        subprocess.run([*dpnet, cfg_path, "--run-dir", run_dir], check=True, cwd=ROOT)
+        how = "fresh"
+    if run_state(run_dir) != "finished":
+        raise RuntimeError(f"{run_dir}: the run did not finish (see its summary.json and logs/); run the driver "
+                           f"again to resume it")
+    return how
+
+
+def load_records(out: str) -> list[dict[str, Any]]:
+    """Every finished arm-seed record in ``out`` (``<arm>-s<seed>.json``), so the table and the figure cover
+    all the arms run so far, over however many invocations, not only this one's."""
+    records = []
+    for arm in ARMS:
+        for name in sorted(os.listdir(out)):
+            stem = name[:-len(".json")] if name.endswith(".json") else ""
+            if stem.startswith(f"{arm}-s") and stem[len(arm) + 2:].isdigit():
+                with open(os.path.join(out, name), encoding="utf-8") as f:
+                    records.append(json.load(f))
+    return records
 
 
 def analyze(run_dir: str, args: argparse.Namespace) -> None:
@@ -182,7 +235,10 @@ def main() -> int:
     p.add_argument("--out", default=os.path.join(ROOT, "benchmarks", "results", "locomotion_compare"))
     args = p.parse_args()
     os.makedirs(args.out, exist_ok=True)
-    records = [run_arm(arm, seed, args) for arm in args.arms for seed in args.seeds]
+    for arm in args.arms:
+        for seed in args.seeds:
+            run_arm(arm, seed, args)
+    records = load_records(args.out)
     md = table(records)
     with open(os.path.join(args.out, "table1.md"), "w", encoding="utf-8") as f:
         f.write(md)
