@@ -229,6 +229,8 @@ def main() -> None:
     p.add_argument("--report-only", action="store_true", help="only rebuild the table from recorded runs")
     p.add_argument("--gate-lr-scale", type=float, default=None, help="optimizer.gate_lr_scale (DPNet's gates)")
     p.add_argument("--gate-eps", type=float, default=None, help="optimizer.gate_eps (DPNet's gates)")
+    p.add_argument("--fisher-estimator", choices=("expected", "sampled"), default=None,
+                   help="curriculum.regularizer.fisher_estimator of the EWC arms (default: the quick config's)")
     p.add_argument("--tag", default="", help="a variant's name in its result files (e.g. gates10)")
     args = p.parse_args()
 
@@ -245,6 +247,9 @@ def main() -> None:
             cfg.setdefault("optimizer", {})["gate_lr_scale"] = args.gate_lr_scale
         if args.gate_eps is not None:
             cfg.setdefault("optimizer", {})["gate_eps"] = args.gate_eps
+        reg = cfg["curriculum"]["regularizer"]
+        if args.fisher_estimator is not None and reg.get("kind") == "ewc":
+            reg["fisher_estimator"] = args.fisher_estimator
     counts = {a: parameter_count(cfgs[(a, args.seeds[0])]) for a in args.arms}
     print("parameters: " + ", ".join(f"{a} {n:,}" for a, n in counts.items()), flush=True)
     lo, hi = min(counts.values()), max(counts.values())

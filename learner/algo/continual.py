@@ -16,6 +16,7 @@ the stored state (:mod:`learner.algo.fisher_seq`); ``fisher_samples`` then count
 from __future__ import annotations
 
 import logging
+import time
 from collections import deque
 from typing import Any, Callable, Mapping, Optional
 
@@ -134,8 +135,9 @@ class ContinualLearning:
         The ``fisher_samples`` states are split evenly over the tasks. False if none has data yet.
         """
         per = max(1, self.fisher_samples // max(1, len(tasks)))
+        t0 = time.perf_counter()  # the snapshot's cost goes into its log line
         if getattr(model, "recurrent", False):
-            return self._snapshot_recurrent(model, tasks, name, steps, device, per)
+            return self._snapshot_recurrent(model, tasks, name, steps, device, per, t0)
         parts = [self.buffer.states(t, per) for t in tasks]
         parts = [p for p in parts if p[0] is not None]
         if not parts:
@@ -161,11 +163,12 @@ class ContinualLearning:
         total = float(sum(f.sum() for f in fisher.values()))
         self.snapshots_taken.append({"task": task, "step": int(steps), "states": int(obs.shape[0]),
                                      "fisher_sum": total})
-        log.info("EWC snapshot of %s at step %s: %d states, Fisher sum %.3g", task, f"{steps:,}", obs.shape[0], total)
+        log.info("EWC snapshot of %s at step %s: %d states, Fisher sum %.3g (%s, %.1f s)", task, f"{steps:,}",
+                 obs.shape[0], total, estimator, time.perf_counter() - t0)
         return True
 
     def _snapshot_recurrent(self, model: nn.Module, tasks: tuple[str, ...], name: str, steps: int,
-                            device: torch.device, per: int) -> bool:
+                            device: torch.device, per: int, t0: float) -> bool:
         """:meth:`snapshot` of a recurrent policy: the Fisher over stored windows, re-run from their
         initial core states (:mod:`learner.algo.fisher_seq`); every window step counts as one state."""
         from learner.algo.fisher_seq import sequence_fisher
@@ -189,8 +192,8 @@ class ContinualLearning:
         total = float(sum(f.sum() for f in fisher.values()))
         self.snapshots_taken.append({"task": name, "step": int(steps), "states": int(count),
                                      "windows": int(wins["obs"].shape[0]), "fisher_sum": total})
-        log.info("EWC snapshot of %s at step %s: %d states in %d windows, Fisher sum %.3g", name, f"{steps:,}",
-                 count, wins["obs"].shape[0], total)
+        log.info("EWC snapshot of %s at step %s: %d states in %d windows, Fisher sum %.3g (%s, %.1f s)", name,
+                 f"{steps:,}", count, wins["obs"].shape[0], total, estimator, time.perf_counter() - t0)
         return True
 
     def penalty(self, model: nn.Module) -> torch.Tensor:
