@@ -1,5 +1,5 @@
-# Table 1's "Parallel" arm at the quick budget: all seven terrains from the start, a plain MLP, no
-# smoothness reward, no EWC, no growth, no weight decay.
+# Table 1's "Parallel" arm at the quick budget: all seven terrains from the start, the progressive
+# arm's stage-1 network never grown (span 0), no smoothness reward, no EWC, no growth, no weight decay.
 # Same budget, actors, terrain and command curricula as locomotion-progressive-quick.yaml (6M steps, 2 actors x
 # 128 robots rotating over the stage's tasks every 98,304 steps; see its header), one of the four arms of
 # benchmarks/locomotion_compare.py.
@@ -53,10 +53,28 @@ optimizer:
   grad_clip: 1.0
   lr_schedule: adaptive-kl
   desired_kl: 0.01
-# a plain MLP reading the whole Appendix B observation (scandots included: the terrains need them), with
-# locomotion-quick.yaml's asymmetric critic (base linear and joint velocities, privileged_obs)
-model: {arch: mlp, hidden: [256, 128], normalize_obs: true, init_log_std: 0.0,
-        actor_obs: [[0, 921]], critic_obs: [[0, 936]], policy_head_gain: null, value_head_gain: null}
+# The network of the progressive arm's stage 1, never grown: the DPNet-MLP with span 0 (no branches; the
+# plain backbone with the scandot and past-joint encoders of Appendix B). A plain MLP on the raw 921 values
+# (an earlier version of this arm, 256x128) did not learn to walk in 6M steps: its 792 raw scandots stalled
+# it as in the probe's "scans" variant (BENCHMARKS.md, issue 14). Policy on the 921-value observation,
+# critic also on the 15 privileged values, observations normalised, as in the other arms.
+model:
+  arch: dpnet-mlp
+  normalize_obs: true
+  actor_obs: [[0, 921]]
+  critic_obs: [[0, 936]]
+  encoders:
+    - {name: scandots, start: 0, size: 792, hidden: [32, 16]}
+    - {name: past_joints, start: 801, size: 96, hidden: [32], out: 16}
+  hidden: [128, 96, 64]
+  activation: elu
+  gating: light
+  span: 0
+  proc_layers: 3
+  gate_layers: 2
+  gate_hidden: 32
+  shared_trunk: false
+  init_log_std: 0.0
 curriculum:
   evaluation: {every_steps: 3_000_000, episodes: 10, actors: 1, greedy: true}
   stages:
