@@ -31,3 +31,22 @@ def test_progressive_arm_grows_with_ewc_in_stage_two() -> None:
     stages = run.curriculum.stages
     assert [s.role for s in stages] == ["atomic", "atomic", "compositional", "compositional"]
     assert stages[2].grow == "dpnet" and stages[2].regularize and stages[2].weight_decay
+
+
+def test_the_baselines_train_the_progressive_arms_stage_one_network() -> None:
+    """Parallel and Pretrain differ from progressive in schedule only: the same model block as its stage 1
+    (a plain MLP on the raw observation never learned to walk here, so a different network would compare
+    inputs, not schedules), and neither grows."""
+    import yaml
+
+    def block(arm: str) -> dict:
+        with open(os.path.join(ROOT, "curricula", f"locomotion-{arm}-quick.yaml"), encoding="utf-8") as f:
+            return yaml.safe_load(f)["model"]
+
+    progressive = block("progressive")
+    assert progressive["span"] == 0 and progressive["encoders"]
+    for arm in ("parallel", "pretrain"):
+        assert block(arm) == progressive, arm
+        run = load_config(os.path.join(ROOT, "curricula", f"locomotion-{arm}-quick.yaml"))
+        assert not any(s.grow for s in run.curriculum.stages), arm
+        assert run.curriculum.regularizer.kind == "none", arm
