@@ -73,20 +73,39 @@ optimizer:
   lr_schedule: adaptive-kl
   desired_kl: 0.01
 model:
-  arch: mlp
-  hidden:
-  - 256
-  - 128
+  arch: dpnet-mlp
   normalize_obs: true
-  init_log_std: 0.0
   actor_obs:
   - - 0
     - 921
   critic_obs:
   - - 0
     - 936
-  policy_head_gain: null
-  value_head_gain: null
+  encoders:
+  - name: scandots
+    start: 0
+    size: 792
+    hidden:
+    - 32
+    - 16
+  - name: past_joints
+    start: 801
+    size: 96
+    hidden:
+    - 32
+    out: 16
+  hidden:
+  - 128
+  - 96
+  - 64
+  activation: elu
+  gating: light
+  span: 0
+  proc_layers: 3
+  gate_layers: 2
+  gate_hidden: 32
+  shared_trunk: false
+  init_log_std: 0.0
 curriculum:
   evaluation:
     every_steps: 3000000
