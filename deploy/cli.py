@@ -32,18 +32,9 @@ def _fail(text: str, code: int = 2) -> int:
 
 
 def _lock_run_dir(run_dir: Optional[str], role: str):
-    """Own ``run_dir`` as ``role`` for the rest of this process (:mod:`learner.run.dirlock`); returns the lock
-    (keep it referenced), ``None`` without a run directory, or the refusal's text as a ``str``."""
-    from learner.run.dirlock import RunDirBusy, RunDirLock
+    from learner.run.dirlock import lock_or_refusal
 
-    if not run_dir:
-        return None
-    try:
-        return RunDirLock(run_dir, role).acquire()
-    except RunDirBusy as exc:
-        return str(exc)
-    except OSError as exc:
-        return f"run directory {run_dir}: {exc}"
+    return lock_or_refusal(run_dir, role)
 
 
 def _load_checked(path: str):

@@ -67,6 +67,19 @@ class RunDirLock:
         self.release()
 
 
+def lock_or_refusal(run_dir: Optional[str], role: str) -> "RunDirLock | str | None":
+    """Own ``run_dir`` as ``role`` for the rest of the process: the held lock (keep it referenced: a
+    collected lock is released), ``None`` without a run directory, or the refusal's text."""
+    if not run_dir:
+        return None
+    try:
+        return RunDirLock(run_dir, role).acquire()
+    except RunDirBusy as exc:
+        return str(exc)
+    except OSError as exc:
+        return f"run directory {run_dir}: {exc}"
+
+
 def _describe(text: str) -> str:
     try:
         info = json.loads(text.strip().splitlines()[-1])

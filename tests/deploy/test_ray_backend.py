@@ -227,8 +227,11 @@ def test_run_on_a_local_ray_cluster(tmp_path: Path, tiny_config) -> None:
     assert final["actors"]["actor-2"]["state"] == "stopped"  # scaled up, then down
     assert '"started": ["actor-2"]' in facts["scale_up"] and '"stopped": ["actor-2"]' in facts["scale_down"]
     senders = facts["accounting"]["senders"]
-    for key in ("actor-0#0", "actor-0#1", "actor-1#0", "actor-1#1", "actor-2#0"):
+    for key in ("actor-0#1", "actor-1#1", "actor-2#0"):  # the restarted incarnations count on their own
         assert key in senders, sorted(senders)
+    # a first incarnation killed 10 updates in may not have sent an unroll yet on a loaded machine (CI saw
+    # actor-1#0 missing once): at least one of them did, under its own key, apart from its successor
+    assert {"actor-0#0", "actor-1#0"} & set(senders), sorted(senders)
     for key, s in senders.items():
         assert s["received"] == sum(s[f] for f in FATES), (key, s)
         assert s["rejected"] == 0, (key, s)
