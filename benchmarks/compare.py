@@ -42,6 +42,8 @@ from benchmarks.common import RESULTS, ROOT, bench_dir, machine, run_dpnet  # no
 
 QUICK = os.path.join(ROOT, "curricula", "minihack-10-quick.yaml")
 MODELS = os.path.join(ROOT, "curricula", "models")
+PLAIN_MODEL = os.path.join(MODELS, "ablations", "minihack-quick-glyph-map-lstm-plain.yaml")
+DPNET_MODEL = os.path.join(MODELS, "minihack-quick-glyph-map-lstm.yaml")
 OUT_DIR = os.path.join(RESULTS, "compare")
 ARMS = ("naive", "ewc", "ewc-cora", "joint", "dpnet")
 
@@ -89,8 +91,9 @@ def arm_config(base: dict[str, Any], arm: str, plain: dict[str, Any], dpnet: dic
     return cfg
 
 
-def parameter_count(cfg: dict[str, Any]) -> int:
-    """Parameters of the network ``cfg`` builds for its task set (as the learner builds it)."""
+def build_network(cfg: dict[str, Any]) -> tuple[Any, Any, Any]:
+    """(network, parsed run config, task-set info) of ``cfg``: the network built for its task set as the
+    learner builds it."""
     from actors.envs.tasks import describe_task_set
     from curricula.loader import parse_config
     from learner.models import build_model
@@ -98,7 +101,12 @@ def parameter_count(cfg: dict[str, Any]) -> int:
 
     rc = parse_config(yaml.safe_dump(cfg), "<compare>")
     info = describe_task_set(task_specs(rc), rc.env.observation)
-    return int(sum(p.numel() for p in build_model(rc.model, info.obs_space, info.action_space).parameters()))
+    return build_model(rc.model, info.obs_space, info.action_space), rc, info
+
+
+def parameter_count(cfg: dict[str, Any]) -> int:
+    """Parameters of the network ``cfg`` builds for its task set (as the learner builds it)."""
+    return int(sum(p.numel() for p in build_network(cfg)[0].parameters()))
 
 
 def result_path(arm: str, seed: int, steps_per_task: int, tag: str = "") -> str:
@@ -219,8 +227,8 @@ def main() -> None:
     p.add_argument("--seeds", type=int, nargs="+", default=[1])
     p.add_argument("--steps-per-task", type=int, default=40_000)
     p.add_argument("--observation", default="glyph-map")
-    p.add_argument("--plain-model", default=os.path.join(MODELS, "ablations", "minihack-quick-glyph-map-lstm-plain.yaml"))
-    p.add_argument("--dpnet-model", default=os.path.join(MODELS, "minihack-quick-glyph-map-lstm.yaml"))
+    p.add_argument("--plain-model", default=PLAIN_MODEL)
+    p.add_argument("--dpnet-model", default=DPNET_MODEL)
     p.add_argument("--core", default="model", help="lstm:H, none, or model (keep the model files' core)")
     p.add_argument("--eval-every", type=int, default=None, help="default: every task visit (steps per task)")
     p.add_argument("--final-episodes", type=int, default=20)

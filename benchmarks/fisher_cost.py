@@ -20,6 +20,7 @@ import json
 import os
 import sys
 import time
+from typing import Any
 
 import torch
 import yaml
@@ -27,24 +28,17 @@ import yaml
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from benchmarks.common import RESULTS, machine  # noqa: E402
-from benchmarks.compare import MODELS, QUICK, arm_config, load_model_block  # noqa: E402
+from benchmarks.compare import DPNET_MODEL, PLAIN_MODEL, QUICK, arm_config, build_network, load_model_block  # noqa: E402
 
 
-def arm_model(arm: str):
-    """(model, config) of a comparison arm, built as the learner builds it."""
-    from actors.envs.tasks import describe_task_set
-    from curricula.loader import parse_config
-    from learner.models import build_model
-    from learner.run.state import task_specs
-
+def arm_network(arm: str) -> tuple[Any, Any, Any]:
+    """(network, run config, task-set info) of a comparison arm at its default models
+    (:func:`benchmarks.compare.build_network`)."""
     with open(QUICK, encoding="utf-8") as f:
         base = yaml.safe_load(f)
-    plain = load_model_block(os.path.join(MODELS, "ablations", "minihack-quick-glyph-map-lstm-plain.yaml"))
-    dpnet = load_model_block(os.path.join(MODELS, "minihack-quick-glyph-map-lstm.yaml"))
-    rc = parse_config(yaml.safe_dump(arm_config(base, arm, plain, dpnet, 20_000, None, "glyph-map", 1, 20_000, 20)),
-                      "<fisher_cost>")
-    info = describe_task_set(task_specs(rc), rc.env.observation)
-    return build_model(rc.model, info.obs_space, info.action_space), rc, info
+    cfg = arm_config(base, arm, load_model_block(PLAIN_MODEL), load_model_block(DPNET_MODEL), 20_000, None,
+                     "glyph-map", 1, 20_000, 20)
+    return build_network(cfg)
 
 
 def main() -> int:
@@ -57,7 +51,7 @@ def main() -> int:
     torch.set_num_threads(1)
     rows = []
     for arm, label in (("ewc", "plain twin"), ("dpnet", "DPNet")):
-        model, rc, info = arm_model(arm)
+        model, rc, info = arm_network(arm)
         T = rc.actors.unroll_length
         n = max(1, rc.curriculum.regularizer.fisher_samples // T)
         windows = {"obs": torch.zeros((n, T, *info.obs_space.shape), dtype=torch.int16),

@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -158,13 +159,12 @@ def train(cfg_path: str, run_dir: str) -> str:
 def load_records(out: str) -> list[dict[str, Any]]:
     """Every finished arm-seed record in ``out`` (``<arm>-s<seed>.json``), so the table and the figure cover
     all the arms run so far, over however many invocations, not only this one's."""
+    pattern = re.compile(rf"({'|'.join(map(re.escape, ARMS))})-s\d+\.json")
     records = []
-    for arm in ARMS:
-        for name in sorted(os.listdir(out)):
-            stem = name[:-len(".json")] if name.endswith(".json") else ""
-            if stem.startswith(f"{arm}-s") and stem[len(arm) + 2:].isdigit():
-                with open(os.path.join(out, name), encoding="utf-8") as f:
-                    records.append(json.load(f))
+    for name in sorted(os.listdir(out)):
+        if pattern.fullmatch(name):
+            with open(os.path.join(out, name), encoding="utf-8") as f:
+                records.append(json.load(f))
     return records
 
 

@@ -31,12 +31,6 @@ def _fail(text: str, code: int = 2) -> int:
     return code
 
 
-def _lock_run_dir(run_dir: Optional[str], role: str):
-    from learner.run.dirlock import lock_or_refusal
-
-    return lock_or_refusal(run_dir, role)
-
-
 def _load_checked(path: str):
     from curricula.loader import check_tasks, load_config
 
@@ -51,6 +45,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     from curricula.validate import ConfigError
     from deploy.logs import setup_logging
     from deploy.supervisor import Supervisor, env_families
+    from learner.run.dirlock import lock_or_refusal
     from learner.run.rundir import make_run_dir  # not learner.service: the supervisor needs no torch
     from protocol.endpoints import free_tcp_base
 
@@ -58,7 +53,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         return _fail(f"--resume {args.resume}: not a run directory (no config.yaml)")
     # one supervisor per run directory, taken before anything in it is written (a second one is refused)
     existing = args.resume or (args.run_dir if args.run_dir and os.path.isdir(args.run_dir) else None)
-    lock = _lock_run_dir(existing, "supervisor")
+    lock = lock_or_refusal(existing, "supervisor")
     if isinstance(lock, str):
         return _fail(lock)
     if args.backend == "ray":  # learner and actors as Ray actors (deploy/ray_backend.py)
@@ -83,7 +78,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         run_dir = args.run_dir or make_run_dir(args.runs_root, cfg.name, f"{os.getpid():06d}")
         os.makedirs(run_dir, exist_ok=True)
         if lock is None:  # a directory made just now
-            lock = _lock_run_dir(run_dir, "supervisor")
+            lock = lock_or_refusal(run_dir, "supervisor")
             if isinstance(lock, str):
                 return _fail(lock)
         resolved = os.path.join(run_dir, "config.yaml")
@@ -132,7 +127,9 @@ def cmd_learner(args: argparse.Namespace) -> int:
             return _fail("--resume needs --run-dir (the run directory to continue)")
     if cfg is not None and args.run_dir:
         os.makedirs(args.run_dir, exist_ok=True)
-    lock = _lock_run_dir(args.run_dir if cfg is not None else None, "learner")  # one learner per run directory
+    from learner.run.dirlock import lock_or_refusal
+
+    lock = lock_or_refusal(args.run_dir if cfg is not None else None, "learner")  # one learner per run directory
     if isinstance(lock, str):
         return _fail(lock)
     # the device is the process's: --device, else the given config's learner.device, else auto
