@@ -88,12 +88,17 @@ def test_a_batch_larger_than_one_unroll_does_not_stall_the_waiting_actor(tmp_pat
     assert records and max(r["perf/policy_lag_max"] for r in records) <= 1.0
 
 
+# a 20-step time limit ends episodes on both tasks in every 40-step visit (8 envs x 40 = the 320-step
+# rotation), so each task reports returns whatever the untrained robots do (falls alone left one task
+# without a finished episode in a CI run)
 ROTATING = CONFIG.replace("""    env_kwargs: {{privileged_obs: true}}
 """, """    env_kwargs: {{privileged_obs: true}}
+    max_episode_steps: 20
   - id: dpnet/Go1-Flat-v0
     name: Flat-B
     type: walking
     env_kwargs: {{privileged_obs: true}}
+    max_episode_steps: 20
 """).replace("""curriculum:
   steps_per_task: {steps}
 """, """curriculum:
