@@ -53,6 +53,13 @@ def cmd_run(args: argparse.Namespace) -> int:
         return _fail(f"--resume {args.resume}: not a run directory (no config.yaml)")
     # one supervisor per run directory, taken before anything in it is written (a second one is refused)
     existing = args.resume or (args.run_dir if args.run_dir and os.path.isdir(args.run_dir) else None)
+    if args.backend == "ray" and args.run_dir and existing is None:  # the Ray learner would make it later
+        try:
+            _load_checked(args.config)  # a bad config leaves no empty run directory behind
+        except ConfigError as exc:
+            return _fail(str(exc))
+        os.makedirs(args.run_dir, exist_ok=True)
+        existing = args.run_dir
     lock = lock_or_refusal(existing, "supervisor")
     if isinstance(lock, str):
         return _fail(lock)

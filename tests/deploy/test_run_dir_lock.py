@@ -71,6 +71,7 @@ def test_a_second_run_learner_or_resume_on_a_live_run_directory_is_refused_and_w
         config_before = (run_dir / "config.yaml").read_text()
         endpoints_before = (run_dir / "endpoints.json").read_text()
         for args in (("run", str(other_cfg), "--run-dir", str(run_dir)), ("run", "--resume", str(run_dir)),
+                     ("run", str(other_cfg), "--run-dir", str(run_dir), "--backend", "ray"),
                      ("learner", "--bind", "tcp://127.0.0.1:0", "--insecure", "--config", str(other_cfg),
                       "--run-dir", str(run_dir))):
             out = _cli(*args)
@@ -89,3 +90,14 @@ def test_a_second_run_learner_or_resume_on_a_live_run_directory_is_refused_and_w
             proc.wait()
     with RunDirLock(str(run_dir), "supervisor"), RunDirLock(str(run_dir), "learner"):  # free once it exited
         pass
+
+
+def test_a_ray_run_into_a_new_run_directory_checks_its_config_before_making_the_directory(tmp_path: Path) -> None:
+    # with --backend ray the driver makes a new --run-dir itself (to own it before the Ray learner writes in
+    # it), so a bad config must be refused first: no empty run directory is left behind
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("name: bad\ntasks: [{id: MiniHack-Room-Random-5x5-v0}]\nlearner: {batch_sise: 8}\n")
+    out = _cli("run", str(bad), "--run-dir", str(tmp_path / "new"), "--backend", "ray")
+    assert out.returncode == 2, out.stdout[-2000:]
+    assert "batch_sise" in out.stdout, out.stdout[-2000:]
+    assert not (tmp_path / "new").exists()
