@@ -5,9 +5,10 @@ dpnet-parallel. For each arm and seed: ``dpnet run`` (skipped when the results f
 ``OUT/<arm>-s<seed>.json`` exists; a run an earlier invocation left unfinished in ``OUT/runs/<arm>-s<seed>``,
 e.g. when a session ended, is resumed from its last checkpoint), then ``dpnet eval-tlr RUN --terrain all
 --json``; the results file keeps the TLRs and the run's ``curriculum/terrain_level/<task>`` curve. Then
-``OUT/table1.md`` (seven TLRs and Avg.TLR per arm, mean ± std over seeds, beside the paper's Avg.TLR) and
+``OUT/table1.md`` (seven TLRs and Avg.TLR per arm, mean ± std over seeds, beside the paper's rows) and
 ``OUT/fig1.png`` (mean terrain level over the tasks vs steps per arm, seeds shaded), over every record in
-``OUT``, those of earlier invocations included.
+``OUT``, those of earlier invocations included; both are drawn by ``dpnet report``'s locomotion code
+(``deploy/report_locomotion.py``), so they read as that report's Table 1 and terrain_level.png.
 
 Arms with a DPNet policy (progressive, dpnet-parallel) are also analysed per terrain task: ``dpnet analyze
 RUN --task T`` (action spectrum, Fig. 5, and EDD, Fig. 4) on each of the seven terrains, written into the
@@ -39,8 +40,6 @@ TERRAINS = ("flat", "slope", "stairs", "gap", "climb", "hurdle", "tilted_ramp")
 # the task label of each terrain in the arms' configs (their stage-2 names), for ``dpnet analyze``
 ANALYZE_TASKS = ("Flat", "Slope", "Stairs", "Gap", "Climb", "Hurdle", "TiltedRamp")
 DPNET_ARMS = ("progressive", "dpnet-parallel")
-# the paper's Table 1, Avg.TLR over the seven terrains (per-terrain rows: see the paper; not copied here)
-PAPER_AVG = {"parallel": 3.8, "pretrain": 7.6, "progressive": 9.2}
 
 
 def scaled_config(arm: str, seed: int, scale: float, episode_steps: int | None = None,
@@ -176,48 +175,35 @@ def analyze(run_dir: str, args: argparse.Namespace) -> None:
                        check=True, cwd=ROOT)
 
 
-def _ms(vals: list[float]) -> str:
-    return f"{np.mean(vals):.1f} ± {np.std(vals):.1f}" if vals else "-"
+def table(records: list[dict[str, Any]], out: str | None = None) -> str:
+    """Table 1 analogue in ``dpnet report``'s layout (the paper's rows below ours): per arm, the seven TLRs
+    and Avg.TLR, mean ± std over its seeds, from each record's ``tlr/<arm>-s<seed>.json`` in ``out`` (the
+    record's own TLRs where that file is missing)."""
+    from deploy.report_locomotion import table1_from_rows, table1_markdown, table1_row
 
+    def tlr_json(rec: dict[str, Any]) -> dict[str, Any]:
+        path = os.path.join(out or "", "tlr", f"{rec['arm']}-s{rec['seed']}.json")
+        if out and os.path.isfile(path):
+            with open(path, encoding="utf-8") as f:
+                return json.load(f)
+        return {"terrains": {t: {"tlr": v} for t, v in rec["tlr"].items()}, "avg_tlr": rec["avg_tlr"]}
 
-def table(records: list[dict[str, Any]]) -> str:
-    """Markdown Table 1 analogue."""
-    head = "| arm | seeds | " + " | ".join(TERRAINS) + " | Avg.TLR | paper Avg.TLR (Table 1) |"
-    lines = [head, "|" + "---|" * (len(TERRAINS) + 4)]
+    rows = []
     for arm in ARMS:
         mine = [r for r in records if r["arm"] == arm]
-        if not mine:
-            continue
-        cells = [_ms([r["tlr"][t] for r in mine]) for t in TERRAINS]
-        paper = PAPER_AVG.get(arm)
-        lines.append(f"| {arm} | {len(mine)} | " + " | ".join(cells) + f" | {_ms([r['avg_tlr'] for r in mine])} | "
-                     f"{paper if paper is not None else 'n/a'} |")
-    return "\n".join(lines) + "\n"
+        if mine:
+            rows.append(table1_row(arm, [f"{arm}-s{r['seed']}" for r in mine], [tlr_json(r) for r in mine]))
+    return table1_markdown(table1_from_rows(rows)) + "\n"
 
 
 def figure(records: list[dict[str, Any]], path: str) -> None:
-    """Fig. 1 analogue: mean terrain level vs steps per arm, the seeds' range shaded."""
-    import matplotlib
+    """Fig. 1 analogue (``dpnet report``'s terrain_level.png): mean terrain level vs steps per arm, seeds'
+    min-max shaded."""
+    from deploy.report_locomotion import mean_level_figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(6, 4))
-    for arm in ARMS:
-        curves = [r["curve"] for r in records if r["arm"] == arm and r["curve"]["steps"]]
-        if not curves:
-            continue
-        grid = np.linspace(0, min(c["steps"][-1] for c in curves), 50)
-        ys = np.array([np.interp(grid, c["steps"], c["level"]) for c in curves])
-        ax.plot(grid, ys.mean(0), label=arm)
-        ax.fill_between(grid, ys.min(0), ys.max(0), alpha=0.2)
-    ax.set_xlabel("environment steps")
-    ax.set_ylabel("mean terrain level (1-10)")
-    ax.set_title("terrain curriculum level (Fig. 1 analogue)")
-    ax.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    curves = {arm: [(np.asarray(r["curve"]["steps"], float), np.asarray(r["curve"]["level"], float))
+                    for r in records if r["arm"] == arm and r["curve"]["steps"]] for arm in ARMS}
+    mean_level_figure({arm: c for arm, c in curves.items() if c}, path)
 
 
 def main() -> int:
@@ -239,7 +225,7 @@ def main() -> int:
         for seed in args.seeds:
             run_arm(arm, seed, args)
     records = load_records(args.out)
-    md = table(records)
+    md = table(records, args.out)
     with open(os.path.join(args.out, "table1.md"), "w", encoding="utf-8") as f:
         f.write(md)
     figure(records, os.path.join(args.out, "fig1.png"))

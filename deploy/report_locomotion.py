@@ -78,7 +78,7 @@ def is_locomotion(run: RunData) -> bool:
             or bool(level_tasks(run)))
 
 
-def _band(ax: Any, curves: Sequence[tuple[np.ndarray, np.ndarray]], colour: str, label: str) -> None:
+def level_band(ax: Any, curves: Sequence[tuple[np.ndarray, np.ndarray]], colour: str, label: str) -> None:
     """The mean of ``curves`` (on the steps all of them cover) as a line, their min-max shaded."""
     curves = [c for c in curves if len(c[0])]
     if not curves:
@@ -103,9 +103,14 @@ def _axes_style(ax: Any, title: str) -> None:
 
 def terrain_level_figure(groups: dict[str, list[RunData]], path: str) -> str:
     """Fig. 1 style: the mean terrain level over each run's tasks; per arm, the runs' mean and min-max."""
+    return mean_level_figure({g: [mean_level_curve(r) for r in runs] for g, runs in groups.items()}, path)
+
+
+def mean_level_figure(curves: dict[str, list[tuple[np.ndarray, np.ndarray]]], path: str) -> str:
+    """:func:`terrain_level_figure` from ``{arm: [(steps, mean level) per run]}`` (a driver's records)."""
     fig, (ax,) = figs.new_figure(figs.SQUARE)
-    for i, (group, runs) in enumerate(groups.items()):
-        _band(ax, [mean_level_curve(r) for r in runs], figs.colour(i), f"{group} (n={len(runs)})")
+    for i, (group, arm_curves) in enumerate(curves.items()):
+        level_band(ax, arm_curves, figs.colour(i), f"{group} (n={len(arm_curves)})")
     _axes_style(ax, "Average terrain level during training (Fig. 1 style)\n"
                     "mean over the run's tasks; line: mean over the arm's runs, shaded: their min-max")
     ax.legend(fontsize=8, title="arm")
@@ -119,19 +124,19 @@ def terrain_level_by_task_figure(groups: dict[str, list[RunData]], path: str) ->
     fig, axes = figs.new_figure(LEVEL_PANEL, len(tasks), cols)
     for ax, task in zip(axes, tasks):
         for i, (group, runs) in enumerate(groups.items()):
-            _band(ax, [figs.series(r.records, LEVEL_PREFIX + task) for r in runs], figs.colour(i), group)
+            level_band(ax, [figs.series(r.records, LEVEL_PREFIX + task) for r in runs], figs.colour(i), group)
         _axes_style(ax, task)
     axes[0].legend(fontsize=7, title="arm")
     fig.suptitle("Terrain level per task (line: mean over the arm's runs, shaded: their min-max)", fontsize=10)
     return figs.save_figure(fig, path)
 
 
-def _tlr(run: RunData, terrain: Optional[str]) -> Optional[float]:
-    """A terrain's TLR in the run's ``tlr.json`` (None: Avg.TLR), None when it lacks it."""
-    tlr = run.tlr or {}
+def _tlr(tlr: Optional[dict[str, Any]], terrain: Optional[str]) -> Optional[float]:
+    """A terrain's TLR in a ``tlr.json`` (None: Avg.TLR), None when it lacks it."""
+    tlr = tlr or {}
     if terrain is None:
         avg = tlr.get("avg_tlr")
-        vals = [v for t in tlr.get("terrains", {}) if (v := _tlr(run, t)) is not None]
+        vals = [v for t in tlr.get("terrains", {}) if (v := _tlr(tlr, t)) is not None]
         return float(avg) if isinstance(avg, (int, float)) else (float(np.mean(vals)) if vals else None)
     v = (tlr.get("terrains", {}).get(terrain) or {}).get("tlr")
     return float(v) if isinstance(v, (int, float)) else None
@@ -150,16 +155,24 @@ def table1(runs: Sequence[RunData]) -> dict[str, Any]:
         {t: {"values", "mean", "std", "n"}}, "avg_tlr": {...}}], "not_evaluated": [{"run", "run_dir"}],
         "paper": {arm: {"terrains": {t: {"mean", "std"}}, "avg_tlr"}}, "paper_source"}``.
     """
-    rows = []
-    for group, members in group_runs([r for r in runs if r.tlr is not None]).items():
-        rows.append({"group": group, "runs": [run_label(r) for r in members], "n": len(members),
-                     "agents": sorted({a for r in members if isinstance(a := (r.tlr or {}).get("agents"), int)}),
-                     "terrains": {t: _cell([_tlr(r, t) for r in members]) for t in TERRAINS},
-                     "avg_tlr": _cell([_tlr(r, None) for r in members])})
+    rows = [table1_row(group, [run_label(r) for r in members], [r.tlr or {} for r in members])
+            for group, members in group_runs([r for r in runs if r.tlr is not None]).items()]
+    return table1_from_rows(rows, [{"run": run_label(r), "run_dir": r.run_dir} for r in runs
+                                   if r.tlr is None and is_locomotion(r)])
+
+
+def table1_row(group: str, labels: list[str], tlrs: list[dict[str, Any]]) -> dict[str, Any]:
+    """One arm's row of :func:`table1` from its runs' ``tlr.json`` contents (``labels`` name the runs)."""
+    return {"group": group, "runs": labels, "n": len(tlrs),
+            "agents": sorted({a for x in tlrs if isinstance(a := x.get("agents"), int)}),
+            "terrains": {t: _cell([_tlr(x, t) for x in tlrs]) for t in TERRAINS},
+            "avg_tlr": _cell([_tlr(x, None) for x in tlrs])}
+
+
+def table1_from_rows(rows: list[dict[str, Any]], not_evaluated: Sequence[dict[str, Any]] = ()) -> dict[str, Any]:
+    """:func:`table1`'s data from :func:`table1_row` rows, beside the paper's rows."""
     return {"terrains": list(TERRAINS), "std_ddof": STD_DDOF, "std_convention": STD_CONVENTION, "groups": rows,
-            "not_evaluated": [{"run": run_label(r), "run_dir": r.run_dir} for r in runs
-                              if r.tlr is None and is_locomotion(r)],
-            "paper": PAPER_TABLE1, "paper_source": PAPER_NOTE}
+            "not_evaluated": list(not_evaluated), "paper": PAPER_TABLE1, "paper_source": PAPER_NOTE}
 
 
 def table1_markdown(table: dict[str, Any]) -> str:

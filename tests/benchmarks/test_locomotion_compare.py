@@ -67,7 +67,14 @@ def test_the_table_covers_every_record_in_the_folder(tmp_path: Path) -> None:
     records = load_records(str(tmp_path))
     assert sorted((r["arm"], r["seed"]) for r in records) == [("dpnet-parallel", 1), ("parallel", 1),
                                                              ("progressive", 1), ("progressive", 2)]
-    md = table(records)
-    rows = {line.split("|")[1].strip(): line for line in md.splitlines()[2:]}
-    assert set(rows) == {"parallel", "dpnet-parallel", "progressive"}
-    assert "| 2 | 9.0 ± 1.0 |" in rows["progressive"] and "| 1 | 4.0 ± 0.0 |" in rows["dpnet-parallel"]
+    md = table(records, str(tmp_path))  # no tlr/ folder: the records' own TLRs
+    rows = {line.split("|")[1].strip(): line for line in md.splitlines()[2:] if line.startswith("|")}
+    assert {name for name in rows if not name.endswith("(paper)")} == {"parallel", "dpnet-parallel", "progressive"}
+    assert "| 2 | 9.0 ± 1.0 |" in rows["progressive"] and "| 1 | 4.0 |" in rows["dpnet-parallel"]
+    assert "| 3.8 ± 0.3 |" in rows["Parallel (paper)"]  # the paper's Avg.TLR beside ours
+    # a record's eval-tlr file, where there is one, is what the table reads (its robots per terrain too)
+    (tmp_path / "tlr").mkdir()
+    (tmp_path / "tlr" / "parallel-s1.json").write_text(json.dumps(
+        {"agents": 250, "avg_tlr": 1.0, "terrains": {t: {"tlr": 7.0 if t == "flat" else 0.0} for t in terrains}}))
+    md = table(records, str(tmp_path))
+    assert "| parallel | 1 | 7.0 |" in md and "250 robots per terrain" in md
