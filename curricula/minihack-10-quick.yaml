@@ -47,6 +47,11 @@ optimizer:
   lr: 3.0e-4
   eps: 0.01
   grad_clip: 40
+  # DPNet's gate networks in optimiser groups of their own (lr x 10, eps 1e-8): with RMSProp's eps 0.01 a
+  # gate, whose gradient is scaled by p(1 - p) ~ 0.01 at its closed start, moves ~3e-6 per update and
+  # never opens (BENCHMARKS.md, "Continual sequence": R_final 0.345 frozen, 0.423 trainable)
+  gate_lr_scale: 10
+  gate_eps: 1.0e-8
 # Compact DPNet-CNN, copied from curricula/models/minihack-quick-glyph.yaml (YAML has no include; keep
 # the two in step): 9x9 glyph ids embedded to 16 channels, two 32-channel CNN blocks (3/2 max-pool in
 # the first) with span-1 branches and full gating, MLP 128, ELU, shared trunk, PyTorch-default backbone init.
