@@ -104,3 +104,33 @@ def test_column_world_holds_the_grids_tiles() -> None:
     column = build_terrain_map("hurdle", np.full((3, 1), grid.levels[0, 6]), seed=3, key_offset=(0, 6))
     for r in range(3):
         np.testing.assert_array_equal(column.tile(r, 0).height, grid.tile(r, 6).height)
+
+
+@pytest.mark.parametrize("speed", [0.6, 1.0])
+def test_eval_tlr_commands_the_walking_speed_it_is_given(speed: float) -> None:
+    """`dpnet eval-tlr --speed V` puts V m/s forward (no sideways, no turning) into every walking robot's
+    observation, and the parser refuses a speed outside (0, 5]."""
+    import argparse
+
+    from actors.envs.quadruped.config import QuadrupedConfig
+    from actors.envs.quadruped.observations import OBS_LAYOUT
+    from deploy.eval_tlr import _one_terrain, add_parser, main
+
+    start, size = OBS_LAYOUT["commands"]
+    seen = []
+
+    def still(obs: np.ndarray) -> np.ndarray:
+        seen.append(obs[:, start:start + size].copy())
+        return np.zeros((len(obs), 12))
+
+    _, res = _one_terrain("slope", 6, 0, 3, True, (still, QuadrupedConfig(), "test"), speed)
+    commands = np.concatenate(seen)
+    np.testing.assert_allclose(commands, np.tile([2.0 * speed, 0.0, 0.0], (len(commands), 1)), atol=1e-6)
+    assert res["tlr"] == 0.0
+
+    sub = argparse.ArgumentParser().add_subparsers()
+    add_parser(sub)
+    parser = sub.choices["eval-tlr"]
+    assert parser.parse_args(["run"]).speed == 1.0
+    with pytest.raises(ValueError, match="--speed"):
+        main(parser.parse_args(["run", "--speed", "0"]))
