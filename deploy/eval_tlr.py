@@ -136,7 +136,7 @@ def evaluate(checkpoint: str, terrains: Sequence[str], agents: int = 250, seed: 
             os.environ.setdefault(var, str(threads))
         with ProcessPoolExecutor(workers, mp_context=get_context("spawn"), initializer=_init_worker,
                                  initargs=(checkpoint, threads)) as pool:
-            futures = [pool.submit(_one_terrain, t, agents, seed, max_steps, early_exit, None, speed) for t in order]
+            futures = [pool.submit(_one_terrain, t, agents, seed, max_steps, early_exit, speed=speed) for t in order]
             results = dict(f.result() for f in futures)
         out["workers"] = workers
     out["terrains"] = {t: results[t] for t in terrains}
@@ -174,7 +174,8 @@ def main(args: argparse.Namespace) -> int:
     workers = args.workers if args.workers is not None else min(2, os.cpu_count() or 1)
     res = evaluate(args.checkpoint, terrains, args.agents, args.seed, args.max_steps, workers, args.threads,
                    early_exit=not args.full, speed=args.speed)
-    print(f"robot and observation settings: {res['env_config']}; walking terrains at {res['walking_speed']:g} m/s forward")
+    print(f"robot and observation settings: {res['env_config']}; "
+          f"walking terrains at {res['walking_speed']:g} m/s forward")
     for t, v in res["terrains"].items():
         print(f"{t:<12} TLR {v['tlr']:4.1f}   ({v['wall_s']:.1f} s, {v['robot_steps']} robot-steps)")
     print(f"{'Avg.TLR':<12}     {res['avg_tlr']:4.2f}  ({len(terrains)} terrains, {args.agents} agents, "
