@@ -23,7 +23,7 @@ import zmq
 
 from protocol.errors import ProtocolError, TransportError
 from protocol.messages import Kind, Message
-from protocol.sockets import make_socket, recv, send
+from protocol.sockets import make_socket, recv, send, send_with_timeout
 
 if TYPE_CHECKING:
     from protocol.auth import Security
@@ -69,6 +69,7 @@ class ControlClient:
         self.reconnects = 0
         self.bad_messages = 0
         self._outbox: "queue.Queue[Message]" = queue.Queue()
+        self._pending: Optional[Message] = None  # posted, not yet sent
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name=f"control-{name}", daemon=True)
         self._seq = 0
@@ -115,14 +116,22 @@ class ControlClient:
 
     def _session(self, sock: zmq.Socket) -> bool:
         """One connection: HELLO, then heartbeats until liveness runs out or stop. Returns whether
-        a WELCOME arrived."""
-        send(sock, self._message(Kind.HELLO, {"role": self.role, "name": self.name, **self._hello_meta}))
+        a WELCOME arrived.
+
+        Every send is bounded (a DEALER whose handshake was refused, e.g. by a CURVE learner that
+        does not know these keys, blocks in a plain send): a send that cannot leave counts as a missed
+        heartbeat, and a posted message that could not leave waits for the next connection."""
+        send_ms = max(1, int(self.heartbeat_s * 1000))
         liveness = self.liveness_max
         welcomed = False
+        hello = self._message(Kind.HELLO, {"role": self.role, "name": self.name, **self._hello_meta})
+        if not send_with_timeout(sock, hello, send_ms):
+            return False
         next_beat = time.monotonic() + self.heartbeat_s
-        while not self._stop.is_set() or not self._outbox.empty():
-            while not self._outbox.empty():
-                send(sock, self._outbox.get_nowait())
+        while not self._stop.is_set() or self._pending is not None or not self._outbox.empty():
+            if not self._flush_outbox(sock, 0 if not self._stop.is_set() else send_ms):
+                if self._stop.is_set():
+                    break  # stopping and the learner cannot take it: give up on it
             if self._stop.is_set():
                 break
             timeout = max(0.0, next_beat - time.monotonic())
@@ -146,12 +155,24 @@ class ControlClient:
                     return welcomed
                 if not welcomed:
                     # the HELLO may have gone to a learner that is not up yet: say it again
-                    send(sock, self._message(Kind.HELLO, {"role": self.role, "name": self.name, **self._hello_meta}))
+                    beat = self._message(Kind.HELLO, {"role": self.role, "name": self.name, **self._hello_meta})
                 else:
-                    status = self._status_fn() if self._status_fn else {}
-                    send(sock, self._message(Kind.HEARTBEAT, status))
+                    beat = self._message(Kind.HEARTBEAT, self._status_fn() if self._status_fn else {})
+                send_with_timeout(sock, beat, 0)  # one that cannot leave is a missed beat
                 next_beat = time.monotonic() + self.heartbeat_s
         return welcomed
+
+    def _flush_outbox(self, sock: zmq.Socket, timeout_ms: int) -> bool:
+        """Send posted messages in order; one that cannot leave within ``timeout_ms`` stays pending
+        (sent first on this or the next connection). Returns whether the outbox is empty now."""
+        while True:
+            if self._pending is None:
+                if self._outbox.empty():
+                    return True
+                self._pending = self._outbox.get_nowait()
+            if not send_with_timeout(sock, self._pending, timeout_ms):
+                return False
+            self._pending = None
 
 
 def request(endpoint: str, msg: Message, timeout_s: float = 10.0, ctx: Optional[zmq.Context] = None,
@@ -171,8 +192,12 @@ def request(endpoint: str, msg: Message, timeout_s: float = 10.0, ctx: Optional[
         sock = make_socket(ctx, zmq.DEALER, endpoint, bind=False, security=security)
         if not msg.sender:
             msg.sender = f"cli-{uuid.uuid4().hex[:8]}"
-        send(sock, msg)
-        if not sock.poll(int(timeout_s * 1000), zmq.POLLIN):
+        deadline = time.monotonic() + timeout_s
+        # a DEALER blocks in send while it has no usable connection (a refused CURVE handshake
+        # tears it down): bound the send by the same timeout instead of hanging
+        sent = send_with_timeout(sock, msg, int(timeout_s * 1000))
+        left_ms = max(0, int((deadline - time.monotonic()) * 1000))
+        if not sent or not sock.poll(left_ms, zmq.POLLIN):
             keys = ("; are these the learner's keys? it refuses unknown ones" if security is not None
                     else "; does it require CURVE keys?")
             raise TransportError(f"no answer from a learner at {endpoint} within {timeout_s:g}s "

@@ -11,7 +11,7 @@ import zmq
 
 from protocol.auth import (AuthError, Authenticator, ClientKeys, Security, generate_keys, load_client_keys,
                            load_server_keys, peer_role)
-from protocol.control import request
+from protocol.control import ControlClient, request
 from protocol.endpoints import derive_endpoints, free_tcp_base, is_loopback
 from protocol.errors import TransportError
 from protocol.messages import Kind, Message
@@ -179,6 +179,27 @@ def test_unauthenticated_requests_get_nothing_and_are_counted(ctx: zmq.Context, 
         request(eps.control, Message(Kind.STATUS), timeout_s=QUIET_S, ctx=ctx, security=security)
     assert not router.poll(0, zmq.POLLIN)
     assert _wait_until(lambda: auth.unauthenticated >= 1), "the refused handshake was not counted"
+    router.close(0)
+
+
+@pytest.mark.parametrize("client", ["plain", "stranger"])
+def test_a_refused_control_client_keeps_retrying_and_stops_on_request(ctx: zmq.Context, auth: Authenticator,
+                                                                     keydir: str, tmp_path, client: str) -> None:
+    """An actor whose keys the learner refuses must not hang in a send: it counts missed beats,
+    reconnects with backoff, never sees a WELCOME, and its thread ends when asked."""
+    eps = derive_endpoints(free_tcp_base())
+    router = make_socket(ctx, zmq.ROUTER, eps.control, bind=True, security=auth.security)
+    security = None if client == "plain" else Security.client(_stranger_keys(tmp_path, keydir))
+    cc = ControlClient(ctx, eps.control, "actor", "a-refused", heartbeat_s=0.05, liveness=2,
+                       backoff_s=(0.02, 0.05), security=security)
+    cc.start()
+    try:
+        assert _wait_until(lambda: cc.reconnects >= 5, timeout_s=20), f"only {cc.reconnects} reconnects"
+        assert not cc.connected.is_set() and not router.poll(0, zmq.POLLIN)
+        cc.post(Message(Kind.GOODBYE, sender="a-refused"))  # cannot leave; must not block stop()
+    finally:
+        cc.stop(timeout_s=5)
+    assert not cc._thread.is_alive()
     router.close(0)
 
 
