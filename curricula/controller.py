@@ -126,9 +126,10 @@ class Controller:
     def advance(self, before: int, after: int) -> list[Event]:
         """:meth:`events`, and open an evaluation round for the last :class:`EvalDue` among them.
 
-        An evaluation still open when a new one is due is closed with the episodes it has (its history
-        entry says ``"complete": false``); due evaluations skipped by a jump over several are recorded
-        with no tasks.
+        An evaluation still open when a new one is due waits for its episodes and the due one is queued
+        (``evaluation.overdue: wait``: :meth:`assign` then gives every actor to the open round, so training
+        pauses), or is closed with the episodes it has (``close``: its history entry says ``"complete":
+        false``); due evaluations skipped by a jump over several are recorded with no tasks.
         """
         events = self.events(before, after)
         for step in [e.at_step for e in events if isinstance(e, EvalDue)]:
@@ -188,7 +189,7 @@ class Controller:
         """What every actor should run at ``env_steps``.
 
         While an evaluation round is open, ``evaluation.actors`` actors evaluate (all of them once the
-        budget is spent; otherwise at least one actor keeps training when there are two or more), spread
+        budget is spent or while the next round waits for this one; otherwise at least one actor keeps training when there are two or more), spread
         over the tasks that still need episodes. The other actors train: the segment's shares become
         actor counts by :func:`apportion`. Without ``current`` the assignment is a function of the
         sorted actor list alone: evaluators are the first names, then each task takes a contiguous block
@@ -198,7 +199,8 @@ class Controller:
         (timed out on an evaluation job this round) do not evaluate; see :func:`curricula.allocation.allocate`.
         """
         return allocate(actor_names, self.segment_at(env_steps), self.stage_settings(env_steps).smoothness_weight,
-                        self.pending_eval_tasks(), self.evaluation, env_steps >= self.total_steps, current, barred,
+                        self.pending_eval_tasks(), self.evaluation,
+                        env_steps >= self.total_steps or self.rounds.overdue, current, barred,
                         at_step=env_steps)
 
     # -- status and persistence --------------------------------------------------------------------
@@ -211,7 +213,8 @@ class Controller:
                "curriculum/task_progress": min(1.0, pos.task_steps / seg.steps),
                "curriculum/smoothness_weight": self.schedule.settings[pos.index].smoothness_weight,
                "curriculum/regularizer_active": int(self.regularizer_active(env_steps)),
-               "curriculum/eval_pending": int(self.eval_pending())}
+               "curriculum/eval_pending": int(self.eval_pending()),
+               "curriculum/eval_overdue": int(self.rounds.overdue)}
         if self.staged:
             out["curriculum/stage"] = seg.name
             out["curriculum/stage_index"] = pos.index

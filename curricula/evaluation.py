@@ -8,9 +8,13 @@ and it is what the history's ``tasks`` (and so R_final) reads; with ``both_modes
 ``m`` episodes per task in the other mode, and a task is pending until both modes have theirs.
 
 Episodes are counted from the evaluating actors (:meth:`EvaluationRounds.record`); the round closes into
-``history`` when every task has them, or when the next round opens first, or when the learner gives up on
-it (:meth:`EvaluationRounds.abandon`: no actor could run it); an incomplete round's entry says
-``"complete": false`` and why (``"reason"``). A history entry is ``{"step", "mode", "final", "tasks":
+``history`` when every task has them, or when the learner gives up on it (:meth:`EvaluationRounds.abandon`:
+no actor could run it). When the next round is due while one is still open (training outran the
+evaluators), ``overdue: wait`` (the default) queues the due round and marks the open one *overdue*: the
+learner then gives every actor to the open round, so training pauses until it completes, and the queued
+round opens as it closes (a round due while another is queued takes the queued one's place; the one it
+replaces is recorded with no episodes). ``overdue: close`` closes the open round with the episodes it
+has. An incomplete round's entry says ``"complete": false`` and why (``"reason"``). A history entry is ``{"step", "mode", "final", "tasks":
 {task: mean}, "success": {task: rate}, "episodes": {task: n}, "stderr": {task: se}, "complete"}`` (se:
 the sample standard deviation, ddof 1, over sqrt(n); tasks with n < 2 have none), and with both modes
 ``"other_mode": {"mode", "tasks", "success", "episodes", "stderr"}`` of the other mode. The state is plain
@@ -60,6 +64,8 @@ class EvaluationRounds:
         self.labels = list(labels)
         self.history: list[dict[str, Any]] = []
         self._round: Optional[dict[str, Any]] = None
+        self._queued: Optional[tuple[int, bool]] = None  # (step, final) of the round due next (overdue: wait)
+        self._skipped: list[dict[str, Any]] = []  # entries of queued rounds replaced before they opened
         self.last_step: Optional[int] = None
 
     @property
@@ -77,10 +83,25 @@ class EvaluationRounds:
         """Open the evaluation round of ``at_step`` (closing any open one); ``final``: the round at the end
         of the budget (it asks for ``final_episodes``)."""
         if self._round is not None:
+            if self.evaluation is not None and self.evaluation.overdue == "wait":
+                if self._queued is not None:
+                    self._skipped.append(self._empty_entry(*self._queued, "a later evaluation was due before "
+                                                           "this one could start"))
+                self._queued = (int(at_step), bool(final))
+                return
             self._close("the next evaluation was due before this one completed")
-        self._round = {"step": int(at_step), "final": bool(final), "episodes": self.episodes_for(final),
+        self._open(int(at_step), bool(final))
+
+    def _open(self, at_step: int, final: bool) -> None:
+        self._round = {"step": at_step, "final": final, "episodes": self.episodes_for(final),
                        **_side(self.labels), "other": _side(self.labels) if self.both else None}
-        self.last_step = int(at_step)
+        self.last_step = at_step
+
+    @property
+    def overdue(self) -> bool:
+        """Whether the next round is due and waits for the open one (``overdue: wait``): every actor
+        should evaluate the open round now."""
+        return self._queued is not None
 
     @property
     def round_step(self) -> Optional[int]:
@@ -137,20 +158,35 @@ class EvaluationRounds:
         if self._round is not None:
             self._close(reason)
 
-    def _close(self, reason: str = "") -> None:
-        rnd = self._round
-        assert rnd is not None and self.evaluation is not None
+    def _entry(self, rnd: Mapping[str, Any], reason: str) -> dict[str, Any]:
+        assert self.evaluation is not None
         primary = bool(self.evaluation.greedy)
+        m = rnd["episodes"]
+        complete = all(len(r) >= m for r in rnd["returns"].values()) and (
+            rnd["other"] is None or all(len(r) >= m for r in rnd["other"]["returns"].values()))
         entry = {"step": rnd["step"], "mode": mode_name(primary), "final": rnd["final"],
-                 **_summary(rnd["returns"], rnd["success"]),
-                 "complete": not any(self._task_pending(x) for x in rnd["returns"])}
+                 **_summary(rnd["returns"], rnd["success"]), "complete": complete}
         if rnd["other"] is not None:
             entry["other_mode"] = {"mode": mode_name(not primary),
                                    **_summary(rnd["other"]["returns"], rnd["other"]["success"])}
-        if not entry["complete"]:
+        if not complete:
             entry["reason"] = reason or "closed before every task had its episodes"
-        self.history.append(entry)
-        self._round = None
+        return entry
+
+    def _empty_entry(self, step: int, final: bool, reason: str) -> dict[str, Any]:
+        return self._entry({"step": step, "final": final, "episodes": self.episodes_for(final),
+                            **_side(self.labels), "other": _side(self.labels) if self.both else None}, reason)
+
+    def _close(self, reason: str = "") -> None:
+        """Close the open round into the history (then the replaced and the queued rounds: one opens)."""
+        assert self._round is not None
+        self.history.append(self._entry(self._round, reason))
+        self.history.extend(self._skipped)
+        self._round, self._skipped = None, []
+        if self._queued is not None:
+            step, final = self._queued
+            self._queued = None
+            self._open(step, final)
 
     def final_done(self, total_steps: int) -> bool:
         """No round is open and the final evaluation (if one is configured) has run."""
@@ -162,9 +198,11 @@ class EvaluationRounds:
         return self.last_step is not None and self.last_step >= total_steps
 
     def state_dict(self) -> dict[str, Any]:
-        """The open round (both modes), the history and the last round's step as plain data."""
+        """The open round (both modes), the queued one, the history and the last round's step as plain data."""
         return {"round": copy.deepcopy(self._round), "history": copy.deepcopy(self.history),
-                "last_eval_step": self.last_step}
+                "last_eval_step": self.last_step,
+                "queued": list(self._queued) if self._queued is not None else None,
+                "skipped": copy.deepcopy(self._skipped)}
 
     def load_state_dict(self, state: Mapping[str, Any]) -> None:
         """Restore :meth:`state_dict` output (also that of the versions before ``final_episodes`` and
@@ -188,3 +226,6 @@ class EvaluationRounds:
                            "other": (side(other) if other is not None else _side(self.labels)) if self.both else None}
         self.history = copy.deepcopy([dict(h) for h in state["history"]])
         self.last_step = state["last_eval_step"]
+        queued = state.get("queued")  # absent in state saved before `overdue`
+        self._queued = (int(queued[0]), bool(queued[1])) if queued is not None and self._round is not None else None
+        self._skipped = copy.deepcopy([dict(h) for h in state.get("skipped") or []])

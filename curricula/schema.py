@@ -121,6 +121,9 @@ class SmoothnessConfig:
     epsilon: float = _f(1.0, "epsilon of eq. 6: compositional stages use epsilon * weight", min=0.0, max=1.0)
 
 
+OVERDUE_POLICIES = ("wait", "close")
+
+
 @dataclass(frozen=True)
 class EvaluationConfig:
     """Periodic evaluation of every task (Appendix D: all tasks every 1e5 steps). Evaluation episodes are
@@ -142,6 +145,10 @@ class EvaluationConfig:
                                 "else sampled), logged beside the primary mode's")
     actor_timeout_s: float = _f(60.0, "an evaluator silent this long loses its job to another actor for the "
                                       "round; one no actor can run closes incomplete [s]", min=0.1, max=86400.0)
+    overdue: str = _f("wait", "when the next evaluation is due before the open round has its episodes: "
+                              "`wait` (training pauses, every actor evaluates until the open round completes, "
+                              "then the due round opens) or `close` (the open round closes incomplete)",
+                      choices=OVERDUE_POLICIES)
 
     def validate(self) -> None:
         """Cross-field checks."""

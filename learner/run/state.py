@@ -169,8 +169,9 @@ class Run:
             if time.monotonic() - self.training_done_at > self.eval_timeout_s:
                 log.warning("the final evaluation did not complete within %.0f s; finishing without it",
                             self.eval_timeout_s)
-                self.controller.abandon_eval(f"the final evaluation did not complete within "
-                                             f"{self.eval_timeout_s:.0f} s")
+                while self.controller.eval_pending():  # the open round, then a queued one it held back
+                    self.controller.abandon_eval(f"the final evaluation did not complete within "
+                                                 f"{self.eval_timeout_s:.0f} s")
                 return True
         return False
 

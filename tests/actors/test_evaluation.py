@@ -36,6 +36,13 @@ def run() -> Run:
     return Run("r1", parse_config(CONFIG), None, torch.device("cpu"))
 
 
+def _open_round(run: Run, step: int) -> None:
+    """Open the round of ``step`` now (an open one is given up on first, not waited for)."""
+    while run.controller.eval_pending():
+        run.controller.abandon_eval("the test opens the next round")
+    run.controller.begin_eval(step)
+
+
 def _job(run: Run) -> TaskAssignment:
     asg = run.payload(ActorJob("room", "eval", 0.0, False))
     return TaskAssignment.from_wire(asg.to_wire())  # what the actor reads off the wire
@@ -43,9 +50,9 @@ def _job(run: Run) -> TaskAssignment:
 
 def test_the_job_asks_for_the_open_rounds_count(run: Run) -> None:
     ctl = run.controller
-    ctl.begin_eval(500)
+    _open_round(run, 500)
     assert _job(run).eval == EvalSpec(500, 2, False, True)  # a periodic round: episodes, both modes
-    ctl.begin_eval(1000)
+    _open_round(run, 1000)
     assert _job(run).eval == EvalSpec(1000, 3, False, True)  # the final round: final_episodes
 
 
@@ -69,7 +76,7 @@ def test_plan_deals_the_slots_so_each_mode_gets_its_count() -> None:
 
 
 def test_greedy_envs_take_the_argmax_and_sampled_envs_draw(run: Run) -> None:
-    run.controller.begin_eval(500)
+    _open_round(run, 500)
     task = _Task(_job(run), actor_id=0, incarnation=0, envs_override=4)
     try:
         policy, obs = task.policy, task.obs[0]
@@ -99,7 +106,7 @@ def test_greedy_envs_take_the_argmax_and_sampled_envs_draw(run: Run) -> None:
 
 
 def test_the_evaluator_reports_each_modes_episodes_tagged(run: Run) -> None:
-    run.controller.begin_eval(1000)  # the final round: 3 episodes per mode
+    _open_round(run, 1000)  # the final round: 3 episodes per mode
     actor = Actor("tcp://127.0.0.1:1", name="ev")  # never started: no sockets are used
     posted = []
     actor.control.post = posted.append  # type: ignore[method-assign]

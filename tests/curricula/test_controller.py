@@ -260,7 +260,7 @@ def test_rebalancing_when_actors_join_and_leave_moves_few() -> None:
 # -- evaluation ------------------------------------------------------------------------------------
 
 def eval_cfg(every: int | None = 100, episodes: int = 2, actors: int = 1, extra: str = "", spt: int = 100,
-             cycles: int = 2, **flags: bool | int) -> RunConfig:
+             cycles: int = 2, **flags: bool | int | str) -> RunConfig:
     ev = f"{{episodes: {episodes}, actors: {actors}, greedy: true"
     ev += f", every_steps: {every}" if every else ""
     ev += "".join(f", {k}: {str(v).lower()}" for k, v in flags.items()) + "}"
@@ -310,8 +310,8 @@ def test_evaluation_round_assignment_and_history() -> None:
     assert all(a.mode == "train" for a in ctl.assign(10, names).values())
 
 
-def test_a_new_evaluation_closes_an_unfinished_one_and_jumps_record_skips() -> None:
-    ctl = Controller(eval_cfg(episodes=2, both_modes=False))
+def test_overdue_close_a_new_evaluation_closes_an_unfinished_one_and_jumps_record_skips() -> None:
+    ctl = Controller(eval_cfg(episodes=2, both_modes=False, overdue="close"))
     ctl.advance(-1, 0)
     ctl.record_eval("A", 1.0)
     ctl.advance(0, 100)
@@ -323,7 +323,7 @@ def test_a_new_evaluation_closes_an_unfinished_one_and_jumps_record_skips() -> N
 
 
 def test_single_actor_evaluates_and_after_the_budget_everyone_does() -> None:
-    ctl = Controller(eval_cfg(episodes=1, actors=1, both_modes=False, final_episodes=1))
+    ctl = Controller(eval_cfg(episodes=1, actors=1, both_modes=False, final_episodes=1, overdue="close"))
     ctl.advance(-1, 0)
     assert ctl.assign(0, ["solo"])["solo"].mode == "eval"  # training waits for the round
     clock(ctl, 100)
@@ -333,6 +333,46 @@ def test_single_actor_evaluates_and_after_the_budget_everyone_does() -> None:
     for t in ("A", "B", "C"):
         ctl.record_eval(t, 0.5)
     assert ctl.finished(600) and ctl.history[-1]["step"] == 600
+
+
+def test_overdue_wait_holds_training_until_the_open_round_completes() -> None:
+    """The default: a round due while one is open queues; every actor finishes the open one, which
+    closes complete, then the queued one opens and training resumes beside one evaluator."""
+    ctl = Controller(eval_cfg(episodes=2, actors=1, both_modes=False))
+    names = ["n0", "n1", "n2"]
+    ctl.advance(-1, 0)
+    ctl.record_eval("A", 1.0)
+    assert [a.mode for a in ctl.assign(50, names).values()].count("train") == 2 and not ctl.rounds.overdue
+    ctl.advance(50, 100)  # 100 is due while 0 still needs episodes
+    assert ctl.eval_round_step == 0 and ctl.rounds.overdue and ctl.history == []
+    assert ctl.describe(100)["curriculum/eval_overdue"] == 1
+    held = ctl.assign(100, names)
+    assert all(a.mode == "eval" for a in held.values()) and {a.task for a in held.values()} == {"A", "B", "C"}
+    state = ctl.state_dict()  # a checkpoint taken while held resumes held
+    back = Controller(eval_cfg(episodes=2, actors=1, both_modes=False))
+    back.load_state_dict(json.loads(json.dumps(state)))
+    assert back.rounds.overdue and back.eval_round_step == 0
+    for c in (ctl, back):
+        for t, x in (("A", 3.0), ("B", 0.0), ("B", 1.0), ("C", 2.0)):
+            c.record_eval(t, x)
+        assert c.eval_round_step == 0 and c.record_eval("C", 2.0) is True  # the last one closes round 0 ...
+        assert c.history[-1] == {"step": 0, "mode": "greedy", "final": False,
+                                 "tasks": {"A": 2.0, "B": 0.5, "C": 2.0}, "success": {},
+                                 "episodes": {"A": 2, "B": 2, "C": 2},
+                                 "stderr": {"A": 1.0, "B": 0.5, "C": 0.0}, "complete": True}
+        assert c.eval_round_step == 100 and not c.rounds.overdue  # ... and opens the queued one
+        assert [a.mode for a in c.assign(100, names).values()].count("train") == 2
+    assert back.history == ctl.history
+
+    # two rounds due while one is open: the later one waits, the one it replaced is recorded empty
+    ctl.advance(100, 200)
+    ctl.advance(200, 300)
+    assert ctl.eval_round_step == 100 and ctl.rounds.overdue
+    ctl.abandon_eval("test")  # giving up on the open round (no evaluator left) also releases the queue
+    assert [h["step"] for h in ctl.history] == [0, 100, 200] and ctl.eval_round_step == 300
+    assert ctl.history[-1]["tasks"] == {} and ctl.history[-1]["complete"] is False
+    assert ctl.history[-1]["reason"] == "a later evaluation was due before this one could start"
+    assert ctl.history[-2]["reason"] == "test"
 
 
 def test_finished_without_evaluation_is_the_budget() -> None:

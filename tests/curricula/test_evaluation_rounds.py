@@ -39,7 +39,7 @@ def test_defaults_and_limits() -> None:
 
 
 def test_the_final_round_asks_final_episodes_and_the_others_episodes() -> None:
-    ctl = Controller(config("episodes: 2, final_episodes: 4, every_steps: 100, both_modes: false"))
+    ctl = Controller(config("episodes: 2, final_episodes: 4, every_steps: 100, both_modes: false, overdue: close"))
     ctl.advance(-1, 0)
     assert ctl.eval_round_episodes == 2  # step 0: a periodic round
     for _ in range(2):

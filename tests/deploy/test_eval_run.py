@@ -58,3 +58,37 @@ def test_a_short_run_measures_both_modes_with_standard_errors(tmp_path: Path, dp
     assert last["eval/room/return_greedy"] == pytest.approx(final["other_mode"]["tasks"]["room"]["return"])
     assert last["eval/room/return"] == pytest.approx(final["tasks"]["room"]["return"])
     assert "eval/dark/success_greedy" in last and "eval/dark/return_se" in last
+
+
+OUTRUN = """
+name: eval-overdue
+seed: 3
+tasks:
+  - {id: MiniHack-Room-Random-5x5-v0, name: room, type: room}
+  - {id: MiniHack-Room-Dark-5x5-v0, name: dark, type: room}
+env: {observation: glyph-crop, max_episode_steps: 20}
+actors: {count: 3, envs_per_actor: 4, unroll_length: 10}
+learner: {batch_size: 4, max_policy_lag: 50, log_every_s: 1}
+model: {arch: cnn, channels: [4], hidden: [16]}
+curriculum:
+  steps_per_task: 600
+  evaluation: {episodes: 8, final_episodes: 8, every_steps: 100, actors: 1}
+"""
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(180)
+def test_rounds_due_faster_than_one_evaluator_runs_them_wait_and_complete(tmp_path: Path, dpnet_run_to_end) -> None:
+    """Every 100 steps a round of 2 x 8 x 2 episodes is due, while a learner batch is 160 steps: training
+    always outruns the evaluators. With the default `overdue: wait` every round that opened completes
+    (the ones replaced in the queue are recorded empty, with their reason), and the run still ends."""
+    run_dir = dpnet_run_to_end(OUTRUN, tmp_path / "run")
+    evals = json.loads((run_dir / "evaluations.json").read_text())
+    opened = [e for e in evals if e.get("reason") != "a later evaluation was due before this one could start"]
+    assert len(opened) >= 2 and opened[0]["step"] == 0 and evals[-1]["final"] is True
+    for e in opened:
+        assert e["complete"] is True, e
+        assert {t: v["episodes"] for t, v in e["tasks"].items()} == {"room": 8, "dark": 8}
+    skipped = [e for e in evals if e not in opened]
+    assert all(v["episodes"] == 0 for e in skipped for v in e["tasks"].values())
+    assert [e["step"] for e in evals] == sorted(e["step"] for e in evals)
