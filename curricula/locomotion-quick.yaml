@@ -19,9 +19,11 @@ tasks:
   - id: dpnet/Go1-Flat-v0
     name: Flat
     type: walking
-    # legged_gym's walking weights without the thigh/calf collision term: with the bundled Go1 model
-    # two of its calf capsules touch the ground while the robot stands in its default pose (the term
-    # reads -0.04 per step at rest), which left every clipped step at zero reward and nothing to learn
+    # legged_gym's walking weights without the thigh/calf collision term: with the bundled Go1 model as it
+    # was when this config was measured, two of its calf capsules touched the ground while the robot stood
+    # in its default pose (the term read -0.04 per step at rest), which left every clipped step at zero
+    # reward and nothing to learn. The robot model now ends the lower calf above the foot (robot.py), so
+    # the term is honest again; it stays off here so that this config's measured figures stand.
     env_kwargs:
       privileged_obs: true
       commands: {lin_vel_x: [0.0, 1.0], lin_vel_y: [0.0, 0.0], yaw_rate: [0.0, 0.0]}

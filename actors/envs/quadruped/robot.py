@@ -29,7 +29,12 @@ Physics settings (honest contacts, fast steps):
   trunk cylinders it replaces, the head plate, one thigh capsule per leg and the two calf capsules per leg
   (the upper one covers the knee); dropped: hip cylinders, the trunk cylinders, the small head capsules and
   the two short thigh capsules. Non-foot geoms use condim 3 as well (knees and trunk do bear load when
-  climbing);
+  climbing). The lower calf capsule is cut to end one foot radius above the foot sphere
+  (:func:`_clear_lower_calves`): in the Menagerie file it runs down into the foot, and with the foot's soft
+  contact (the foot sinks ~18 mm at rest) the front calves bore 5-40 N on flat ground in the default
+  standing pose, 83% of steps, so the "collision" penalty (legged_gym: thighs and calves touching the
+  ground) charged a robot for standing on its feet -- -0.03 per step at walking weights, -0.34 at parkour
+  weights, which the zero clip of ``only_positive_rewards`` turned into no reward at all;
 - joint passive damping and friction loss are zeroed (the PD's Kd is the only joint damping, as with
   legged_gym's URDFs); the model's rotor armature (0.01 kg m^2) is kept;
 - visual meshes are removed unless ``keep_visual=True`` (they only slow compilation).
@@ -117,6 +122,24 @@ def _keep_collision_geom(geom: mujoco.MjsGeom) -> bool:
     return False
 
 
+def _clear_lower_calves(spec: mujoco.MjSpec) -> None:
+    """Shorten each leg's lower calf capsule along its own axis so that its end cap stops one foot radius
+    above the foot sphere's centre (see the module docstring): the foot alone touches flat ground."""
+    feet = {b.name[:-len("_foot")]: b for b in spec.bodies if b.name.endswith("_foot")}
+    for geom in spec.geoms:
+        body = geom.parent.name
+        if geom.classname.name != "calf2" or not body.endswith("_calf"):
+            continue
+        foot = feet[body[:-len("_calf")]]
+        radius = max(float(g.size[0]) for g in spec.geoms if g.parent.name == foot.name)
+        start, end = np.asarray(geom.fromto[:3], float), np.asarray(geom.fromto[3:], float)
+        z_end = float(foot.pos[2]) + radius + float(geom.size[0])  # the cap's bottom: a foot radius up
+        if end[2] >= z_end:  # already clear
+            continue
+        t = (z_end - start[2]) / (end[2] - start[2])
+        geom.fromto = [*start, *(start + t * (end - start))]
+
+
 def build_robot_spec(cfg: RobotConfig) -> mujoco.MjSpec:
     """Load the Go1 and apply the control, collision, sensor and solver settings of the module docstring."""
     spec = mujoco.MjSpec.from_file(go1_xml_path())
@@ -143,6 +166,7 @@ def build_robot_spec(cfg: RobotConfig) -> mujoco.MjSpec:
             geom.friction = [cfg.foot_friction, 0.005, 0.0001]
         elif geom.parent.name == "trunk" and geom.size[0] > 0.1:
             geom.size = list(_TRUNK_HALF_SIZE)
+    _clear_lower_calves(spec)
     if not cfg.keep_visual:
         for mesh in list(spec.meshes):
             spec.delete(mesh)

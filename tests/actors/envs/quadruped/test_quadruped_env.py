@@ -76,6 +76,38 @@ def test_pd_actuators_and_torque_limits() -> None:
     assert np.all(model.geom_contype[robot] == 0) and np.all(model.geom_conaffinity[robot] == 1)
 
 
+@pytest.mark.parametrize("terrain", ["flat", "slope", "stairs"])
+def test_a_robot_standing_on_its_feet_is_not_charged_for_collisions(terrain: str) -> None:
+    """Holding the default pose on the walking terrains, only the feet touch the ground: no thigh or calf
+    contact (legged_gym's collision term), none of the contact force sits on a penalised body, and at walking
+    weights the reward is not zeroed by the collision term (it was: the Menagerie lower calf capsule
+    reaches into the soft foot and bore the front legs' load)."""
+    batch = QuadrupedBatch(terrain, 8, 1.0, seed=2, autoreset=True)
+    model = batch.scene.model
+    calf2 = [g for g in range(model.ngeom) if model.body(model.geom_bodyid[g]).name.endswith("_calf")
+             and model.geom_type[g] == mujoco.mjtGeom.mjGEOM_CAPSULE]
+    foot = {model.body(model.geom_bodyid[g]).name: g for g in batch.scene.index.robot_geoms
+            if model.body(model.geom_bodyid[g]).name.endswith("_foot")}
+    data = batch.physics.data_of(0)
+    for leg in ("FL", "FR", "RL", "RR"):  # every calf capsule ends a foot radius above the foot centre
+        f = foot[f"{leg}_foot"]
+        for g in calf2:
+            if model.body(model.geom_bodyid[g]).name == f"{leg}_calf":
+                axis = data.geom_xmat[g].reshape(3, 3)[:, 2]
+                ends = [data.geom_xpos[g] + s * model.geom_size[g, 1] * axis for s in (-1.0, 1.0)]
+                gap = min(np.linalg.norm(e - data.geom_xpos[f]) for e in ends) - model.geom_size[g, 0]
+                assert gap >= model.geom_size[f, 0] - 1e-4, (leg, g, gap)
+    collisions, feet, terms = [], [], []
+    for _ in range(100):
+        _obs, _r, _term, _trunc, info = batch.step(np.zeros((8, 12)))
+        s = batch._read_state()
+        collisions.append(s.collisions.copy())
+        feet.append(s.foot_contact.copy())
+        terms.append(info["reward_terms"].get("collision", np.zeros(8)))
+    assert np.sum(collisions) == 0 and np.mean(feet) > 0.9
+    assert np.all(np.asarray(terms) == 0.0)
+
+
 @pytest.mark.parametrize("terrain", TERRAINS)
 def test_spawn_above_surface_and_random_steps(terrain: str) -> None:
     batch = QuadrupedBatch(terrain, 4, 5.0, seed=1)
