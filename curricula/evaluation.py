@@ -92,9 +92,12 @@ class EvaluationRounds:
             self._close("the next evaluation was due before this one completed")
         self._open(int(at_step), bool(final))
 
+    def _new_round(self, at_step: int, final: bool) -> dict[str, Any]:
+        return {"step": at_step, "final": final, "episodes": self.episodes_for(final),
+                **_side(self.labels), "other": _side(self.labels) if self.both else None}
+
     def _open(self, at_step: int, final: bool) -> None:
-        self._round = {"step": at_step, "final": final, "episodes": self.episodes_for(final),
-                       **_side(self.labels), "other": _side(self.labels) if self.both else None}
+        self._round = self._new_round(at_step, final)
         self.last_step = at_step
 
     @property
@@ -117,8 +120,8 @@ class EvaluationRounds:
         """Whether a round is open."""
         return self._round is not None
 
-    def _task_pending(self, task: str) -> bool:
-        rnd = self._round
+    def _task_pending(self, task: str, rnd: Optional[Mapping[str, Any]] = None) -> bool:
+        rnd = self._round if rnd is None else rnd
         assert rnd is not None
         m = rnd["episodes"]
         return len(rnd["returns"][task]) < m or (rnd["other"] is not None and len(rnd["other"]["returns"][task]) < m)
@@ -161,9 +164,7 @@ class EvaluationRounds:
     def _entry(self, rnd: Mapping[str, Any], reason: str) -> dict[str, Any]:
         assert self.evaluation is not None
         primary = bool(self.evaluation.greedy)
-        m = rnd["episodes"]
-        complete = all(len(r) >= m for r in rnd["returns"].values()) and (
-            rnd["other"] is None or all(len(r) >= m for r in rnd["other"]["returns"].values()))
+        complete = not any(self._task_pending(x, rnd) for x in rnd["returns"])
         entry = {"step": rnd["step"], "mode": mode_name(primary), "final": rnd["final"],
                  **_summary(rnd["returns"], rnd["success"]), "complete": complete}
         if rnd["other"] is not None:
@@ -174,8 +175,7 @@ class EvaluationRounds:
         return entry
 
     def _empty_entry(self, step: int, final: bool, reason: str) -> dict[str, Any]:
-        return self._entry({"step": step, "final": final, "episodes": self.episodes_for(final),
-                            **_side(self.labels), "other": _side(self.labels) if self.both else None}, reason)
+        return self._entry(self._new_round(step, final), reason)
 
     def _close(self, reason: str = "") -> None:
         """Close the open round into the history (then the replaced and the queued rounds: one opens)."""

@@ -124,14 +124,12 @@ class ControlClient:
         send_ms = max(1, int(self.heartbeat_s * 1000))
         liveness = self.liveness_max
         welcomed = False
-        hello = self._message(Kind.HELLO, {"role": self.role, "name": self.name, **self._hello_meta})
-        if not send_with_timeout(sock, hello, send_ms):
+        if not send_with_timeout(sock, self._hello(), send_ms):
             return False
         next_beat = time.monotonic() + self.heartbeat_s
         while not self._stop.is_set() or self._pending is not None or not self._outbox.empty():
-            if not self._flush_outbox(sock, 0 if not self._stop.is_set() else send_ms):
-                if self._stop.is_set():
-                    break  # stopping and the learner cannot take it: give up on it
+            # stopping: one bounded try; a message the learner cannot take then is given up on
+            self._flush_outbox(sock, send_ms if self._stop.is_set() else 0)
             if self._stop.is_set():
                 break
             timeout = max(0.0, next_beat - time.monotonic())
@@ -155,23 +153,24 @@ class ControlClient:
                     return welcomed
                 if not welcomed:
                     # the HELLO may have gone to a learner that is not up yet: say it again
-                    beat = self._message(Kind.HELLO, {"role": self.role, "name": self.name, **self._hello_meta})
+                    beat = self._hello()
                 else:
                     beat = self._message(Kind.HEARTBEAT, self._status_fn() if self._status_fn else {})
                 send_with_timeout(sock, beat, 0)  # one that cannot leave is a missed beat
                 next_beat = time.monotonic() + self.heartbeat_s
         return welcomed
 
-    def _flush_outbox(self, sock: zmq.Socket, timeout_ms: int) -> bool:
+    def _hello(self) -> Message:
+        return self._message(Kind.HELLO, {"role": self.role, "name": self.name, **self._hello_meta})
+
+    def _flush_outbox(self, sock: zmq.Socket, timeout_ms: int) -> None:
         """Send posted messages in order; one that cannot leave within ``timeout_ms`` stays pending
-        (sent first on this or the next connection). Returns whether the outbox is empty now."""
-        while True:
+        (sent first on this or the next connection)."""
+        while self._pending is not None or not self._outbox.empty():
             if self._pending is None:
-                if self._outbox.empty():
-                    return True
                 self._pending = self._outbox.get_nowait()
             if not send_with_timeout(sock, self._pending, timeout_ms):
-                return False
+                return
             self._pending = None
 
 
