@@ -94,7 +94,8 @@ def _init_worker(checkpoint: str, threads: int) -> None:
 
 
 def _one_terrain(terrain: str, agents: int, seed: int, max_steps: Optional[int], early_exit: bool,
-                 loaded: Optional[tuple] = None, speed: float = 1.0) -> tuple[str, dict[str, Any]]:
+                 loaded: Optional[tuple] = None, speed: float = 1.0,
+                 parkour_speed: Optional[float] = None) -> tuple[str, dict[str, Any]]:
     """Evaluate one terrain (in a worker: with the worker's policy)."""
     import time
 
@@ -103,7 +104,8 @@ def _one_terrain(terrain: str, agents: int, seed: int, max_steps: Optional[int],
     policy, config, _ = loaded or _WORKER["loaded"]
     t0 = time.perf_counter()
     res = evaluate_tlr(policy, terrain, num_agents=agents, seed=seed, config=config, max_steps=max_steps,
-                       early_exit=early_exit, walking_command=(float(speed), 0.0, 0.0))
+                       early_exit=early_exit, walking_command=(float(speed), 0.0, 0.0),
+                       parkour_speed=parkour_speed)
     return terrain, {"tlr": res.tlr, "success_rate": {str(k): v for k, v in res.success_rate.items()},
                      "steps": {str(k): v for k, v in res.decided_step.items()}, "robot_steps": res.robot_steps,
                      "wall_s": round(time.perf_counter() - t0, 2)}
@@ -111,13 +113,14 @@ def _one_terrain(terrain: str, agents: int, seed: int, max_steps: Optional[int],
 
 def evaluate(checkpoint: str, terrains: Sequence[str], agents: int = 250, seed: int = 0,
              max_steps: Optional[int] = None, workers: int = 1, threads: int = 1,
-             early_exit: bool = True, speed: float = 1.0) -> dict[str, Any]:
+             early_exit: bool = True, speed: float = 1.0, parkour_speed: Optional[float] = None) -> dict[str, Any]:
     """TLR per terrain and their mean for the policy in ``checkpoint``, on the robot it was trained with.
 
     ``workers`` > 1 evaluates terrains in that many processes (``threads`` torch threads each); the
     numbers do not depend on it. ``early_exit=False`` rolls every level out to the end (exact success
     rates; the TLR is the same, see ``actors.envs.quadruped.tlr``). ``speed``: the forward command (m/s)
-    on the walking terrains (the parkour terrains command their own goals)."""
+    on the walking terrains; ``parkour_speed``: every robot's forward speed on the parkour terrains, which
+    steer to their own waypoints (None: the top of the training range, 0.8 m/s by default)."""
     import os
     import time
     from concurrent.futures import ProcessPoolExecutor
@@ -125,18 +128,22 @@ def evaluate(checkpoint: str, terrains: Sequence[str], agents: int = 250, seed: 
 
     t0 = time.perf_counter()
     loaded = _load(checkpoint)
+    pk_speed = float(loaded[1].commands.parkour_speed[1] if parkour_speed is None else parkour_speed)
     out: dict[str, Any] = {"checkpoint": checkpoint, "agents": agents, "seed": seed, "env_config": loaded[2],
-                           "early_exit": early_exit, "walking_speed": float(speed), "workers": 1, "terrains": {}}
+                           "early_exit": early_exit, "walking_speed": float(speed), "parkour_speed": pk_speed,
+                           "workers": 1, "terrains": {}}
     order = sorted(terrains, key=lambda t: _COST_ORDER.index(t) if t in _COST_ORDER else -1)
     workers = max(1, min(int(workers), len(order)))
     if workers == 1:
-        results = dict(_one_terrain(t, agents, seed, max_steps, early_exit, loaded, speed) for t in order)
+        results = dict(_one_terrain(t, agents, seed, max_steps, early_exit, loaded, speed, pk_speed)
+                       for t in order)
     else:
         for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
             os.environ.setdefault(var, str(threads))
         with ProcessPoolExecutor(workers, mp_context=get_context("spawn"), initializer=_init_worker,
                                  initargs=(checkpoint, threads)) as pool:
-            futures = [pool.submit(_one_terrain, t, agents, seed, max_steps, early_exit, speed=speed) for t in order]
+            futures = [pool.submit(_one_terrain, t, agents, seed, max_steps, early_exit, speed=speed,
+                                   parkour_speed=pk_speed) for t in order]
             results = dict(f.result() for f in futures)
         out["workers"] = workers
     out["terrains"] = {t: results[t] for t in terrains}
@@ -171,11 +178,13 @@ def main(args: argparse.Namespace) -> int:
         raise ValueError(f"--terrain: unknown {unknown}; terrains are {', '.join(TERRAINS)} or all")
     if not 0.0 < args.speed <= 5.0:
         raise ValueError(f"--speed: a forward command in (0, 5] m/s, got {args.speed}")
+    if args.parkour_speed is not None and not 0.0 < args.parkour_speed <= 5.0:
+        raise ValueError(f"--parkour-speed: a forward speed in (0, 5] m/s, got {args.parkour_speed}")
     workers = args.workers if args.workers is not None else min(2, os.cpu_count() or 1)
     res = evaluate(args.checkpoint, terrains, args.agents, args.seed, args.max_steps, workers, args.threads,
-                   early_exit=not args.full, speed=args.speed)
+                   early_exit=not args.full, speed=args.speed, parkour_speed=args.parkour_speed)
     print(f"robot and observation settings: {res['env_config']}; "
-          f"walking terrains at {res['walking_speed']:g} m/s forward")
+          f"walking terrains at {res['walking_speed']:g} m/s forward, parkour at {res['parkour_speed']:g} m/s")
     for t, v in res["terrains"].items():
         print(f"{t:<12} TLR {v['tlr']:4.1f}   ({v['wall_s']:.1f} s, {v['robot_steps']} robot-steps)")
     print(f"{'Avg.TLR':<12}     {res['avg_tlr']:4.2f}  ({len(terrains)} terrains, {args.agents} agents, "
@@ -199,6 +208,10 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--speed", type=float, default=1.0,
                    help="forward command on the walking terrains, m/s (default 1.0, the paper's TLR setting; a "
                         "policy is only comparable at the speed it was evaluated at, which tlr.json records)")
+    p.add_argument("--parkour-speed", type=float, default=None,
+                   help="forward speed of every robot on the parkour terrains, m/s (default: the top of the "
+                        "training range, 0.8; training draws U(0.3, 0.8), too slow at its low end to cross a "
+                        "course in 20 s)")
     p.add_argument("--threads", type=int, default=1, help="torch threads per process")
     p.add_argument("--workers", type=int, default=None,
                    help="processes, one terrain at a time each (default: min(2, CPUs); results do not depend on it)")

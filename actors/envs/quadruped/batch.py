@@ -125,6 +125,7 @@ class QuadrupedBatch:
         self._goal_heading = np.zeros(e)
         self._obs = np.zeros((e, obs_size(cfg.privileged_obs)), dtype=np.float32)
         self.fixed_command: np.ndarray | None = None
+        self.fixed_speed: float | None = None
         self.reset()
 
     # --- set-up ------------------------------------------------------------------------------------------
@@ -165,6 +166,10 @@ class QuadrupedBatch:
     def set_fixed_command(self, command: tuple[float, float, float] | None) -> None:
         """Walking tiles: use this (vx, vy, yaw_rate) instead of random commands from the next reset on."""
         self.fixed_command = None if command is None else np.asarray(command, dtype=np.float64)
+
+    def set_fixed_speed(self, speed: float | None) -> None:
+        """Parkour tiles: use this forward speed (m/s) instead of a random one from the next reset on."""
+        self.fixed_speed = None if speed is None else float(speed)
 
     def _walking_commands(self, n: int) -> np.ndarray:
         """Fresh walking commands for ``n`` robots (random, or the fixed command)."""
@@ -241,7 +246,8 @@ class QuadrupedBatch:
         self.rewards.reset(ids)
         self.smoothness.reset(ids)
         if self.parkour:
-            self._speed[ids] = sample_speed(self.rng, n, cfg.commands)
+            self._speed[ids] = sample_speed(self.rng, n, cfg.commands) if self.fixed_speed is None \
+                else self.fixed_speed
             self._goal_index[ids] = 0
             first_goal = self._tile_goals[tiles, 0]
             cmd, heading = parkour_commands(xy, yaw, first_goal, self._speed[ids], cfg.commands)
@@ -342,7 +348,8 @@ class QuadrupedBatch:
         """Terrain and command curricula at the end of robots ``done``'s episodes (``curriculum.py``)."""
         if self.curriculum is not None:
             if self.parkour:
-                up, down = parkour_moves(progress[done], success[done])
+                walked = pos[done, 0] - self._spawn_xy[done, 0]
+                up, down = parkour_moves(walked, self._speed[done], self.cfg.episode_length_s, success[done])
             else:
                 distance = np.linalg.norm(pos[done, :2] - self._spawn_xy[done], axis=-1)
                 up, down = walking_moves(distance, 2 * self._tile_half_length[self.env_tile[done]],

@@ -8,10 +8,13 @@ episode ends, move
 
 - up one level if they crossed their tile: walking, walked more than half the tile length from the spawn
   point (legged_gym: ``distance > env_length / 2``, here exactly ``info["success"]``); parkour, reached the
-  finish line;
+  finish line or covered more than 0.8 of what their speed command asks over an episode (Extreme Parkour:
+  ``distance > 0.8 * speed * episode_length_s``);
 - down one level if they walked too little: walking, less than half of what the command asked over the
-  episode (legged_gym: ``distance < |command_xy| * episode_length_s * 0.5``); parkour, less than half the
-  tile (progress < 0.5);
+  episode (legged_gym: ``distance < |command_xy| * episode_length_s * 0.5``); parkour, less than 0.4 of what
+  the speed asks (Extreme Parkour). Both parkour rules scale with the drawn speed (``U(0.3, 0.8)`` m/s): a
+  robot commanded 0.3 m/s covers 6 m in 20 s, less than half of a hurdle course, so a rule on the fraction of
+  the tile alone would demote a robot that does exactly what it is told;
 
 a robot moving up from the top level goes to a random level (legged_gym's wrap, ``top="random"``) or stays
 (``top="saturate"``); no level is below the first. Draws come from their own generator, seeded from the
@@ -63,10 +66,14 @@ def walking_moves(distance: np.ndarray, tile_length: float | np.ndarray, command
     return up, (distance < 0.5 * asked) & ~up
 
 
-def parkour_moves(progress: np.ndarray, success: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(move_up, move_down) of parkour robots: reached the finish; crossed less than half the tile."""
-    up = np.asarray(success, dtype=bool)
-    return up, (np.asarray(progress) < 0.5) & ~up
+def parkour_moves(walked: np.ndarray, speed: np.ndarray, episode_length_s: float,
+                  success: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(move_up, move_down) of parkour robots: ``walked`` [n] metres along the course from the spawn point,
+    ``speed`` [n] their forward speed commands, ``success`` [n] reached the finish line (module docstring)."""
+    asked = np.asarray(speed, dtype=np.float64) * episode_length_s
+    walked = np.asarray(walked, dtype=np.float64)
+    up = np.asarray(success, dtype=bool) | (walked > 0.8 * asked)
+    return up, (walked < 0.4 * asked) & ~up
 
 
 class TerrainCurriculum:

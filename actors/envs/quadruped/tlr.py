@@ -12,7 +12,12 @@ Conventions chosen here:
   requires every lower level to pass as well);
 - a level with no robots cannot pass;
 - walking terrains are evaluated with a fixed forward command (1 m/s, no turning; robots spawn with random
-  headings), since random commands would make the distance walked depend on the drawn command.
+  headings), since random commands would make the distance walked depend on the drawn command;
+- parkour terrains likewise with one fixed forward speed for every robot (``parkour_speed``; default the top
+  of the training range, 0.8 m/s), steering to the waypoints as in training. With the training draw
+  ``U(0.3, 0.8)`` m/s a robot told 0.3 m/s covers 6 m in the 20 s episode, and 75% of a course needs
+  0.28-0.59 m/s: on average 33% (gap) and 41% (hurdle) of the robots could not cross even if they did
+  exactly as told, so no gap or hurdle level could reach the 90% bar (12% climb, 8% tilted ramp).
 
 The rollout (``evaluate_tlr``) steps all agents as one batch on the grid's world, but each level's robots'
 physics against a scene of their column alone (``terrain_map.column_world``: the other tiles flat), which
@@ -103,17 +108,21 @@ def evaluate_tlr(
     policy: Policy, terrain: str, num_agents: int = 250, rows: int = 3, cols: int = 10, seed: int = 0,
     gaps: bool = False, config: QuadrupedConfig | None = None, max_steps: int | None = None,
     walking_command: tuple[float, float, float] = (1.0, 0.0, 0.0), success_fraction: float = 0.9,
-    distance_fraction: float = 0.75, early_exit: bool = True,
+    distance_fraction: float = 0.75, early_exit: bool = True, parkour_speed: float | None = None,
 ) -> TLRResult:
     """Roll ``policy`` (obs [n, OBS] -> actions [n, 12]) out on the evaluation grid and compute the TLR.
 
     Agents are spread evenly over the tiles (agent ``i`` on tile ``i mod rows*cols``) and run one episode
     each (at most ``max_steps`` policy steps, default the episode length); an agent's episode ends on a
     fall, on crossing the tile, or at the time limit. ``early_exit``: see the module docstring.
+    ``parkour_speed``: the forward speed of every robot on a parkour terrain (None: the top of the config's
+    ``commands.parkour_speed`` range).
     """
     tmap = evaluation_grid(terrain, rows, cols, seed, gaps)
     batch = QuadrupedBatch(terrain, num_agents, seed=seed, terrain_map=tmap, config=config, autoreset=False)
-    if not is_parkour(terrain):
+    if is_parkour(terrain):
+        batch.set_fixed_speed(batch.cfg.commands.parkour_speed[1] if parkour_speed is None else parkour_speed)
+    else:
         batch.set_fixed_command(walking_command)
     batch.set_tiles(np.arange(num_agents) % batch.num_tiles)
     column = batch.env_tile % cols

@@ -35,14 +35,31 @@ def test_walking_promotion_and_demotion_match_a_slow_reference(top: str) -> None
     assert up.any() and down.any() and (~up & ~down).any()
 
 
-def test_parkour_moves_and_bounds() -> None:
-    progress = np.array([1.0, 0.7, 0.49, 0.0, 0.2])
-    success = np.array([True, False, False, False, False])
-    up, down = parkour_moves(progress, success)
-    assert up.tolist() == [True, False, False, False, False]
-    assert down.tolist() == [False, False, True, True, True]
-    new = next_levels(np.array([3, 3, 0, 5, 9]), up, down, 10, np.random.default_rng(0), "saturate")
-    assert new.tolist() == [4, 3, 0, 4, 8]  # no level below the first
+def _slow_parkour(walked, speed, episode_s, success):
+    """Extreme Parkour's rule, one robot at a time: up past 0.8 of speed x time (or at the finish line),
+    down under 0.4 of it."""
+    asked = speed * episode_s
+    up = success or walked > 0.8 * asked
+    return up, (not up) and walked < 0.4 * asked
+
+
+def test_parkour_moves_match_a_slow_reference_and_scale_with_the_speed() -> None:
+    rng = np.random.default_rng(7)
+    n = 400
+    speed = rng.uniform(0.3, 0.8, n)
+    walked = rng.uniform(-1.0, 17.0, n)
+    success = rng.random(n) < 0.1
+    up, down = parkour_moves(walked, speed, 20.0, success)
+    for i in range(n):
+        assert (up[i], down[i]) == _slow_parkour(walked[i], speed[i], 20.0, success[i]), i
+    assert up.any() and down.any() and (~up & ~down).any() and (success & (walked < 3)).any()
+    # a robot told 0.3 m/s that walked 5.9 m of a 13 m hurdle course did as told: it goes up, where a rule
+    # on the fraction of the course alone (< 0.5) would send it down; a fast one that walked as far goes down
+    up, down = parkour_moves(np.array([5.9, 5.9]), np.array([0.3, 0.8]), 20.0, np.array([False, False]))
+    assert up.tolist() == [True, False] and down.tolist() == [False, True]
+    new = next_levels(np.array([3, 0, 9]), np.array([True, False, True]), np.array([False, True, False]), 10,
+                      np.random.default_rng(0), "saturate")
+    assert new.tolist() == [4, 0, 9]  # no level below the first, none above the last
 
 
 def test_terrain_curriculum_is_seeded_and_bounded() -> None:

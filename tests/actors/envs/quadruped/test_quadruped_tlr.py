@@ -69,8 +69,10 @@ def test_evaluate_tlr_rollout_counts_agents_per_level() -> None:
     assert result.tlr == 0.0 and np.all(result.progress < 0.1)  # standing still crosses nothing
 
 
-def _random_policy(scale: float):
+def _random_policy(scale: float | np.ndarray):
+    """A fixed random linear policy; ``scale`` [n] per robot gives robots of different strengths."""
     w = np.random.default_rng(0).normal(0.0, 1.0, (921, 12)).astype(np.float32) / 30
+    scale = np.asarray(scale, dtype=np.float32).reshape(-1, 1)
 
     def policy(obs: np.ndarray) -> np.ndarray:
         return np.tanh(obs @ w) * scale
@@ -78,22 +80,27 @@ def _random_policy(scale: float):
     return policy
 
 
-@pytest.mark.parametrize("terrain", ["stairs", "gap"])
-def test_early_exit_gives_the_full_rollouts_tlr(terrain: str) -> None:
+# gap: every parkour robot is told one speed, so the robots of a uniform policy behave alike and levels are
+# decided together at the end; robots of five strengths (0..8) cross, stand or fall at different times
+_MIXED = 8.0 * ((np.arange(60) * 7) % 5) / 4.0
+
+
+@pytest.mark.parametrize("terrain, scale, distance", [("stairs", 4.0, 0.01), ("gap", _MIXED, 0.003)])
+def test_early_exit_gives_the_full_rollouts_tlr(terrain: str, scale, distance: float) -> None:
     """Stopping decided levels and finished robots changes nothing: same TLR and same pass/fail per level.
 
     A fixed random policy; the thresholds are scaled to what it does within a 4 s episode, so that
     levels are decided both ways (enough robots crossed; too many fell) before the end."""
     from actors.envs.quadruped.config import QuadrupedConfig
 
-    kw = dict(num_agents=60, config=QuadrupedConfig(episode_length_s=4.0), distance_fraction=0.01,
+    kw = dict(num_agents=60, config=QuadrupedConfig(episode_length_s=4.0), distance_fraction=distance,
               success_fraction=0.5)
-    fast = evaluate_tlr(_random_policy(4.0), terrain, early_exit=True, **kw)
-    full = evaluate_tlr(_random_policy(4.0), terrain, early_exit=False, **kw)
+    fast = evaluate_tlr(_random_policy(scale), terrain, early_exit=True, **kw)
+    full = evaluate_tlr(_random_policy(scale), terrain, early_exit=False, **kw)
     assert fast.tlr == full.tlr
     passed = {lv: r >= 0.5 for lv, r in full.success_rate.items()}
     assert {lv: r >= 0.5 for lv, r in fast.success_rate.items()} == passed
-    assert 0 < sum(passed.values()) and fast.robot_steps < 0.7 * full.robot_steps
+    assert 0 < sum(passed.values()) < len(passed) and fast.robot_steps < 0.7 * full.robot_steps
     assert min(fast.decided_step.values()) < max(full.decided_step.values())  # some level stopped early
 
 
@@ -134,3 +141,34 @@ def test_eval_tlr_commands_the_walking_speed_it_is_given(speed: float) -> None:
     assert parser.parse_args(["run"]).speed == 1.0
     with pytest.raises(ValueError, match="--speed"):
         main(parser.parse_args(["run", "--speed", "0"]))
+
+
+@pytest.mark.parametrize("speed", [None, 0.5])
+def test_eval_tlr_gives_every_parkour_robot_one_speed(speed) -> None:
+    """On a parkour terrain every robot is told the same forward speed (default: the top of the training
+    range), so a level's crossings do not depend on who drew a slow command; the CLI records it and refuses
+    a speed outside (0, 5]."""
+    import argparse
+
+    from actors.envs.quadruped.config import QuadrupedConfig
+    from actors.envs.quadruped.observations import OBS_LAYOUT
+    from deploy.eval_tlr import _one_terrain, add_parser, main
+
+    start, _ = OBS_LAYOUT["commands"]
+    seen = []
+
+    def still(obs: np.ndarray) -> np.ndarray:
+        seen.append(obs[:, start].copy())
+        return np.zeros((len(obs), 12))
+
+    cfg = QuadrupedConfig()
+    _one_terrain("hurdle", 12, 0, 3, True, (still, cfg, "test"), 1.0, speed)
+    want = cfg.commands.parkour_speed[1] if speed is None else speed
+    np.testing.assert_allclose(np.concatenate(seen), 2.0 * want, atol=1e-6)  # lin_vel obs scale 2.0
+
+    sub = argparse.ArgumentParser().add_subparsers()
+    add_parser(sub)
+    parser = sub.choices["eval-tlr"]
+    assert parser.parse_args(["run"]).parkour_speed is None
+    with pytest.raises(ValueError, match="--parkour-speed"):
+        main(parser.parse_args(["run", "--parkour-speed", "-1"]))
