@@ -6,14 +6,20 @@
 # benchmarks/locomotion_compare.py.
 name: locomotion-pretrain-quick
 seed: 1
+# Parkour reward at the quick budget: Extreme Parkour's terms and weights except collision (-1, not -10)
+# and action rate (-0.01, not -0.1), the walking weights of both (benchmarks/parkour_reward.py, BENCHMARKS.md
+# section 5). With Extreme Parkour's weights a walking policy's steps on the parkour tiles summed below zero
+# and the zero clip left no signal: 1.5M steps on the parkour tiles alone drove a walker (flat TLR 10) to stand
+# still (flat TLR 0); with these it kept walking (flat 10) and tracked the course. curricula/locomotion-paper.yaml
+# keeps Extreme Parkour's weights.
 tasks:
   - {id: dpnet/Go1-Flat-v0, name: Flat, type: walking}
   - {id: dpnet/Go1-Slope-v0, name: Slope, type: walking}
   - {id: dpnet/Go1-Stairs-v0, name: Stairs, type: walking}
-  - {id: dpnet/Go1-Gap-v0, name: Gap, type: parkour}
-  - {id: dpnet/Go1-Climb-v0, name: Climb, type: parkour}
-  - {id: dpnet/Go1-Hurdle-v0, name: Hurdle, type: parkour}
-  - {id: dpnet/Go1-TiltedRamp-v0, name: TiltedRamp, type: parkour}
+  - {id: dpnet/Go1-Gap-v0, name: Gap, type: parkour, env_kwargs: {reward_weights: &parkour_weights {tracking_goal_vel: 1.5, tracking_yaw: 0.5, lin_vel_z: -1.0, ang_vel_xy: -0.05, orientation: -1.0, dof_acc: -2.5e-7, collision: -1.0, action_rate: -0.01, delta_torques: -1.0e-7, torques: -1.0e-5, hip_pos: -0.5, dof_error: -0.04}}}
+  - {id: dpnet/Go1-Climb-v0, name: Climb, type: parkour, env_kwargs: {reward_weights: *parkour_weights}}
+  - {id: dpnet/Go1-Hurdle-v0, name: Hurdle, type: parkour, env_kwargs: {reward_weights: *parkour_weights}}
+  - {id: dpnet/Go1-TiltedRamp-v0, name: TiltedRamp, type: parkour, env_kwargs: {reward_weights: *parkour_weights}}
 env:
   observation: proprio-scandots
   env_kwargs:
@@ -36,7 +42,10 @@ learner:
   threads: 2
   batch_size: 256
   epochs: 5
-  minibatches: 4
+  # one minibatch of the whole 6,144-step batch per epoch (5 gradient steps per batch): with four the
+  # adaptive-KL lr sat at 1e-5..4e-4 and walking learnt about four times slower (benchmarks/parkour_reward.py's
+  # walking screen, BENCHMARKS.md section 5)
+  minibatches: 1
   reward_clip: null
   max_policy_lag: 5
 loss:
