@@ -77,7 +77,7 @@ def screen_config(walk_steps: int, parkour_steps: int, weights: dict[str, float]
     set_parkour_weights(cfg, weights)
     if tiny:
         cfg["actors"].update(count=1, envs_per_actor=16)
-        cfg["learner"]["batch_size"] = 16
+        cfg["learner"].update(batch_size=16, log_every_s=0.25)  # records often enough for the summaries
         cfg["env"]["max_episode_steps"] = 100
         cur["evaluation"]["episodes"] = 1
         for st in cur["stages"]:  # four batches of 16 x 24 steps per task
@@ -185,15 +185,17 @@ def walk_run(minibatches: int, runs: str, args: argparse.Namespace) -> str:
 
 
 def parkour_summary(run_dir: str, last_steps: float, until: int) -> dict[str, Any]:
-    """Per task, the mean over the metrics records of the ``last_steps`` env steps up to step ``until`` (the
-    checkpoint evaluated: the boundary copy also holds records written after its checkpoint)."""
+    """Per task that played episodes in the window, the mean over the metrics records of the ``last_steps``
+    env steps up to step ``until`` (the checkpoint evaluated: the boundary copy also holds records written after
+    its checkpoint). A task's figures are over its last 100 episodes at each record."""
     with open(os.path.join(run_dir, "metrics.jsonl"), encoding="utf-8") as f:
         recs = [r for r in map(json.loads, f) if int(r.get("step", 0)) <= until]
     end = max(int(r.get("step", 0)) for r in recs)
     out: dict[str, Any] = {}
     for task in (*PARKOUR_TASKS, "Flat", "Slope", "Stairs"):
         sel = [r for r in recs if r.get("step", 0) >= end - last_steps and f"train/{task}/return" in r]
-        if not sel:
+        episodes = [r[f"train/{task}/episodes"] for r in sel if f"train/{task}/episodes" in r]
+        if not episodes or max(episodes) == min(episodes):  # no episode in the window: figures of an earlier stage
             continue
 
         def mean(key: str) -> float | None:
@@ -245,7 +247,8 @@ def table(records: list[dict[str, Any]]) -> str:
         if not all(tr):
             extra = "—"
         else:
-            extra = " / ".join(f"{np.mean([x[k] for x in tr]):.2f}" for k in ("return", "progress", "terrain_level_end"))
+            keys = ("return", "progress", "terrain_level_end")
+            extra = " / ".join(f"{np.mean([x[k] for x in tr]):.2f}" for k in keys)
         lines.append(f"| {rec['variant']} (step {rec['checkpoint_step']:,}) | "
                      + " | ".join(f"{rec['tlr'][t]:.1f}" for t in TERRAINS) + f" | {rec['avg_tlr']:.2f} | {extra} |")
     return "\n".join(lines) + "\n"
