@@ -40,11 +40,10 @@ import yaml
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
+from actors.envs.quadruped.rewards import PARKOUR_REWARD_WEIGHTS  # noqa: E402
 from benchmarks.locomotion_compare import ROOT, TERRAINS, run_state, train  # noqa: E402
 
 PARKOUR_TASKS = ("Gap", "Climb", "Hurdle", "TiltedRamp")
-from actors.envs.quadruped.rewards import PARKOUR_REWARD_WEIGHTS  # noqa: E402
-
 VARIANTS: dict[str, dict[str, float]] = {
     "ep": dict(PARKOUR_REWARD_WEIGHTS),  # Extreme Parkour's (actors/envs/quadruped/rewards.py)
     "walk-penalties": {**PARKOUR_REWARD_WEIGHTS, "collision": -1.0, "action_rate": -0.01},
@@ -80,8 +79,8 @@ def screen_config(walk_steps: int, parkour_steps: int, weights: dict[str, float]
         cfg["learner"].update(batch_size=16, log_every_s=0.25)  # records often enough for the summaries
         cfg["env"]["max_episode_steps"] = 100
         cur["evaluation"]["episodes"] = 1
-        for st in cur["stages"]:  # four batches of 16 x 24 steps per task
-            st["rotate_every_steps"] = 4 * 16 * int(cfg["actors"]["unroll_length"])
+        for st in cur["stages"]:  # four batches per task
+            st["rotate_every_steps"] = 4 * cfg["learner"]["batch_size"] * int(cfg["actors"]["unroll_length"])
     return cfg
 
 
@@ -94,9 +93,9 @@ def set_parkour_weights(cfg: dict[str, Any], weights: dict[str, float]) -> None:
 
 def checkpoint_steps(path: str) -> int:
     """The env steps a checkpoint file was saved at."""
-    import torch
+    from learner.run.checkpoints import load_checkpoint
 
-    return int(torch.load(path, map_location="cpu", weights_only=False)["env_steps"])
+    return int(load_checkpoint(path)["env_steps"])
 
 
 def copy_at_boundary(run_dir: str, dest: str, proc: subprocess.Popen, poll_s: float = 0.5) -> int:
