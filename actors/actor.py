@@ -29,6 +29,7 @@ import zmq
 
 from actors.actor_task import ActorTask
 from actors.envs.smoothness import SmoothnessTracker
+from actors.param_wait import counts_as_republish, is_needed, may_unroll, read_need
 from actors.parking import ParkedTasks
 from protocol.assignment import TaskAssignment
 from protocol.auth import Security, load_client_keys
@@ -89,6 +90,7 @@ class Actor:
         self.pending_params: Optional[Message] = None
         self.last_params: Optional[Message] = None  # the newest weights, for a task resumed from parking
         self.republished = 0  # how often the current weights were re-published unchanged
+        self.need: tuple[str, Optional[dict[str, int]]] = ("", None)  # (run, the newest weights' "need")
         # wait_for_new_params, per actor and not per task: a task the actor moves to must not start an unroll
         # on the weights its previous task's last unroll used (each move would queue one more unroll than the
         # learner takes per version, a backlog of lag that grew by about one version every few rotations)
@@ -169,10 +171,17 @@ class Actor:
             self.stop_event.set()
         elif msg.kind == Kind.PARAMETERS:
             self.pending_params = self.last_params = msg
-            if self.task is not None and msg.policy_version == self.task.policy.version:
+            self.need = (str(msg.meta.get("run", "")), read_need(msg.meta))
+            if (self.task is not None and msg.policy_version == self.task.policy.version
+                    and counts_as_republish(self._needed(self.need[0]))):
                 # the learner re-publishes unchanged weights only when it has waited a second without a
-                # full batch: it needs more unrolls before it can update (see _await_new_params)
+                # full batch: it needs more unrolls before it can update (see actors.param_wait)
                 self.republished += 1
+
+    def _needed(self, run: str) -> Optional[bool]:
+        """Whether the newest weights say the learner needs our next unroll of ``run`` (actors.param_wait)."""
+        said, need = self.need
+        return is_needed(need, self.name, self.sent_by_run.get(run, 0) - 1) if said == run else None
 
     def _apply_params(self) -> None:
         msg, task = self.pending_params, self.task
@@ -279,20 +288,19 @@ class Actor:
         task.eval_done = plan.done
 
     def _await_new_params(self, task: ActorTask) -> bool:
-        """``param_wait_s > 0`` (``actors.wait_for_new_params``): before an unroll, wait until parameters newer
-        than those of this actor's previous unroll (whichever task it was on) have arrived. A learner that cannot fill a batch without
-        this actor's next unroll must not stall it: the wait also ends when the learner has re-published the
-        same weights twice since the unroll was sent (it does so every second without a full batch: two
-        mean it has been starved for more than a second, which an ordinary slower actor rarely causes),
-        and after ``param_wait_s`` at the latest. False: do not unroll now (stopping, or reassigned: the main loop
-        rebuilds the task first)."""
+        """``param_wait_s > 0`` (``actors.wait_for_new_params``): before an unroll, wait until the rule of
+        :mod:`actors.param_wait` lets it start: weights newer than those of this actor's previous unroll
+        (whichever task it was on) unless the learner still holds that unroll for its next batch, or two
+        re-publishes of unchanged weights that still list this actor as needed; after ``param_wait_s`` at
+        the latest. False: do not unroll now (stopping, or reassigned: the main loop rebuilds the task first)."""
         wait_s = task.asg.param_wait_s
         run, last = self.last_unroll
         if wait_s <= 0 or last < 0 or run != task.asg.run:
             return True
         deadline = time.monotonic() + wait_s
-        while (task.policy.version <= last and time.monotonic() < deadline
-               and self.republished - self.republished_at_send < 2):
+        while time.monotonic() < deadline:
+            if may_unroll(task.policy.version, last, self._needed(run), self.republished - self.republished_at_send):
+                break
             if self.stop_event.wait(0.002):
                 return False
             self._events()

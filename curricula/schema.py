@@ -89,8 +89,9 @@ class ActorsConfig:
     threads: int = _f(1, "torch threads per actor process (`dpnet run` starts its actors with it)", min=1,
                       max=MAX_THREADS)
     wait_for_new_params: bool = _f(False, "start each unroll only once the learner has published parameters "
-                                          "newer than those of the actor's previous unroll, or re-published "
-                                          "the same ones (it does when it lacks a full batch), or after "
+                                          "newer than those of the actor's previous unroll (while it holds "
+                                          "that unroll for its next batch: the ones after), or re-published "
+                                          "the same ones lacking this actor's unroll, or after "
                                           "param_wait_s: near on-policy batches for PPO epochs. Off: IMPALA's "
                                           "free-running actors")
     param_wait_s: float = _f(10.0, "wait_for_new_params: the longest wait for newer parameters [s]", min=0.0,

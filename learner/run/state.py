@@ -317,11 +317,16 @@ class Run:
         self.last_terms["lr"] = self.algo.lr
         return res, self.controller.advance(before, self.env_steps)
 
-    def parameters_message(self) -> Message:
-        """The current weights as a PARAMETERS message (CPU arrays, one frame per tensor)."""
+    def parameters_message(self, need: Optional[Mapping[str, int]] = None) -> Message:
+        """The current weights as a PARAMETERS message (CPU arrays, one frame per tensor). ``need``: the
+        training actors whose next unroll the learner wants now, each with the sequence number of its newest
+        unroll received (on-policy runs; :func:`learner.run.on_policy.needed_actors`)."""
         arrays = {k: v.detach().to("cpu").contiguous().numpy() for k, v in self.model.state_dict().items()}
+        meta: dict[str, Any] = {"run": self.run_id, "model_rev": self.model_rev}
+        if need is not None:
+            meta["need"] = dict(need)
         return Message(Kind.PARAMETERS, sender="learner", seq=self.version, policy_version=self.version,
-                       meta={"run": self.run_id, "model_rev": self.model_rev}, arrays=arrays)
+                       meta=meta, arrays=arrays)
 
     # -- persistence -------------------------------------------------------------------------------
     def state_dict(self) -> dict[str, Any]:

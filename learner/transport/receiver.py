@@ -9,10 +9,12 @@ onto ``batches``. The learner's main loop takes batches with :meth:`TrajectoryRe
 discards one whose task stopped being trained while it was queued and drops (``dropped_lag``) one that
 fell more than ``max_policy_lag`` versions behind while it was queued, and reports each trained batch with
 :meth:`TrajectoryReceiver.trained`; :meth:`TrajectoryReceiver.end_run` closes a run (what still waits is
-``leftover``). Episode statistics of this run's unrolls go onto ``episodes`` as ``(run_id, EpisodeStat)``
-whatever the unroll's fate (they describe the actor's episodes, not the training data). The thread
-charges its CPU time to the ledger's ``receive`` (reading, decoding, validating) and ``batching``
-(fates, columns, batches) components (:mod:`protocol.cputime`).
+``leftover``). :meth:`TrajectoryReceiver.standing` names the senders whose unrolls wait untrained (the
+learner tells on-policy actors which of them it needs: :mod:`learner.run.on_policy`). Episode
+statistics of this run's unrolls go onto ``episodes`` as ``(run_id, EpisodeStat)`` whatever the
+unroll's fate (they describe the actor's episodes, not the training data). The thread charges its
+CPU time to the ledger's ``receive`` (reading, decoding, validating) and ``batching`` (fates, columns,
+batches) components (:mod:`protocol.cputime`).
 """
 from __future__ import annotations
 
@@ -20,6 +22,7 @@ import logging
 import queue
 import threading
 import time
+from collections import Counter
 from dataclasses import dataclass, field
 from typing import Optional
 
@@ -85,6 +88,9 @@ class TrajectoryReceiver(threading.Thread):
         self.max_bytes = max_bytes
         self.columns: Optional[ColumnQueue] = None
         self._run_id: Optional[str] = None  # the run whose columns this thread queues (its view of the gate)
+        self._held: Counter = Counter()  # (run, sender) -> unrolls with columns not yet trained or settled
+        self._last_seq: dict[str, int] = {}  # sender -> sequence number of its newest unroll of this run
+        self._held_lock = threading.Lock()
         self._stop_evt = threading.Event()
 
     def stop(self) -> None:
@@ -131,6 +137,8 @@ class TrajectoryReceiver(threading.Thread):
             if self.columns is not None:
                 self._leftover(self.columns.drain())
             self._run_id = view[0]
+            with self._held_lock:
+                self._last_seq = {}
             self.columns = ColumnQueue(self.gate.batch_size) if view[0] else None
         return view
 
@@ -172,6 +180,8 @@ class TrajectoryReceiver(threading.Thread):
             episodes = msg.meta.get("episodes")
             self.acc.episodes_of_other_run(len(episodes) if isinstance(episodes, list) else 0)
             return
+        with self._held_lock:
+            self._last_seq[msg.sender] = msg.seq
         try:
             traj = Trajectory.from_message(msg, spec)
         except TrajectoryError as exc:
@@ -189,6 +199,8 @@ class TrajectoryReceiver(threading.Thread):
         elif version - traj.policy_version > max_lag:
             self.acc.fate(run_id, traj.sender, traj.incarnation, "dropped_lag")
         else:
+            with self._held_lock:
+                self._held[(run_id, traj.sender)] += 1
             self.columns.add(traj)
             while self.columns.ready():
                 self._put(self.columns.pop_batch())
@@ -206,12 +218,29 @@ class TrajectoryReceiver(threading.Thread):
 
     def _leftover(self, trajs: list[Trajectory]) -> None:
         for t in trajs:
+            self._release(t.run_id, t.sender)
             self.acc.fate(t.run_id, t.sender, t.incarnation, "leftover")
+
+    def _release(self, run_id: str, sender: str) -> None:
+        with self._held_lock:
+            key = (run_id, sender)
+            self._held[key] -= 1
+            if self._held[key] <= 0:
+                del self._held[key]
+
+    def standing(self, run_id: Optional[str]) -> tuple[frozenset, dict[str, int]]:
+        """What the learner has of each sender's unrolls of run ``run_id``: the names of the senders with an
+        unroll waiting untrained (columns queued for the next batch, or in a batch the learner has not
+        taken yet, until its fate is settled), and each sender's newest sequence number received."""
+        with self._held_lock:
+            held = frozenset(sender for (run, sender), n in self._held.items() if run == run_id and n > 0)
+            return held, (dict(self._last_seq) if run_id == self._run_id else {})
 
     # -- called from the learner's main thread -----------------------------------------------------
     def settle(self, batch: Batch, fate: str) -> None:
         """Give every unroll whose last columns are in ``batch`` the fate ``fate``."""
         for sender, incarnation in batch.sources:
+            self._release(batch.run_id, sender)
             self.acc.fate(batch.run_id, sender, incarnation, fate)
 
     def take(self, timeout_s: float) -> Optional[Batch]:

@@ -2,14 +2,19 @@
 
 With one actor whose unroll fills a batch, waiting for new parameters makes every batch on-policy (lag 0
 at every update); with a batch that needs two of its unrolls the wait ends (timeout, or the learner's
-re-publication of unchanged weights) instead of deadlocking the run. Both runs use the privileged critic block (``privileged_obs`` + ``model.actor_obs``) and
+re-publication of unchanged weights) instead of deadlocking the run; with two actors, one of them stopped
+for seconds, the other is not released early (the learner holds its unroll), so the batches stay
+on-policy. The runs use the privileged critic block (``privileged_obs`` + ``model.actor_obs``) and
 several gradient steps per batch (``learner.epochs`` x ``learner.minibatches``).
 """
 from __future__ import annotations
 
 import json
+import os
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -125,3 +130,56 @@ def test_moving_between_parked_tasks_keeps_every_batch_on_policy(tmp_path: Path)
     log = (run_dir / "logs" / "actor-0.log").read_text()
     # built once each (3200 steps / 320 = 10 moves): every later visit resumed the parked task
     assert log.count("running Flat (") == 1 and log.count("running Flat-B (") == 1
+
+
+def _records_of(path: Path) -> list[dict]:
+    out = []
+    for line in (path.read_text() if path.exists() else "").splitlines():
+        try:
+            out.append(json.loads(line))
+        except json.JSONDecodeError:
+            pass  # the line being written
+    return [r for r in out if "perf/policy_lag_max" in r]
+
+
+def test_a_stalled_actor_leaves_the_waiting_one_waiting_and_batches_on_policy(tmp_path: Path, dpnet_popen) -> None:
+    # two actors, one unroll of each per batch. actor-1 is stopped (SIGSTOP) for longer than two of the idle
+    # learner's re-publishes. The learner holds actor-0's unroll for the next batch, so its re-publishes do
+    # not list actor-0 as needed: actor-0 keeps waiting for new weights. Released on the unchanged weights,
+    # it would send a second unroll on them; that unroll fills the batch, actor-1's unroll goes into the
+    # next one a version late, and from then on every batch carries one such unroll (each version takes two
+    # unrolls and receives two): policy lag 1 for the rest of the run (as it was before the learner said
+    # whom it needs). Re-publishes actor-1 reads late, after it continues, were sent before its unroll
+    # arrived: they do not release it a second time on the same weights
+    cfg = tmp_path / "two.yaml"
+    cfg.write_text(CONFIG.format(wait=30.0, batch=16, steps=100_000_000).replace("count: 1", "count: 2"))
+    run_dir = tmp_path / "two"
+    metrics = run_dir / "metrics.jsonl"
+    p = dpnet_popen(str(cfg), "--run-dir", str(run_dir))
+    out = ""
+    try:
+        def wait_for(pred, what: str, timeout_s: float = 90.0) -> None:
+            deadline = time.monotonic() + timeout_s
+            while not pred():
+                assert p.poll() is None, f"the run ended while waiting for {what}: {p.stdout.read()[-3000:]}"
+                assert time.monotonic() < deadline, f"timed out waiting for {what}"
+                time.sleep(0.2)
+
+        wait_for(lambda: sum(r.get("perf/updates", 0) > 0 for r in _records_of(metrics)) >= 2, "training")
+        pid = json.loads((run_dir / "supervisor.json").read_text())["actors"]["actor-1"]["pids"][-1]
+        os.kill(pid, signal.SIGSTOP)  # 3.5 s: three re-publishes, inside the 5 s liveness window
+        time.sleep(3.5)
+        os.kill(pid, signal.SIGCONT)
+        stalled = max(r["perf/updates"] for r in _records_of(metrics))
+        wait_for(lambda: max(r["perf/updates"] for r in _records_of(metrics)) >= stalled + 40, "40 more updates")
+        p.send_signal(signal.SIGINT)
+        out, _ = p.communicate(timeout=60)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode == 0, out[-3000:]
+    recs = _records_of(metrics)
+    after = [r for r in recs if r["perf/updates"] > stalled]
+    assert after and all(r["perf/policy_lag_max"] == 0.0 for r in after), \
+        [(r["perf/updates"], r["perf/policy_lag_max"]) for r in after]
+    assert max(r["protocol/dropped_lag"] for r in recs) == 0

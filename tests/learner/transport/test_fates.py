@@ -136,3 +136,35 @@ def test_a_batch_that_went_stale_in_the_queue_is_dropped_for_lag(wire, make_traj
     s = acc.snapshot()["senders"]["a#0"]
     assert s["received"] == sum(s[f] for f in FATES) == 2
     assert s["dropped_lag"] == 2 and s["batched"] == 0  # both unrolls' last columns were in stale batches
+
+
+def test_standing_names_the_senders_with_untrained_unrolls_and_their_newest_seq(wire, make_trajectory) -> None:
+    """What the learner tells on-policy actors (learner.run.on_policy.needed_actors) rests on this: a
+    sender is held from the moment its unroll is queued until the fate of the batch with its last columns
+    is settled."""
+    rx, push = wire
+
+    def mk(sender: str, seq: int, task: str = "A"):
+        return make_trajectory(SPEC, E, run_id="r1", task=task, sender=sender, seq=seq, version=10).to_message()
+
+    assert rx.standing("r1") == (frozenset(), {})
+    send(push, mk("a", 0))  # 3 columns: b1 = a0[0:2] is cut, a0[2] waits
+    _wait_for("b1", lambda: not rx.batches.empty())
+    assert rx.standing("r1") == ({"a"}, {"a": 0})
+    b1 = rx.take(1.0)
+    rx.trained(b1)
+    assert rx.standing("r1")[0] == {"a"}  # its last column is not trained yet
+    send(push, mk("b", 4))  # b2 = a0[2] + b4[0], b3 = b4[1:3]
+    _wait_for("b2 and b3", lambda: rx.batches.full())
+    assert rx.standing("r1") == ({"a", "b"}, {"a": 0, "b": 4})
+    rx.trained(rx.take(1.0))
+    assert rx.standing("r1")[0] == {"b"}
+    rx.settle(rx.take(1.0), "discarded")  # any fate releases the sender
+    assert rx.standing("r1")[0] == frozenset()
+    send(push, mk("c", 2, task="B"))  # task B is not trained: dropped, never held, but seen
+    send(push, mk("a", 1))  # 3 columns: b4 = a1[0:2], a1[2] waits
+    _wait_for("a1", lambda: rx.standing("r1")[1].get("a") == 1 and rx.standing("r1")[1].get("c") == 2)
+    assert rx.standing("r1")[0] == {"a"}
+    assert rx.standing("r0") == (frozenset(), {})  # another run's
+    rx.end_run()  # a1's columns are left over: nothing is held, and the run's sequence numbers are gone
+    _wait_for("the run closed", lambda: rx.standing("r1") == (frozenset(), {}))
