@@ -13,7 +13,8 @@ e.g. when a session ended, is resumed from its last checkpoint), then ``dpnet ev
 Arms with a DPNet policy (progressive, dpnet-parallel) are also analysed per terrain task: ``dpnet analyze
 RUN --task T`` (action spectrum, Fig. 5, and EDD, Fig. 4) on each of the seven terrains, written into the
 run directory where ``dpnet report`` finds them. Each record keeps the wall time of training, of
-``eval-tlr`` and of the analysis.
+``eval-tlr`` and of the analysis, and per curriculum stage its SPS, policy lag, median lr and terrain
+levels (``benchmarks/locomotion_stages.py``).
 
 ``--scale`` multiplies every step budget (stages, rotation, evaluation) for a quick try of the driver, e.g.
 ``python benchmarks/locomotion_compare.py --scale 0.005 --seeds 1 2 --agents 30 --episode-steps 100
@@ -35,6 +36,11 @@ import numpy as np
 import yaml
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+
+from benchmarks.common import read_metrics  # noqa: E402
+from benchmarks.locomotion_stages import stage_summary  # noqa: E402
+
 ARMS = ("parallel", "pretrain", "progressive", "dpnet-parallel")
 TERRAINS = ("flat", "slope", "stairs", "gap", "climb", "hurdle", "tilted_ramp")
 # the task label of each terrain in the arms' configs (their stage-2 names), for ``dpnet analyze``
@@ -112,6 +118,7 @@ def run_arm(arm: str, seed: int, args: argparse.Namespace) -> dict[str, Any]:
     rec = {"arm": arm, "seed": seed, "scale": args.scale, "run_dir": run_dir,
            "tlr": {t: tlr["terrains"][t]["tlr"] for t in TERRAINS}, "avg_tlr": tlr["avg_tlr"],
            "curve": terrain_curve(run_dir),
+           "stages": stage_summary(read_metrics(run_dir)),  # per stage: SPS, policy lag, lr median, levels
            "training": how,  # fresh, resumed (the wall time is this invocation's part) or found finished
            "wall_s": {"train": round(t1 - t0, 1), "eval_tlr": round(t2 - t1, 1), "analyze": round(t3 - t2, 1)}}
     with open(out, "w", encoding="utf-8") as f:

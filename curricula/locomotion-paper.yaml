@@ -99,6 +99,7 @@ curriculum:
     fisher_samples: 100
     normalize_fisher: false
     min_task_steps: 0   # the penalty applies from the first step of stage 2 (snapshots taken at stage ends)
+    online: true        # one anchor, the newest (walk and walk-gaps both end in a snapshot; see the quick arm)
   evaluation: {every_steps: 50_000_000, episodes: 20, actors: 2, greedy: true}
   stages:
     - name: walk

@@ -104,7 +104,12 @@ model:
   init_log_std: 0.0
 curriculum:
   smoothness: {weight: 1.0e-5, epsilon: 0.0}
-  regularizer: {kind: ewc, lambda_: 1.0, fisher_samples: 100, normalize_fisher: false, min_task_steps: 0}
+  # online EWC (one anchor): stage 1's two sub-stages each end in a snapshot, and with one anchor per snapshot
+  # the walk anchor (1.5M) pulled the network back from where walk-gaps left it (2.25M): a penalty floor of
+  # 0.50 for the whole of stage 2 and a gradient norm of 4.1 at its start. Online, the Fisher adds up and the
+  # anchor is the newest: the paper's "EWC of stage 1" (BENCHMARKS.md section 5; Avg.TLR 1.57 -> 2.43, one seed)
+  regularizer: {kind: ewc, lambda_: 1.0, fisher_samples: 100, normalize_fisher: false, min_task_steps: 0,
+                online: true}
   evaluation: {every_steps: 3_000_000, episodes: 10, actors: 1, greedy: true}
   stages:
     - name: walk
