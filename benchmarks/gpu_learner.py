@@ -53,7 +53,7 @@ if ROOT not in sys.path:
 import torch  # noqa: E402
 
 from benchmarks.common import RESULTS, machine  # noqa: E402
-from benchmarks.learner_batch import Phase, learner_at, paper_steps, phases, synthetic_batch  # noqa: E402
+from benchmarks.learner_batch import Phase, ewc_terms, learner_at, paper_steps, phases, synthetic_batch  # noqa: E402
 from curricula.loader import load_config  # noqa: E402
 from learner.algo.algorithm import Algorithm  # noqa: E402
 from learner.algo.update import compute_loss  # noqa: E402
@@ -191,7 +191,7 @@ def bench_phase(name: str, cfg: Any, phase: Phase, args: argparse.Namespace, dev
     run = learner_at(cfg, phase.midpoint, device, args.max_snapshots)
     T = args.unroll or int(cfg.actors.unroll_length)
     params = sum(p.numel() for p in run.model.parameters())
-    snaps = len(run.continual.ewc.snapshots) if run.continual is not None else 0
+    snaps = ewc_terms(run)
     rows = []
     for spec in args.batches:
         B = int(cfg.learner.batch_size) if spec == "paper" else int(spec)

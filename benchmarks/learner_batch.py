@@ -104,6 +104,15 @@ def learner_at(cfg: RunConfig, step: int, device: torch.device, max_snapshots: O
     return run
 
 
+def ewc_terms(run: Run) -> int:
+    """How many EWC penalty terms the run's learner computes per update: one per snapshot, or with online
+    EWC (``regularizer.online``) the one running snapshot once any boundary has folded into it."""
+    if run.continual is None:
+        return 0
+    ewc = run.continual.ewc
+    return int(ewc.online is not None) if run.continual.online else len(ewc.snapshots)
+
+
 def _observations(space: gym.spaces.Box, shape: tuple[int, ...], g: torch.Generator) -> torch.Tensor:
     """Random observations of ``space``'s dtype and bounds (normal where a bound is infinite)."""
     low, high = float(np.min(space.low)), float(np.max(space.high))

@@ -13,7 +13,7 @@ import pytest
 import torch
 
 from benchmarks import gpu_learner
-from benchmarks.learner_batch import learner_at, paper_steps, phases, synthetic_batch
+from benchmarks.learner_batch import ewc_terms, learner_at, paper_steps, phases, synthetic_batch
 from curricula.loader import load_config
 
 REPO = Path(__file__).resolve().parents[1]
@@ -89,7 +89,8 @@ def test_locomotion_stage_two_is_the_grown_dpnet_with_its_ewc_snapshots() -> Non
     torch.set_num_threads(1)
     run = learner_at(cfg, second.midpoint, torch.device("cpu"), max_snapshots=1)
     assert run.model_rev == 1 and run.env_steps == second.midpoint  # grown at parkour-a
-    assert len(run.continual.ewc.snapshots) == 1
+    # online EWC (one anchor for stage 1's sub-stages): one running snapshot, one penalty term
+    assert run.continual.online and ewc_terms(run) == 1 and run.continual.ewc.online is not None
     assert run.controller.regularizer_active(run.env_steps)
     batch = synthetic_batch(run, columns=3, unroll=4)
     assert batch.obs.shape == (5, 3, *run.info.obs_space.shape) and batch.actions.shape == (4, 3, 12)
