@@ -194,7 +194,13 @@ def parkour_summary(run_dir: str, last_steps: float, until: int) -> dict[str, An
     for task in (*PARKOUR_TASKS, "Flat", "Slope", "Stairs"):
         sel = [r for r in recs if r.get("step", 0) >= end - last_steps and f"train/{task}/return" in r]
         episodes = [r[f"train/{task}/episodes"] for r in sel if f"train/{task}/episodes" in r]
-        if not episodes or max(episodes) == min(episodes):  # no episode in the window: figures of an earlier stage
+        # the task's episode count when the window opened (its last record before it; 0 if none): a task
+        # whose count did not grow since played no episode in the window (figures of an earlier stage).
+        # Against the window's own first record instead, a window holding one record (a short run's
+        # records are seconds apart) would drop every task
+        before = [r[f"train/{task}/episodes"] for r in recs
+                  if r.get("step", 0) < end - last_steps and f"train/{task}/episodes" in r]
+        if not episodes or max(episodes) <= (before[-1] if before else 0):
             continue
 
         def mean(key: str) -> float | None:

@@ -82,3 +82,24 @@ def test_variants_continue_from_the_boundary_checkpoint_and_are_not_rerun(tmp_pa
     proc = subprocess.run(argv, cwd=root, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, timeout=120)
     assert proc.returncode == 0, proc.stdout[-4000:]
     assert {p: os.path.getmtime(p) for p in runs.glob("*/checkpoints/latest.pt")} == mtimes  # nothing retrained
+
+
+def test_the_summary_counts_a_task_whose_episodes_grew_since_the_window_opened(tmp_path: Path) -> None:
+    from benchmarks.parkour_reward import parkour_summary
+
+    def rec(step: int, **episodes: int) -> dict:
+        r = {"step": step}
+        for task, n in episodes.items():
+            r |= {f"train/{task}/episodes": n, f"train/{task}/return": 1.0, f"train/{task}/length": 5.0}
+        return r
+
+    run = tmp_path / "run"
+    run.mkdir()
+    # a window (the last 500 steps before the newest record up to 5,000: 4,000-4,500) holding one record: Gap
+    # played 3 episodes in it, Climb
+    # none since step 2,000 (its figures are an earlier stage's), Hurdle its first ones, Flat none at all
+    recs = [rec(2000, Gap=4, Climb=7, Flat=2), rec(3500, Gap=5, Climb=7, Flat=2), rec(4500, Gap=8, Climb=7, Hurdle=2),
+            rec(9000, Gap=20)]
+    (run / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in recs))
+    out = parkour_summary(str(run), 500, until=5000)
+    assert set(out) == {"Gap", "Hurdle"} and out["Gap"]["records"] == 1 and out["Gap"]["return"] == 1.0
