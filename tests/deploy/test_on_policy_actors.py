@@ -19,6 +19,8 @@ from pathlib import Path
 
 import pytest
 
+from benchmarks.common import read_metrics
+
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(300)]
 
 CONFIG = """
@@ -132,17 +134,13 @@ def test_moving_between_parked_tasks_keeps_every_batch_on_policy(tmp_path: Path)
     assert log.count("running Flat (") == 1 and log.count("running Flat-B (") == 1
 
 
-def _records_of(path: Path) -> list[dict]:
-    out = []
-    for line in (path.read_text() if path.exists() else "").splitlines():
-        try:
-            out.append(json.loads(line))
-        except json.JSONDecodeError:
-            pass  # the line being written
-    return [r for r in out if "perf/policy_lag_max" in r]
+def _lag_records(run_dir: Path) -> list[dict]:
+    """The run's training records so far (``benchmarks.common.read_metrics``: a half-written line is skipped)."""
+    return [r for r in read_metrics(str(run_dir)) if "perf/policy_lag_max" in r]
 
 
-def test_a_stalled_actor_leaves_the_waiting_one_waiting_and_batches_on_policy(tmp_path: Path, dpnet_popen) -> None:
+def test_a_stalled_actor_leaves_the_waiting_one_waiting_and_batches_on_policy(tmp_path: Path, dpnet_popen,
+                                                                              wait_for) -> None:
     # two actors, one unroll of each per batch. actor-1 is stopped (SIGSTOP) for longer than two of the idle
     # learner's re-publishes. The learner holds actor-0's unroll for the next batch, so its re-publishes do
     # not list actor-0 as needed: actor-0 keeps waiting for new weights. Released on the unchanged weights,
@@ -154,31 +152,29 @@ def test_a_stalled_actor_leaves_the_waiting_one_waiting_and_batches_on_policy(tm
     cfg = tmp_path / "two.yaml"
     cfg.write_text(CONFIG.format(wait=30.0, batch=16, steps=100_000_000).replace("count: 1", "count: 2"))
     run_dir = tmp_path / "two"
-    metrics = run_dir / "metrics.jsonl"
     p = dpnet_popen(str(cfg), "--run-dir", str(run_dir))
     out = ""
     try:
-        def wait_for(pred, what: str, timeout_s: float = 90.0) -> None:
-            deadline = time.monotonic() + timeout_s
-            while not pred():
-                assert p.poll() is None, f"the run ended while waiting for {what}: {p.stdout.read()[-3000:]}"
-                assert time.monotonic() < deadline, f"timed out waiting for {what}"
-                time.sleep(0.2)
+        def running(what: str, pred) -> bool:
+            assert p.poll() is None, f"the run ended while waiting for {what}: {p.stdout.read()[-3000:]}"
+            return pred()
 
-        wait_for(lambda: sum(r.get("perf/updates", 0) > 0 for r in _records_of(metrics)) >= 2, "training")
+        wait_for("training", lambda: running("training", lambda: sum(
+            r.get("perf/updates", 0) > 0 for r in _lag_records(run_dir)) >= 2), 90.0, 0.2)
         pid = json.loads((run_dir / "supervisor.json").read_text())["actors"]["actor-1"]["pids"][-1]
         os.kill(pid, signal.SIGSTOP)  # 3.5 s: three re-publishes, inside the 5 s liveness window
         time.sleep(3.5)
         os.kill(pid, signal.SIGCONT)
-        stalled = max(r["perf/updates"] for r in _records_of(metrics))
-        wait_for(lambda: max(r["perf/updates"] for r in _records_of(metrics)) >= stalled + 40, "40 more updates")
+        stalled = max(r["perf/updates"] for r in _lag_records(run_dir))
+        wait_for("40 more updates", lambda: running("40 more updates", lambda: max(
+            r["perf/updates"] for r in _lag_records(run_dir)) >= stalled + 40), 90.0, 0.2)
         p.send_signal(signal.SIGINT)
         out, _ = p.communicate(timeout=60)
     finally:
         if p.poll() is None:
             p.kill()
     assert p.returncode == 0, out[-3000:]
-    recs = _records_of(metrics)
+    recs = _lag_records(run_dir)
     after = [r for r in recs if r["perf/updates"] > stalled]
     assert after and all(r["perf/policy_lag_max"] == 0.0 for r in after), \
         [(r["perf/updates"], r["perf/policy_lag_max"]) for r in after]
