@@ -65,8 +65,9 @@ _COST_ORDER = ("gap", "hurdle", "climb", "stairs", "tilted_ramp", "slope", "flat
 _WORKER: dict[str, Any] = {}
 
 
-def _load(checkpoint: str) -> tuple[Any, Any, str]:
-    """The policy function, robot config and its source for ``checkpoint``."""
+def load_policy(checkpoint: str) -> tuple[Any, Any, str]:
+    """The deterministic policy (obs [n, OBS] -> mean action [n, 12]), the robot config it was trained with
+    and where that config came from, for ``checkpoint`` (a file or a run directory)."""
     import torch
 
     from learner.run.checkpoints import policy_from_checkpoint
@@ -90,7 +91,7 @@ def _init_worker(checkpoint: str, threads: int) -> None:
     import torch
 
     torch.set_num_threads(threads)
-    _WORKER["loaded"] = _load(checkpoint)
+    _WORKER["loaded"] = load_policy(checkpoint)
 
 
 def _one_terrain(terrain: str, agents: int, seed: int, max_steps: Optional[int], early_exit: bool,
@@ -127,7 +128,7 @@ def evaluate(checkpoint: str, terrains: Sequence[str], agents: int = 250, seed: 
     from multiprocessing import get_context
 
     t0 = time.perf_counter()
-    loaded = _load(checkpoint)
+    loaded = load_policy(checkpoint)
     pk_speed = float(loaded[1].commands.parkour_speed[1] if parkour_speed is None else parkour_speed)
     out: dict[str, Any] = {"checkpoint": checkpoint, "agents": agents, "seed": seed, "env_config": loaded[2],
                            "early_exit": early_exit, "walking_speed": float(speed), "parkour_speed": pk_speed,
