@@ -38,7 +38,9 @@ env:
   observation: proprio-scandots
   # 2 x 10 tiles per actor, difficulty levels 1..10 along the columns (the TLR grid's levels; no
   # adaptive terrain curriculum)
-  env_kwargs: {difficulty: [1, 2, 3, 4, 5, 6, 7, 8, 9, 10], tiles: [2, 10]}
+  # near-rigid foot contacts, as the paper's PhysX ground (the Menagerie foot's soft pad sinks ~20 mm; see
+  # curricula/locomotion-progressive-quick.yaml)
+  env_kwargs: {difficulty: [1, 2, 3, 4, 5, 6, 7, 8, 9, 10], tiles: [2, 10], robot: {foot_solimp: [0.9, 0.95, 0.001]}}
 actors:
   count: 30
   envs_per_actor: 150

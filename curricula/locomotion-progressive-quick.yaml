@@ -45,6 +45,10 @@ tasks:
 env:
   observation: proprio-scandots
   env_kwargs:
+    # near-rigid foot contacts, as the paper's PhysX ground: the Menagerie foot's soft pad (the robot's
+    # default; the foot sinks ~20 mm at rest) let a walker keep its feet inside the pad as it swung them, so it
+    # never stepped over a 5 cm stair (benchmarks/stairs_probe.py, BENCHMARKS.md section 5)
+    robot: {foot_solimp: [0.9, 0.95, 0.001]}
     privileged_obs: true
     terrain_curriculum: true
     curriculum_levels: 10

@@ -22,9 +22,11 @@ Physics settings (honest contacts, fast steps):
   about twice as expensive and not what legged_gym's PhysX setup models);
 - collisions only between the robot and the terrain (robot ``contype=0, conaffinity=1``; terrain
   ``contype=1, conaffinity=0``), no self-collisions (legged_gym ``self_collisions = 1`` for this robot);
-- foot contacts keep the Menagerie foot settings (priority 1, so the foot's friction 0.8 and its stiff
+- foot contacts keep the Menagerie foot settings (priority 1, so the foot's friction 0.8 and its
   ``solimp`` govern foot-terrain contacts; condim lowered from 6 to 3); other contacts mix the robot geom
-  with the terrain's friction 1.0 (Extreme Parkour's terrain friction);
+  with the terrain's friction 1.0 (Extreme Parkour's terrain friction). That ``solimp`` (0.015, 1, 0.031) is
+  soft: the foot sinks ~20 mm at rest, and a walker can keep its feet inside that pad while it swings them
+  (``benchmarks/stairs_probe.py``); ``RobotConfig.foot_solimp`` replaces it, e.g. with a near-rigid contact;
 - robot collision geoms kept: the four foot spheres (condim 3), the trunk box widened to cover the two
   trunk cylinders it replaces, the head plate, one thigh capsule per leg and the two calf capsules per leg
   (the upper one covers the knee); dropped: hip cylinders, the trunk cylinders, the small head capsules and
@@ -82,9 +84,23 @@ class RobotConfig:
     tolerance: float = 1e-6
     armature: float | None = None  # None: keep the model's rotor armature
     foot_friction: float = 0.8
+    # solimp of the foot-terrain contacts (the foot has priority, so its value governs): None keeps the
+    # Menagerie foot's (0.015, 1, 0.031), a soft pad the foot sinks ~20 mm into at rest; ``(0.9, 0.95, 0.001)``
+    # (MuJoCo's default) is a near-rigid contact like the PhysX ground of legged_gym and the paper (~1 mm).
+    # Three values (dmin, dmax, width) or MuJoCo's five.
+    foot_solimp: tuple[float, ...] | None = None
     terrain_friction: float = 1.0
     keep_visual: bool = False
     default_joint_angles: dict[str, float] = field(default_factory=lambda: dict(DEFAULT_JOINT_ANGLES))
+
+    def __post_init__(self) -> None:
+        """Check ``foot_solimp`` and keep it as a tuple of floats (YAML gives a list)."""
+        if self.foot_solimp is not None:
+            v = tuple(float(x) for x in self.foot_solimp)
+            if len(v) not in (3, 5) or not (0 < v[0] < 1 and 0 < v[1] < 1 and v[2] > 0):
+                raise ValueError(f"robot.foot_solimp: (dmin, dmax, width[, midpoint, power]) with dmin and dmax "
+                                 f"in (0, 1) and width > 0, got {self.foot_solimp!r}")
+            object.__setattr__(self, "foot_solimp", v)
 
     @property
     def policy_dt(self) -> float:
@@ -164,6 +180,8 @@ def build_robot_spec(cfg: RobotConfig) -> mujoco.MjSpec:
         geom.contype, geom.conaffinity, geom.condim = 0, 1, 3
         if geom.classname.name == "foot":
             geom.friction = [cfg.foot_friction, 0.005, 0.0001]
+            if cfg.foot_solimp is not None:
+                geom.solimp = list(cfg.foot_solimp) + [0.5, 2.0][:5 - len(cfg.foot_solimp)]
         elif geom.parent.name == "trunk" and geom.size[0] > 0.1:
             geom.size = list(_TRUNK_HALF_SIZE)
     _clear_lower_calves(spec)

@@ -108,6 +108,32 @@ def test_a_robot_standing_on_its_feet_is_not_charged_for_collisions(terrain: str
     assert np.all(np.asarray(terms) == 0.0)
 
 
+
+def _standing_foot_sink(robot: RobotConfig) -> np.ndarray:
+    """How far (m) each foot sphere's bottom sits below flat ground after 2 s holding the default pose."""
+    batch = QuadrupedBatch("flat", 2, 1.0, seed=0, config=QuadrupedConfig(robot=robot), autoreset=False)
+    model, feet = batch.scene.model, batch.scene.index.foot_geoms
+    for _ in range(100):
+        batch.step(np.zeros((2, 12)))
+    data = mujoco.MjData(model)
+    data.qpos[:] = batch.physics.qpos[0]
+    mujoco.mj_kinematics(model, data)
+    return model.geom_size[feet, 0] - data.geom_xpos[feet, 2]
+
+
+def test_foot_solimp_replaces_the_soft_menagerie_pad() -> None:
+    """The Menagerie foot (solimp 0.015 1 0.031) sinks about 20 mm into the ground at rest; MuJoCo's default
+    solimp as ``foot_solimp`` gives a near-rigid contact (a millimetre or two), and bad values are refused."""
+    soft = _standing_foot_sink(RobotConfig())
+    stiff = _standing_foot_sink(RobotConfig(foot_solimp=[0.9, 0.95, 0.001]))
+    assert np.all((soft > 0.015) & (soft < 0.025)), soft
+    assert np.all((stiff > 0.0) & (stiff < 0.004)), stiff
+    cfg = QuadrupedConfig.from_kwargs({"robot": {"foot_solimp": [0.9, 0.95, 0.001]}})
+    assert cfg.robot.foot_solimp == (0.9, 0.95, 0.001)
+    for bad in ([0.9, 0.95], [0.0, 0.95, 0.001], [0.9, 0.95, 0.0]):
+        with pytest.raises(ValueError, match="foot_solimp"):
+            RobotConfig(foot_solimp=bad)
+
 @pytest.mark.parametrize("terrain", TERRAINS)
 def test_spawn_above_surface_and_random_steps(terrain: str) -> None:
     batch = QuadrupedBatch(terrain, 4, 5.0, seed=1)
