@@ -64,6 +64,7 @@ def rollout(policy: Any, config: Any, terrain: str, direction: str | None, level
 
     from actors.envs.quadruped.batch import QuadrupedBatch
     from actors.envs.quadruped.frames import roll_pitch_yaw
+    from actors.envs.quadruped.robot import LEGS
     from actors.envs.quadruped.terrain_map import build_terrain_map
     from actors.envs.quadruped.terrain_walking import step_height
 
@@ -76,10 +77,9 @@ def rollout(policy: Any, config: Any, terrain: str, direction: str | None, level
     scratch = mujoco.MjData(model)
     feet = idx.foot_geoms
     radius = model.geom_size[feet, 0]
-    foot_sensor = np.array([idx.contact_sensor[f"foot_{leg}"] for leg in ("FL", "FR", "RL", "RR")])
+    foot_sensor = np.array([idx.contact_sensor[f"foot_{leg}"] for leg in LEGS])
     spawn = batch.physics.qpos[:, :2].copy()
-    leg_sensor = np.array([idx.contact_sensor[f"{leg}_{part}"] for leg in ("FL", "FR", "RL", "RR")
-                           for part in ("thigh", "calf")])
+    leg_sensor = np.array([idx.contact_sensor[f"{leg}_{part}"] for leg in LEGS for part in ("thigh", "calf")])
     platform = float(tmap.grid.sample(spawn, "nearest").mean())
     rise = step_height(level) if terrain == "stairs" else 0.0
     clear = np.zeros((steps, agents, 4))
@@ -96,13 +96,13 @@ def rollout(policy: Any, config: Any, terrain: str, direction: str | None, level
     for t in range(steps):
         obs, _, terminated, truncated, info = batch.step(np.asarray(policy(obs)))
         qpos = batch.physics.qpos
+        pos = np.empty((agents, 4, 3))
         for i in range(agents):
             scratch.qpos[:] = qpos[i]
             mujoco.mj_kinematics(model, scratch)
-            pos = scratch.geom_xpos[feet]
-            ground = tmap.grid.sample(pos[:, :2], "nearest")
-            clear[t, i] = pos[:, 2] - radius - ground
-            foot_xy[t, i] = pos[0, :2]
+            pos[i] = scratch.geom_xpos[feet]
+        clear[t] = pos[..., 2] - radius - tmap.grid.sample(pos[..., :2], "nearest")
+        foot_xy[t] = pos[:, 0, :2]
         contact[t] = batch.physics.sensordata[:, foot_sensor] > 0
         base_xy[t] = qpos[:, :2]
         collisions += alive & np.any(batch.physics.sensordata[:, leg_sensor] > 0, axis=-1)
