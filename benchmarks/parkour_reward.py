@@ -54,7 +54,9 @@ def screen_config(walk_steps: int, parkour_steps: int, weights: dict[str, float]
                   tiny: bool = False, walk_only: bool = False) -> dict[str, Any]:
     """The pretrain arm's config with a walking stage and a parkour-only stage (``walk_only``: the walking
     stage and tasks alone), ``minibatches`` per PPO epoch, ``weights`` on the parkour tasks. ``tiny``: one
-    actor of 16 robots, batches of 16 trajectories and 100-step episodes (a quick try, and the test)."""
+    actor of 16 robots, batches of 16 trajectories and episodes of two unrolls (a quick try, and the test): a
+    task's turn is four unrolls per robot, so every robot ends episodes in every turn by time limit, whether or
+    not it falls (with 100-step episodes, longer than a turn, a task's count grew only on falls)."""
     with open(os.path.join(ROOT, "curricula", "locomotion-pretrain-quick.yaml"), encoding="utf-8") as f:
         cfg = yaml.safe_load(f)
     cfg["name"] = "walk-screen" if walk_only else "parkour-reward-screen"
@@ -77,7 +79,7 @@ def screen_config(walk_steps: int, parkour_steps: int, weights: dict[str, float]
     if tiny:
         cfg["actors"].update(count=1, envs_per_actor=16)
         cfg["learner"].update(batch_size=16, log_every_s=0.25)  # records often enough for the summaries
-        cfg["env"]["max_episode_steps"] = 100
+        cfg["env"]["max_episode_steps"] = 2 * int(cfg["actors"]["unroll_length"])
         cur["evaluation"]["episodes"] = 1
         for st in cur["stages"]:  # four batches per task
             st["rotate_every_steps"] = 4 * cfg["learner"]["batch_size"] * int(cfg["actors"]["unroll_length"])
@@ -270,7 +272,7 @@ def main() -> int:
     p.add_argument("--summary-steps", type=float, default=400_000, help="training summary over the last N steps")
     p.add_argument("--agents", type=int, default=250, help="eval-tlr agents per terrain")
     p.add_argument("--eval-max-steps", type=int, default=None, help="eval-tlr --max-steps (quick tries)")
-    p.add_argument("--tiny", action="store_true", help="1 actor x 16 robots, 100-step episodes (quick tries)")
+    p.add_argument("--tiny", action="store_true", help="1 actor x 16 robots, 2-unroll episodes (quick tries)")
     p.add_argument("--out", default=os.path.join(ROOT, "benchmarks", "results", "parkour_reward"))
     args = p.parse_args()
     runs = os.path.join(args.out, "runs")
