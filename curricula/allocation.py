@@ -2,13 +2,16 @@
 
 :func:`apportion` turns a segment's task shares into actor counts; :func:`allocate` applies the rule
 (evaluators first while a round is open, then the training shares, keeping actors where they are when
-the counts allow). An :class:`ActorJob` is the curriculum's decision for one actor; the learner turns
+the counts allow); :func:`rotation_window` gives a rotating segment's actors their tasks by the shares
+when the actors are fewer than the tasks. An :class:`ActorJob` is the curriculum's decision for one actor; the learner turns
 it into the wire's task assignment.
 """
 from __future__ import annotations
 
 import math
+from collections import Counter
 from dataclasses import dataclass
+from fractions import Fraction
 from typing import Collection, Mapping, Optional, Sequence
 
 from curricula.schedule import Segment
@@ -53,6 +56,38 @@ def apportion(shares: Sequence[float], n: int) -> list[int]:
             counts[donor] -= 1
             counts[i] += 1
     return counts
+
+
+_WINDOWS: dict[tuple[tuple[tuple[str, float], ...], int], tuple[list[tuple[str, ...]], list[int]]] = {}
+
+
+def rotation_window(shares: Sequence[tuple[str, float]], n: int, rotation: int) -> tuple[str, ...]:
+    """The tasks the ``n`` training actors of a rotating segment run in its ``rotation``-th window.
+
+    Each task's actor-turns follow its share: window ``r`` goes, one actor at a time, to the task whose
+    turns so far fall furthest below ``(r + 1) * n * share`` (ties: the earlier task in the stage's
+    order), so after ``R`` windows every task has had within one turn of ``R * n * share`` (smooth
+    weighted round-robin). Equal shares give plain round-robin in the stage's order: window ``r`` is
+    tasks ``r*n .. r*n + n - 1`` modulo the task count. A task whose share exceeds ``1 / n`` takes more than
+    one actor in some windows. Exact integer arithmetic, so equal shares tie exactly.
+    """
+    key = (tuple((str(t), float(s)) for t, s in shares), int(n))
+    if key not in _WINDOWS and len(_WINDOWS) >= 256:  # configs are few; bound the cache anyway
+        _WINDOWS.clear()
+    windows, turns = _WINDOWS.setdefault(key, ([], [0] * len(key[0])))
+    fractions = [Fraction(s) for _, s in key[0]]
+    scale = math.lcm(*(f.denominator for f in fractions))
+    weights = [int(f * scale) for f in fractions]  # shares as integers over a common denominator
+    total = sum(weights)
+    while len(windows) <= rotation:
+        r = len(windows)
+        window = []
+        for _ in range(n):  # due minus turns, in units of 1 / total
+            i = max(range(len(weights)), key=lambda j: ((r + 1) * n * weights[j] - turns[j] * total, -j))
+            window.append(key[0][i][0])
+            turns[i] += 1
+        windows.append(tuple(window))
+    return windows[rotation]
 
 
 def _evaluators(names: list[str], prev: Mapping[str, ActorJob], pending: list[str], evaluation: EvaluationConfig,
@@ -111,11 +146,9 @@ def allocate(actor_names: Sequence[str], segment: Segment, smoothness_weight: fl
     train = [a for a in names if a not in out]
     labels = list(segment.labels)
     if segment.rotate_every and 0 < len(train) < len(labels):
-        # round-robin over the stage's tasks: rotation r trains the window of len(train) tasks after
-        # the r previous windows, one actor each
-        k, n, r = len(labels), len(train), segment.rotation(at_step)
-        window = {labels[(r * n + j) % k] for j in range(n)}
-        quota = {x: int(x in window) for x in labels}
+        # rotation r trains a window of len(train) actor-turns, given out by the shares
+        window = Counter(rotation_window(segment.shares, len(train), segment.rotation(at_step)))
+        quota = {x: window[x] for x in labels}
     else:
         quota = dict(zip(labels, apportion([s for _, s in segment.shares], len(train))))
     rest = []

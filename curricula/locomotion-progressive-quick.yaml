@@ -9,12 +9,13 @@
 #   stage 2b  parkour-b  walking + Gap, Climb, Hurdle, TiltedRamp
 #
 # Actors: with 2 actors and 3-7 tasks per stage, the actors rotate over the stage's tasks every 98,304 steps
-# (rotate_every_steps; 16 batches of 2 x 128 x 24): equal time per task, so the shares below (Appendix B's
-# 4:6 walking:parkour, 50/50 then 25% each within parkour) are the intent, not the time split, which is 3:2
-# in 2a and 3:4 in 2b. More actors with fewer robots each would honour the shares (e.g. 10 x 26 gives 4:6
-# exactly) but each actor process pays its policy call and per-step numpy once per step whatever its robot
-# count (about 5 ms at 25 robots against 0.1-0.4 ms of physics per robot), so on 2 cores 2 x 128 gives the
-# most env steps per second (BENCHMARKS.md, issue 14).
+# (rotate_every_steps; 16 batches of 2 x 128 x 24), each task's turns by its share, so the time split is
+# the shares below (Appendix B's 4:6 walking:parkour, 50/50 then 25% each within parkour): in 2a the 30
+# actor-turns go 4, 4, 4, 9, 9. (Before 2026-12-23 a rotation gave every task the same time, 3:2 in 2a and
+# 3:4 in 2b; the records of that date and earlier ran so.) Two actors of 128 robots rather than more
+# actors of fewer robots: each actor process pays its policy call and per-step numpy once per step whatever
+# its robot count (about 5 ms at 25 robots against 0.1-0.4 ms of physics per robot), so on 2 cores 2 x 128
+# gives the most env steps per second (BENCHMARKS.md, issue 14).
 # Terrain curriculum (legged_gym): each robot's level moves up when it crossed its tile and down when it
 # walked too little; 1 row x 10 levels per world, robots start at levels 1-3; logged as
 # curriculum/terrain_level/<task>. Command curriculum on the walking terrains: vx in [0, 1] at first, x/y

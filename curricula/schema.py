@@ -197,10 +197,11 @@ class StageConfig:
     lr: Optional[float] = _f(None, "learning rate in this stage (null: optimizer.lr)", min=0.0, max=MAX_LR)
     grow: Optional[Literal["dpnet"]] = _f(None, "dpnet: add the auxiliary branches at this stage's start")
     rotate_every_steps: Optional[int] = _f(
-        None, "with fewer training actors than tasks: every N steps the actors move on to the next tasks in "
-              "the stage's order (round-robin; each task gets the same time, shares are not used then), so all "
-              "tasks train over the stage (multi-task training on few actors); null: the largest shares keep "
-              "the actors", min=1, max=MAX_STEPS)
+        None, "with fewer training actors than tasks: every N steps the actors move on to other tasks, each "
+              "task's actor-turns following its share (smooth weighted round-robin; equal shares: round-robin "
+              "in the stage's order), so all tasks train over the stage, each its share of the time "
+              "(multi-task training on few actors); null: the largest shares keep the actors",
+        min=1, max=MAX_STEPS)
     grow_model: dict[str, Any] = _f(doc="branch keys of the grown model block, merged over GROW_DEFAULTS and "
                                         "model: (validated at load, see RunConfig.stage_models)", factory=dict)
 

@@ -1,10 +1,13 @@
-"""Multi-task training on few actors: a rotating stage moves its actors round-robin over all its tasks."""
+"""Multi-task training on few actors: a rotating stage moves its actors over all its tasks, each task's time
+by its share (round-robin for equal shares)."""
 from __future__ import annotations
 
+import random
 from collections import Counter
 
 import pytest
 
+from curricula.allocation import rotation_window
 from curricula.controller import Controller
 from curricula.loader import parse_config
 from curricula.schedule import Rotate
@@ -74,3 +77,48 @@ def test_without_rotation_the_largest_shares_keep_the_actors() -> None:
 def test_rotate_every_steps_is_checked_at_load() -> None:
     with pytest.raises(ConfigError, match="rotate_every_steps"):
         parse_config(FIVE.replace("rotate_every_steps: 100", "rotate_every_steps: 0"))
+
+
+def test_equal_shares_rotate_round_robin_in_the_stage_order() -> None:
+    for k in range(2, 9):
+        labels = [f"T{i}" for i in range(k)]
+        for n in range(1, k):
+            shares = [(t, 1 / k) for t in labels]
+            for r in range(60):
+                assert rotation_window(shares, n, r) == tuple(labels[(r * n + j) % k] for j in range(n)), (k, n, r)
+
+
+def test_shares_set_each_tasks_turns_within_one_of_its_due() -> None:
+    rng = random.Random(0)
+    cases = [[4, 4, 4, 9, 9], [4, 4, 4, 4.5, 4.5, 4.5, 4.5], [1, 1, 2], [5, 1], [1, 2, 3, 4, 5, 6, 7]]
+    cases += [[rng.uniform(0.1, 5.0) for _ in range(rng.randint(2, 7))] for _ in range(20)]
+    for raw in cases:
+        shares = [(f"T{i}", s / sum(raw)) for i, s in enumerate(raw)]
+        for n in range(1, len(raw)):
+            turns: Counter = Counter()
+            for r in range(80):
+                window = rotation_window(shares, n, r)
+                assert len(window) == n
+                turns.update(window)
+                for t, s in shares:
+                    assert abs(turns[t] - (r + 1) * n * s) < 1 + 1e-9, (raw, n, r, t)
+
+
+def test_a_share_above_one_actor_takes_two_actors_in_a_window() -> None:
+    shares = [("A", 0.7), ("B", 0.15), ("C", 0.15)]
+    windows = [rotation_window(shares, 2, r) for r in range(20)]
+    assert sum(w.count("A") == 2 for w in windows) > 0
+    assert Counter(t for w in windows for t in w) == Counter(A=28, B=6, C=6)
+
+
+def test_the_controller_gives_a_rotating_stage_its_shares_of_the_time() -> None:
+    text = FIVE.replace("tasks: [{task: A}, {task: B}, {task: C}, {task: D}, {task: E}]",
+                        "tasks: [{task: A, share: 1}, {task: B, share: 1}, {task: C, share: 2}, "
+                        "{task: D, share: 2}, {task: E, share: 4}]")
+    c = controller(text)
+    seen: Counter = Counter()
+    prev = None
+    for step in range(0, 1000, 100):
+        prev = c.assign(step, ["a0", "a1"], current=prev)
+        seen.update(j.task for j in prev.values())
+    assert seen == Counter(A=2, B=2, C=4, D=4, E=8)  # 20 actor-turns by shares 1:1:2:2:4
