@@ -3,8 +3,8 @@
 :func:`apportion` turns a segment's task shares into actor counts; :func:`allocate` applies the rule
 (evaluators first while a round is open, then the training shares, keeping actors where they are when
 the counts allow); :func:`rotation_window` gives a rotating segment's actors their tasks by the shares
-when the actors are fewer than the tasks. An :class:`ActorJob` is the curriculum's decision for one actor; the learner turns
-it into the wire's task assignment.
+when the actors are fewer than the tasks. An :class:`ActorJob` is the curriculum's decision for one
+actor; the learner turns it into the wire's task assignment.
 """
 from __future__ import annotations
 
@@ -58,7 +58,9 @@ def apportion(shares: Sequence[float], n: int) -> list[int]:
     return counts
 
 
-_WINDOWS: dict[tuple[tuple[tuple[str, float], ...], int], tuple[list[tuple[str, ...]], list[int]]] = {}
+# (shares, n) -> (the windows so far, each task's turns in them, the shares as integers over a common
+# denominator)
+_WINDOWS: dict[tuple[tuple[tuple[str, float], ...], int], tuple[list[tuple[str, ...]], list[int], list[int]]] = {}
 
 
 def rotation_window(shares: Sequence[tuple[str, float]], n: int, rotation: int) -> tuple[str, ...]:
@@ -72,12 +74,13 @@ def rotation_window(shares: Sequence[tuple[str, float]], n: int, rotation: int) 
     one actor in some windows. Exact integer arithmetic, so equal shares tie exactly.
     """
     key = (tuple((str(t), float(s)) for t, s in shares), int(n))
-    if key not in _WINDOWS and len(_WINDOWS) >= 256:  # configs are few; bound the cache anyway
-        _WINDOWS.clear()
-    windows, turns = _WINDOWS.setdefault(key, ([], [0] * len(key[0])))
-    fractions = [Fraction(s) for _, s in key[0]]
-    scale = math.lcm(*(f.denominator for f in fractions))
-    weights = [int(f * scale) for f in fractions]  # shares as integers over a common denominator
+    if key not in _WINDOWS:
+        if len(_WINDOWS) >= 256:  # configs are few; bound the cache anyway
+            _WINDOWS.clear()
+        fractions = [Fraction(s) for _, s in key[0]]
+        scale = math.lcm(*(f.denominator for f in fractions))
+        _WINDOWS[key] = ([], [0] * len(fractions), [int(f * scale) for f in fractions])
+    windows, turns, weights = _WINDOWS[key]
     total = sum(weights)
     while len(windows) <= rotation:
         r = len(windows)
