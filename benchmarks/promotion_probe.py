@@ -127,8 +127,7 @@ def main() -> int:
     args = p.parse_args()
     import torch
 
-    from deploy.eval_tlr import load_policy
-    from learner.run.checkpoints import policy_from_checkpoint
+    from deploy.eval_tlr import load_model
 
     torch.set_num_threads(args.threads)
     task = args.task or args.terrain.capitalize()
@@ -137,8 +136,7 @@ def main() -> int:
         raise SystemExit(f"{args.run_dir}: no metrics record with curriculum/yaw_rate_max/{task}")
     start, cur = run_settings(args.run_dir, task)
     ranges = training_ranges(start, cur, metrics[-1], task)
-    model, _ = policy_from_checkpoint(args.run_dir)
-    _, config, _ = load_policy(args.run_dir)
+    model, config, _ = load_model(args.run_dir)  # one checkpoint load for the network and its robot config
     trained = dataclasses.replace(config, commands=ranges)
     no_yaw = dataclasses.replace(config, commands=dataclasses.replace(ranges, yaw_rate=(0.0, 0.0)))
     conditions = [  # name, config, sampled actions, fixed command

@@ -65,11 +65,9 @@ _COST_ORDER = ("gap", "hurdle", "climb", "stairs", "tilted_ramp", "slope", "flat
 _WORKER: dict[str, Any] = {}
 
 
-def load_policy(checkpoint: str) -> tuple[Any, Any, str]:
-    """The deterministic policy (obs [n, OBS] -> mean action [n, 12]), the robot config it was trained with
-    and where that config came from, for ``checkpoint`` (a file or a run directory)."""
-    import torch
-
+def load_model(checkpoint: str) -> tuple[Any, Any, str]:
+    """The quadruped network of ``checkpoint`` (a file or a run directory; a memoryless Gaussian policy, in
+    eval mode), the robot config it was trained with and where that config came from."""
     from learner.run.checkpoints import policy_from_checkpoint
 
     model, state = policy_from_checkpoint(checkpoint)
@@ -78,6 +76,15 @@ def load_policy(checkpoint: str) -> tuple[Any, Any, str]:
     if model.recurrent:  # the TLR rollout calls a policy of the observation alone, with no episode ends
         raise ValueError(f"{checkpoint}: eval-tlr does not support a recurrent policy (model.core) yet")
     config, source = training_config(checkpoint, int(np.prod(state["spaces"]["obs"]["shape"])))
+    return model, config, source
+
+
+def load_policy(checkpoint: str) -> tuple[Any, Any, str]:
+    """The deterministic policy (obs [n, OBS] -> mean action [n, 12]), the robot config it was trained with
+    and where that config came from, for ``checkpoint`` (a file or a run directory)."""
+    import torch
+
+    model, config, source = load_model(checkpoint)
 
     @torch.inference_mode()
     def policy(obs: np.ndarray) -> np.ndarray:
