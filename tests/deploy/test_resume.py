@@ -20,9 +20,9 @@ name: resume
 seed: 5
 tasks:
   - {id: MiniHack-Room-Random-5x5-v0, type: room}
-  - {id: MiniHack-Room-Dark-5x5-v0, type: room}
+  - {id: MiniHack-Room-Dark-5x5-v0, type: room, steps: 24000}
 actors: {count: 2, envs_per_actor: 4, unroll_length: 10}
-learner: {batch_size: 8, log_every_s: 1, checkpoint_every_s: 2}
+learner: {batch_size: 8, log_every_s: 0.25, checkpoint_every_s: 2}
 model: {arch: cnn, channels: [4], hidden: [16]}
 curriculum:
   order: explicit
@@ -30,6 +30,9 @@ curriculum:
   regularizer: {kind: ewc, lambda_: 10, fisher_samples: 32, min_task_steps: 0}
   evaluation: {episodes: 2, every_steps: 6000, actors: 1}
 """
+
+
+TOTAL = 30000  # 6,000 steps of the first task, 24,000 of the second
 
 
 def _max_step(run_dir: Path) -> int:
@@ -46,7 +49,7 @@ def _final_state(run_dir: Path) -> dict:
     results = json.loads((run_dir / "results.json").read_text())
     return {
         "state": summary["state"],
-        "done": ckpt["env_steps"] >= 12000,
+        "done": ckpt["env_steps"] >= TOTAL,
         "eval_steps": [e["step"] for e in evals],
         "snapshots": [s["task"] for s in ckpt["continual"]["snapshots_taken"]],
         "history_steps": [h["step"] for h in ckpt["controller"]["history"]],
@@ -64,8 +67,9 @@ def test_stop_and_resume_matches_a_straight_run(tmp_path: Path, dpnet_popen) -> 
 
     p = dpnet_popen(str(cfg), "--run-dir", str(resumed))
     deadline = time.monotonic() + 200
-    # past the first task boundary (EWC snapshot, evaluation due), with 5,500 steps of headroom before the
-    # end: metrics come every second and a fast machine runs a few thousand steps in that time
+    # past the first task boundary (EWC snapshot, evaluation due), with 23,500 steps of headroom before the
+    # end: metrics come every quarter second, and the longer second task leaves a fast machine several
+    # seconds between the sighting and the end of the run
     while _max_step(resumed) < 6500:
         assert time.monotonic() < deadline and p.poll() is None, "the run did not get past its first task"
         time.sleep(0.3)
@@ -73,7 +77,7 @@ def test_stop_and_resume_matches_a_straight_run(tmp_path: Path, dpnet_popen) -> 
     out1, _ = p.communicate(timeout=60)
     assert p.returncode == 0, out1[-2000:]
     stopped = json.loads((resumed / "summary.json").read_text())
-    assert stopped["state"] == "stopped" and 6000 < stopped["env_steps"] < 12000
+    assert stopped["state"] == "stopped" and 6000 < stopped["env_steps"] < TOTAL
 
     p = dpnet_popen("--resume", str(resumed))
     out2, _ = p.communicate(timeout=300)
@@ -84,7 +88,7 @@ def test_stop_and_resume_matches_a_straight_run(tmp_path: Path, dpnet_popen) -> 
     assert a["state"] == b["state"] == "finished" and a["done"] and b["done"]
     # one EWC snapshot, at the boundary between the tasks (none is needed after the last task)
     assert a["snapshots"] == b["snapshots"] == ["Room-Random-5x5"]
-    assert a["eval_steps"] == b["eval_steps"] == a["history_steps"] == [0, 6000, 12000]
+    assert a["eval_steps"] == b["eval_steps"] == a["history_steps"] == [0, 6000, 12000, 18000, 24000, 30000]
     assert a["tasks"] == b["tasks"] == ["Room-Dark-5x5", "Room-Random-5x5"]
 
 
