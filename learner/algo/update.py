@@ -11,6 +11,8 @@ clipping and optimiser step to ``optimizer``.
 """
 from __future__ import annotations
 
+import contextlib
+import dataclasses
 import re
 
 from dataclasses import dataclass
@@ -139,7 +141,7 @@ def apply_update(model: ActorCritic, optimizer: torch.optim.Optimizer, batch: Ba
                  extra_losses: tuple[ExtraLoss, ...] = (), record: bool = False, epochs: int = 1,
                  minibatches: int = 1, after_step: Optional[Callable[[dict[str, float]], None]] = None,
                  generator: Optional[torch.Generator] = None, minibatch_unit: str = "steps",
-                 cpu: Optional[CpuLedger] = None) -> UpdateResult:
+                 cpu: Optional[CpuLedger] = None, normalize_once: bool = True) -> UpdateResult:
     """Update on ``batch``: ``epochs`` passes, each over ``minibatches`` shuffled subsets of its steps
     (``minibatch_unit="steps"``, as PPO samples them) or of its columns (``"columns"``: whole
     trajectories) -- PPO-style; 1 x 1 is IMPALA's single step. With more than one gradient step the
@@ -151,6 +153,10 @@ def apply_update(model: ActorCritic, optimizer: torch.optim.Optimizer, batch: Ba
     folds the batch in once, after the steps: the actors acted with the statistics before this batch, so
     the loss uses those too (folded in first, they shifted every mean before the first step: KL up to
     0.05 between the acting and the learning policy in the first updates of a locomotion run).
+
+    With more than one forward of the batch and an observation normaliser, the batch is standardised once
+    and every forward takes it as it is (``normalize_once``; the same result to the bit: the statistics are
+    fixed during the update and the operation is elementwise).
 
     Returns the terms averaged over the gradient steps (``gradient_steps`` = their number, when > 1,
     and ``approx_kl_start``, the first step's KL) and the mean gradient norm.
@@ -164,6 +170,31 @@ def apply_update(model: ActorCritic, optimizer: torch.optim.Optimizer, batch: Ba
         raise ValueError("minibatch_unit: steps minibatches cut the sequences a recurrent core re-runs; "
                          "use minibatch_unit: columns")
     epochs = max(1, int(epochs))
+    raw_obs = batch.obs
+    once = normalize_once and epochs * parts > 1 and hasattr(model, "given_normalized")
+    if once:
+        batch = dataclasses.replace(batch, obs=model.normalize(batch.obs), trunc_obs=model.normalize(batch.trunc_obs))
+    with model.given_normalized() if once else contextlib.nullcontext():
+        results, recorded = _epochs(model, optimizer, batch, cfg, reward_clip, grad_clip, extra_losses, record,
+                                    epochs, parts, by_steps, after_step, generator, cpu)
+    if hasattr(model, "update_normalizer"):  # after the steps: the loss saw the statistics the actors used
+        model.update_normalizer(raw_obs.reshape(-1, *raw_obs.shape[2:]))
+    if len(results) == 1:
+        return results[0]
+    terms = {k: sum(r.terms[k] for r in results) / len(results) for k in results[0].terms}
+    terms["gradient_steps"] = float(len(results))
+    terms["approx_kl_start"] = results[0].terms["approx_kl"]  # behaviour vs learner before any step
+    return UpdateResult(terms=terms, grad_norm=sum(r.grad_norm for r in results) / len(results),
+                        output=recorded)
+
+
+def _epochs(model: ActorCritic, optimizer: torch.optim.Optimizer, batch: Batch, cfg: LossConfig,
+            reward_clip: Optional[float], grad_clip: Optional[float], extra_losses: tuple[ExtraLoss, ...],
+            record: bool, epochs: int, parts: int, by_steps: bool,
+            after_step: Optional[Callable[[dict[str, float]], None]], generator: Optional[torch.Generator],
+            cpu: Optional[CpuLedger]) -> tuple[list[UpdateResult], Optional[ModelOutput]]:
+    """The gradient steps of :func:`apply_update`: its results and the analysis record (or None)."""
+    T, B = batch.rewards.shape
     targets = batch_targets(model, batch, cfg, reward_clip) if epochs * parts > 1 else None
     recorded = None
     if record and epochs * parts > 1:
@@ -193,15 +224,7 @@ def apply_update(model: ActorCritic, optimizer: torch.optim.Optimizer, batch: Ba
             if after_step is not None:
                 after_step(res.terms)
             results.append(res)
-    if hasattr(model, "update_normalizer"):  # after the steps: the loss saw the statistics the actors used
-        model.update_normalizer(batch.obs.reshape(-1, *batch.obs.shape[2:]))
-    if len(results) == 1:
-        return results[0]
-    terms = {k: sum(r.terms[k] for r in results) / len(results) for k in results[0].terms}
-    terms["gradient_steps"] = float(len(results))
-    terms["approx_kl_start"] = results[0].terms["approx_kl"]  # behaviour vs learner before any step
-    return UpdateResult(terms=terms, grad_norm=sum(r.grad_norm for r in results) / len(results),
-                        output=recorded)
+    return results, recorded
 
 
 def _gradient_step(model: ActorCritic, optimizer: torch.optim.Optimizer, batch: Batch, cfg: LossConfig,

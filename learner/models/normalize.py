@@ -8,7 +8,8 @@ Enabled with ``normalize_obs: true`` in a ``model:`` block.
 """
 from __future__ import annotations
 
-from typing import Optional
+import contextlib
+from typing import Iterator, Optional
 
 import torch
 from torch import nn
@@ -54,13 +55,33 @@ class NormalizedActorCritic(ActorCritic):
         self.inner = inner
         self.obs_norm = RunningMeanStd(tuple(obs_shape), clip=clip)
         self.head, self.num_actions = inner.head, inner.num_actions
+        self._given_normalized = False
 
     def update_normalizer(self, obs: torch.Tensor) -> None:
         """Learner only: fold a batch of raw observations into the statistics."""
         self.obs_norm.update(obs)
 
+    def normalize(self, obs: torch.Tensor) -> torch.Tensor:
+        """``obs`` standardised with the current statistics (what :meth:`forward` feeds the inner network)."""
+        return self.obs_norm(obs.float())
+
+    @contextlib.contextmanager
+    def given_normalized(self) -> Iterator[None]:
+        """Within the block every forward takes observations already passed through :meth:`normalize`: the
+        learner standardises a batch once for all the epochs of an update instead of once per forward
+        (the statistics do not change during an update, and the operation is elementwise, so the result is
+        the same to the bit)."""
+        before, self._given_normalized = self._given_normalized, True
+        try:
+            yield
+        finally:
+            self._given_normalized = before
+
+    def _input(self, obs: torch.Tensor) -> torch.Tensor:
+        return obs if self._given_normalized else self.obs_norm(obs.float())
+
     def forward(self, obs: torch.Tensor, record: bool = False) -> ModelOutput:
-        return self.inner(self.obs_norm(obs.float()), record=record)
+        return self.inner(self._input(obs), record=record)
 
     def core_shapes(self) -> dict[str, tuple[int, ...]]:
         return self.inner.core_shapes()
@@ -68,7 +89,7 @@ class NormalizedActorCritic(ActorCritic):
     def forward_sequence(self, obs: torch.Tensor, starts: Optional[torch.Tensor] = None,
                          state: Optional[dict[str, torch.Tensor]] = None,
                          record: bool = False) -> tuple[ModelOutput, dict[str, torch.Tensor]]:
-        return self.inner.forward_sequence(self.obs_norm(obs.float()), starts, state, record)
+        return self.inner.forward_sequence(self._input(obs), starts, state, record)
 
     def value_from_state(self, obs: torch.Tensor, state: dict[str, torch.Tensor]) -> torch.Tensor:
-        return self.inner.value_from_state(self.obs_norm(obs.float()), state)
+        return self.inner.value_from_state(self._input(obs), state)

@@ -295,3 +295,39 @@ def test_normaliser_folds_the_batch_in_after_the_steps_so_the_loss_sees_the_acti
     norm = model.obs_norm
     assert norm.count.item() == 4 * 5
     assert torch.allclose(norm.mean, b.obs.reshape(-1, 3).double().mean(0))
+
+
+@pytest.mark.parametrize("unit,parts", [("steps", 3), ("columns", 2), ("steps", 1)])
+def test_normalising_the_batch_once_per_update_changes_nothing(unit: str, parts: int) -> None:
+    """A normalised model's update standardises the batch once for all epochs (``normalize_once``): parameters,
+    optimiser state, statistics, reported terms and the analysis record equal the per-forward path's to the bit."""
+    from learner.models.distributions import gaussian_log_prob
+
+    space, acts = gym.spaces.Box(-1, 1, (3,), np.float32), gym.spaces.Box(-1, 1, (2,), np.float32)
+    runs = []
+    for once in (True, False):
+        torch.manual_seed(4)
+        model = build_model({"arch": "mlp", "hidden": [8], "normalize_obs": True}, space, acts)
+        b = _wide_batch()
+        b.obs, b.trunc_obs = b.obs * 3.0 - 1.0, b.trunc_obs * 3.0 - 1.0
+        model.update_normalizer(torch.randn(50, 3) * 2.0 + 0.5)  # statistics that move every input
+        with torch.no_grad():
+            out = model(b.obs[:-1].reshape(-1, 3))
+            b.actions = out.policy.reshape(3, 5, 2) + 0.5
+            b.behaviour_logp = gaussian_log_prob(out.policy.reshape(3, 5, 2), out.log_std, b.actions)
+        opt = make_optimizer(model, "adam", 1e-2, 1e-8, 0.99, 0.0, (0.9, 0.999), 0.0)
+        seen: list[dict] = []
+        res = apply_update(model, opt, b, LossConfig(policy_loss="ppo-clip", discount=0.9), None, 1.0, epochs=3,
+                           minibatches=parts, minibatch_unit=unit, after_step=seen.append, record=True,
+                           generator=torch.Generator().manual_seed(0), normalize_once=once)
+        assert not model._given_normalized  # the flag does not outlive the update
+        runs.append((model.state_dict(), opt.state_dict()["state"], seen, res))
+    (sd_a, st_a, seen_a, res_a), (sd_b, st_b, seen_b, res_b) = runs
+    assert sd_a.keys() == sd_b.keys() and all(torch.equal(sd_a[k], sd_b[k]) for k in sd_a)
+    assert all(torch.equal(st_a[i][k], st_b[i][k]) for i in st_a for k in st_a[i])
+    assert seen_a == seen_b and res_a.terms == res_b.terms and res_a.grad_norm == res_b.grad_norm
+    assert torch.equal(res_a.output.policy, res_b.output.policy) and torch.equal(res_a.output.value, res_b.output.value)
+    # and the path is not a no-op: the parameters moved
+    torch.manual_seed(4)
+    fresh = build_model({"arch": "mlp", "hidden": [8], "normalize_obs": True}, space, acts).state_dict()
+    assert any(not torch.equal(fresh[k], sd_a[k]) for k in fresh if "obs_norm" not in k)
