@@ -1,11 +1,14 @@
-"""The supervisor's own bookkeeping: stale private temporary folders of a killed supervisor are removed."""
+"""The supervisor's own bookkeeping: stale private temporary folders of a killed supervisor are removed, and
+its children's thread environment."""
 from __future__ import annotations
 
 import json
 import subprocess
 from pathlib import Path
 
-from deploy.supervisor import Supervisor
+import pytest
+
+from deploy.supervisor import Supervisor, child_env
 
 
 def test_stale_temp_folders_of_an_earlier_supervisor_are_removed_live_ones_kept(tmp_path: Path) -> None:
@@ -36,3 +39,18 @@ def test_no_temp_folder_and_no_record_is_fine(tmp_path: Path) -> None:
     sup = Supervisor("tcp://127.0.0.1:1", str(tmp_path / "c.yaml"), str(tmp_path / "run"), num_actors=1,
                      restart_limit=0)
     assert sup.clean_stale_tmp() == []
+
+
+def test_child_env_threads_and_openmp_wait(monkeypatch: pytest.MonkeyPatch) -> None:
+    for var in ("OMP_WAIT_POLICY", "GOMP_SPINCOUNT"):
+        monkeypatch.delenv(var, raising=False)
+    env = child_env(2, "/tmp/x")
+    assert (env["OMP_NUM_THREADS"], env["MKL_NUM_THREADS"], env["OPENBLAS_NUM_THREADS"]) == ("2", "2", "2")
+    assert env["TMPDIR"] == "/tmp/x" and env["OMP_WAIT_POLICY"] == "PASSIVE"
+    # a user's own OpenMP wait settings are kept, and neither is added beside the other
+    monkeypatch.setenv("OMP_WAIT_POLICY", "ACTIVE")
+    assert child_env(1)["OMP_WAIT_POLICY"] == "ACTIVE"
+    monkeypatch.delenv("OMP_WAIT_POLICY")
+    monkeypatch.setenv("GOMP_SPINCOUNT", "10000")
+    env = child_env(1)
+    assert env["GOMP_SPINCOUNT"] == "10000" and "OMP_WAIT_POLICY" not in env
