@@ -29,7 +29,8 @@ import zmq
 
 from actors.actor_task import ActorTask
 from actors.envs.smoothness import SmoothnessTracker
-from actors.param_wait import counts_as_republish, is_needed, may_unroll, read_need
+from actors.param_wait import (counts_as_republish, is_needed, may_lead, may_unroll, outstanding, read_need,
+                               read_standing)
 from actors.parking import ParkedTasks
 from protocol.assignment import TaskAssignment
 from protocol.auth import Security, load_client_keys
@@ -91,6 +92,7 @@ class Actor:
         self.last_params: Optional[Message] = None  # the newest weights, for a task resumed from parking
         self.republished = 0  # how often the current weights were re-published unchanged
         self.need: tuple[str, Optional[dict[str, int]]] = ("", None)  # (run, the newest weights' "need")
+        self.standing: tuple[str, Optional[dict[str, tuple[int, int]]]] = ("", None)  # (run, their "standing")
         # wait_for_new_params, per actor and not per task: a task the actor moves to must not start an unroll
         # on the weights its previous task's last unroll used (each move would queue one more unroll than the
         # learner takes per version, a backlog of lag that grew by about one version every few rotations)
@@ -172,6 +174,7 @@ class Actor:
         elif msg.kind == Kind.PARAMETERS:
             self.pending_params = self.last_params = msg
             self.need = (str(msg.meta.get("run", "")), read_need(msg.meta))
+            self.standing = (self.need[0], read_standing(msg.meta))
             if (self.task is not None and msg.policy_version == self.task.policy.version
                     and counts_as_republish(self._needed(self.need[0]))):
                 # the learner re-publishes unchanged weights only when it has waited a second without a
@@ -299,7 +302,7 @@ class Actor:
             return True
         deadline = time.monotonic() + wait_s
         while time.monotonic() < deadline:
-            if may_unroll(task.policy.version, last, self._needed(run), self.republished - self.republished_at_send):
+            if self._may_start(task, run, last):
                 break
             if self.stop_event.wait(0.002):
                 return False
@@ -309,6 +312,18 @@ class Actor:
             if task_key(self.assignment) != task.key or self.stop_event.is_set():
                 return False
         return True
+
+    def _may_start(self, task: ActorTask, run: str, last: int) -> bool:
+        """The rule of :mod:`actors.param_wait` now: with ``lead_unrolls`` > 0 and a learner that says where
+        our unrolls stand, at most that many outstanding; otherwise the on-policy ``need`` rule."""
+        republished = self.republished - self.republished_at_send
+        if task.asg.lead_unrolls > 0:
+            said, standing = self.standing
+            pending = outstanding(standing if said == run else None, self.name, self.sent_by_run.get(run, 0) - 1)
+            ok = may_lead(pending, task.asg.lead_unrolls, republished)
+            if ok is not None:
+                return ok
+        return may_unroll(task.policy.version, last, self._needed(run), republished)
 
     def _unroll(self, task: ActorTask) -> None:
         T, E = task.T, task.E

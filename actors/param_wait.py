@@ -13,6 +13,15 @@ weights every second it waits without a full batch: two re-publishes that say th
 release it on the same weights (the learner cannot fill its batch without it). Re-publishes sent before
 its newest unroll arrived (read late, e.g. by an actor that was stopped) do not count. A learner that
 does not say (``need`` absent) leaves the older rule: new weights or two re-publishes release an actor.
+
+With ``actors.lead_unrolls`` L > 0 an actor may run ahead of the learner by L unrolls: it collects its
+next unroll on the weights it holds while the learner trains on the batch before (collection and the
+PPO epochs overlap; each unroll is then trained up to L versions after the weights that made it). Such
+a learner's messages also carry ``standing``: every training actor with the sequence number of its
+newest unroll received and how many of its unrolls the learner holds untrained. The actor counts its
+*outstanding* unrolls (those held, plus those it sent after the newest the learner had received) and
+starts when at most L are outstanding (:func:`may_lead`), or after two re-publishes of unchanged weights
+(as above), or after ``param_wait_s``.
 """
 from __future__ import annotations
 
@@ -57,3 +66,37 @@ def counts_as_republish(needed: Optional[bool]) -> bool:
     """Whether a re-publish of unchanged weights counts towards releasing the actor: unless the learner
     says it does not need the actor or sent it before the actor's newest unroll arrived."""
     return needed is not False
+
+
+def read_standing(meta: Mapping[str, Any]) -> Optional[dict[str, tuple[int, int]]]:
+    """A PARAMETERS message's ``standing`` (actor name -> [newest sequence number received, unrolls held
+    untrained]); None when it has none or a malformed one (the ``need`` rule holds)."""
+    standing = meta.get("standing")
+    if not isinstance(standing, dict):
+        return None
+    out: dict[str, tuple[int, int]] = {}
+    for name, value in standing.items():
+        if not (isinstance(name, str) and isinstance(value, (list, tuple)) and len(value) == 2
+                and all(isinstance(v, int) and not isinstance(v, bool) for v in value) and value[1] >= 0):
+            return None
+        out[name] = (int(value[0]), int(value[1]))
+    return out
+
+
+def outstanding(standing: Optional[Mapping[str, tuple[int, int]]], name: str, last_sent: int) -> Optional[int]:
+    """Unrolls of actor ``name`` not yet trained, as far as the message that carried ``standing`` tells:
+    those it held plus those sent after the newest it had received (``last_sent``: the sequence number of
+    the actor's newest unroll, -1: none). None: the message does not list the actor."""
+    if standing is None or name not in standing:
+        return None
+    received, held = standing[name]
+    return held + max(0, last_sent - received)
+
+
+def may_lead(pending: Optional[int], lead: int, republished: int) -> Optional[bool]:
+    """Whether an actor with ``lead`` (> 0) unrolls of lead may start one now: at most ``lead`` of its
+    unrolls outstanding (``pending``, :func:`outstanding`), or two counted re-publishes of unchanged
+    weights. None: the message says nothing of it (the ``need`` rule decides)."""
+    if pending is None:
+        return None
+    return pending <= lead or republished >= REPUBLISHES_TO_RELEASE

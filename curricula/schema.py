@@ -96,6 +96,10 @@ class ActorsConfig:
                                           "free-running actors")
     param_wait_s: float = _f(10.0, "wait_for_new_params: the longest wait for newer parameters [s]", min=0.0,
                              max=3600.0)
+    lead_unrolls: int = _f(0, "wait_for_new_params: unrolls an actor may have untrained at the learner when it "
+                              "starts the next. 0: each unroll made by the weights it is trained with; 1: the "
+                              "actor collects on the weights it holds while the learner runs its epochs on the "
+                              "batch before (overlapped, one version of policy lag)", min=0, max=8)
     restart_limit: int = _f(100, "how often the supervisor restarts a dying actor before giving up", min=0,
                             max=1_000_000)
     park_tasks: Optional[int] = _f(
@@ -321,6 +325,12 @@ class RunConfig:
         if self.learner.minibatch_unit == "columns" and self.learner.minibatches > self.learner.batch_size:
             raise ValueError(f"learner: minibatches ({self.learner.minibatches}) must not exceed batch_size "
                              f"({self.learner.batch_size}) with minibatch_unit: columns")
+        if self.actors.lead_unrolls and not self.actors.wait_for_new_params:
+            raise ValueError(f"actors: lead_unrolls ({self.actors.lead_unrolls}) needs wait_for_new_params: true "
+                             "(free-running actors have no lead to bound)")
+        if self.actors.lead_unrolls > self.learner.max_policy_lag:
+            raise ValueError(f"actors: lead_unrolls ({self.actors.lead_unrolls}) exceeds learner.max_policy_lag "
+                             f"({self.learner.max_policy_lag}): the learner would drop the unrolls made ahead")
         cur = self.curriculum
         self.stage_models  # noqa: B018  every grown model block is valid (errors name its key path)
         if not cur.staged:

@@ -37,7 +37,7 @@ from learner.run.checkpoints import latest_checkpoint
 from learner.run.rundir import make_run_dir  # deploy.cli imports it from here too
 from learner.run.state import Run, resolve_device
 from learner.run.evaluators import publish_round, watch
-from learner.run.on_policy import needed_actors
+from learner.run.on_policy import needed_actors, standing_of
 from learner.run.files import write_evaluations, write_run_end, write_schedule
 from learner.transport.shutdown import shutdown_actors
 from learner.run.progress import report
@@ -225,9 +225,11 @@ class LearnerService:
 
     def _publish(self, run: Run) -> None:
         c = clock()
-        need = needed_actors(run.cfg.actors.wait_for_new_params, run.assignments, self.control.alive_names(),
-                             *self.receiver.standing(run.run_id))
-        send(self.params_pub, run.parameters_message(need))
+        acfg, alive, (held, seqs) = run.cfg.actors, self.control.alive_names(), self.receiver.standing_counts(
+            run.run_id)
+        need = needed_actors(acfg.wait_for_new_params, run.assignments, alive, frozenset(held), seqs)
+        standing = standing_of(acfg.lead_unrolls * acfg.wait_for_new_params, run.assignments, alive, held, seqs)
+        send(self.params_pub, run.parameters_message(need, standing))
         self.cpu.lap("publish", c)
 
     def _reassign(self, run: Run, force: bool = False) -> None:

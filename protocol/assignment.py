@@ -53,6 +53,9 @@ class TaskAssignment:
     # training tasks the actor keeps alive when it is moved to another task (``actors.park_tasks``): a task it
     # returns to resumes with its environments, episodes and terrain-curriculum levels where they stopped
     park_tasks: int = 0
+    # on-policy actors (param_wait_s > 0): unrolls the actor may have outstanding at the learner when it starts
+    # the next one (``actors.lead_unrolls``; 0: every unroll is made by the weights it is trained with)
+    lead_unrolls: int = 0
 
     @property
     def key(self) -> tuple:
@@ -139,6 +142,7 @@ _CHECKS: dict[str, tuple[Callable[[Any], bool], str]] = {
     "param_wait_s": (lambda v: _finite(v) and v >= 0, "a finite non-negative number"),
     "eval": (lambda v: v is None or isinstance(v, dict), "a map or null"),
     "park_tasks": (lambda v: _is_int(v) and v >= 0, "a non-negative integer"),
+    "lead_unrolls": (lambda v: _is_int(v) and v >= 0, "a non-negative integer"),
 }
 # keys a learner that predates them leaves out: the fields with a default take it
 _OPTIONAL: dict[str, Any] = {f.name: f.default for f in fields(TaskAssignment) if f.default is not MISSING}

@@ -29,3 +29,14 @@ def needed_actors(on_policy: bool, assignments: Mapping[str, ActorJob], alive: S
     training = [n for n in alive if (a := assignments.get(n)) is not None and a.mode == "train"]
     need = [n for n in training if n not in holding] or training
     return {n: int(last_seq.get(n, -1)) for n in need}
+
+
+def standing_of(lead_unrolls: int, assignments: Mapping[str, ActorJob], alive: Sequence[str],
+                held: Mapping[str, int], last_seq: Mapping[str, int]) -> Optional[dict[str, tuple[int, int]]]:
+    """Where every alive training actor's unrolls stand: ``(newest sequence number received, unrolls held
+    untrained)``; None without ``actors.lead_unrolls`` (the actors then follow ``need`` alone). An actor
+    with a lead counts its outstanding unrolls from it (:func:`actors.param_wait.outstanding`)."""
+    if lead_unrolls <= 0:
+        return None
+    training = [n for n in alive if (a := assignments.get(n)) is not None and a.mode == "train"]
+    return {n: (int(last_seq.get(n, -1)), int(held.get(n, 0))) for n in training}

@@ -217,7 +217,7 @@ class Run:
             union=self.info.union.to_dict() if self.info.union is not None else None, mode=a.mode,
             seed=int(self.cfg.seed), smoothness_weight=float(a.smoothness_weight),
             param_wait_s=float(acfg.param_wait_s) if acfg.wait_for_new_params else 0.0, eval=ev,
-            park_tasks=self.park_tasks)
+            park_tasks=self.park_tasks, lead_unrolls=int(acfg.lead_unrolls) if acfg.wait_for_new_params else 0)
 
     def record_eval(self, rep: EvalReport, sender: Optional[str] = None) -> tuple[bool, bool]:
         """Fold an evaluator's report of this run into the open round: (pending set changed, round closed).
@@ -317,14 +317,19 @@ class Run:
         self.last_terms["lr"] = self.algo.lr
         return res, self.controller.advance(before, self.env_steps)
 
-    def parameters_message(self, need: Optional[Mapping[str, int]] = None) -> Message:
+    def parameters_message(self, need: Optional[Mapping[str, int]] = None,
+                           standing: Optional[Mapping[str, tuple[int, int]]] = None) -> Message:
         """The current weights as a PARAMETERS message (CPU arrays, one frame per tensor). ``need``: the
         training actors whose next unroll the learner wants now, each with the sequence number of its newest
-        unroll received (on-policy runs; :func:`learner.run.on_policy.needed_actors`)."""
+        unroll received (on-policy runs; :func:`learner.run.on_policy.needed_actors`). ``standing``: every
+        training actor's newest sequence number received and unrolls held untrained (actors with
+        ``lead_unrolls``; :func:`learner.run.on_policy.standing_of`)."""
         arrays = {k: v.detach().to("cpu").contiguous().numpy() for k, v in self.model.state_dict().items()}
         meta: dict[str, Any] = {"run": self.run_id, "model_rev": self.model_rev}
         if need is not None:
             meta["need"] = dict(need)
+        if standing is not None:
+            meta["standing"] = {k: [int(v[0]), int(v[1])] for k, v in standing.items()}
         return Message(Kind.PARAMETERS, sender="learner", seq=self.version, policy_version=self.version,
                        meta=meta, arrays=arrays)
 

@@ -232,8 +232,14 @@ class TrajectoryReceiver(threading.Thread):
         """What the learner has of each sender's unrolls of run ``run_id``: the names of the senders with an
         unroll waiting untrained (columns queued for the next batch, or in a batch the learner has not
         taken yet, until its fate is settled), and each sender's newest sequence number received."""
+        held, seqs = self.standing_counts(run_id)
+        return frozenset(held), seqs
+
+    def standing_counts(self, run_id: Optional[str]) -> tuple[dict[str, int], dict[str, int]]:
+        """:meth:`standing` with each sender's number of unrolls held untrained (senders with none left out),
+        read under one lock."""
         with self._held_lock:
-            held = frozenset(sender for (run, sender), n in self._held.items() if run == run_id and n > 0)
+            held = {sender: n for (run, sender), n in self._held.items() if run == run_id and n > 0}
             return held, (dict(self._last_seq) if run_id == self._run_id else {})
 
     # -- called from the learner's main thread -----------------------------------------------------

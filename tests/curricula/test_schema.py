@@ -130,6 +130,18 @@ def test_more_minibatches_than_columns_is_rejected(tmp_path: Path) -> None:
     assert cfg.learner.minibatches == 8
 
 
+def test_lead_unrolls_needs_waiting_actors_and_a_lag_limit_that_keeps_their_unrolls(tmp_path: Path) -> None:
+    err, path = _error(tmp_path, ONE_TASK + "actors:\n  lead_unrolls: 1\n")
+    assert str(err) == (f"{path}: actors: lead_unrolls (1) needs wait_for_new_params: true (free-running "
+                        "actors have no lead to bound)")
+    err, path = _error(tmp_path, ONE_TASK + "actors:\n  lead_unrolls: 2\n  wait_for_new_params: true\n"
+                                 "learner:\n  max_policy_lag: 1\n")
+    assert str(err) == (f"{path}: actors: lead_unrolls (2) exceeds learner.max_policy_lag (1): the learner "
+                        "would drop the unrolls made ahead")
+    cfg = parse_config(ONE_TASK + "actors:\n  lead_unrolls: 1\n  wait_for_new_params: true\n")
+    assert cfg.actors.lead_unrolls == 1 and parse_config(ONE_TASK).actors.lead_unrolls == 0
+
+
 def test_model_block_needs_an_arch(tmp_path: Path) -> None:
     err, path = _error(tmp_path, ONE_TASK + "model:\n  hidden: [64]\n")
     assert str(err) == f"{path}: model: expected a mapping with an 'arch' key"

@@ -4,7 +4,7 @@ With one actor whose unroll fills a batch, waiting for new parameters makes ever
 at every update); with a batch that needs two of its unrolls the wait ends (timeout, or the learner's
 re-publication of unchanged weights) instead of deadlocking the run; with two actors, one of them stopped
 for seconds, the other is not released early (the learner holds its unroll), so the batches stay
-on-policy. The runs use the privileged critic block (``privileged_obs`` + ``model.actor_obs``) and
+on-policy; with ``actors.lead_unrolls: 1`` an actor runs one unroll ahead and every batch has lag 1. The runs use the privileged critic block (``privileged_obs`` + ``model.actor_obs``) and
 several gradient steps per batch (``learner.epochs`` x ``learner.minibatches``).
 """
 from __future__ import annotations
@@ -82,6 +82,27 @@ def test_waiting_actors_make_every_batch_on_policy(tmp_path: Path) -> None:
     assert res["env_config"] == f"{run_dir / 'config.yaml'} (task Flat)"
     assert set(res["terrains"]) == {"flat"} and 0.0 <= res["avg_tlr"] <= 10.0
     assert "flat         TLR" in proc.stdout
+
+
+def test_an_actor_with_a_lead_of_one_collects_while_the_learner_trains(tmp_path: Path) -> None:
+    # actors.lead_unrolls: 1, one actor whose unroll fills a batch: it starts its next unroll as soon as at
+    # most one of its unrolls is untrained at the learner, on the weights it holds. So it collects unroll
+    # k+1 while the learner trains on unroll k, and once that pipeline runs every batch is trained exactly
+    # one version after the weights that made it: lag 1, never more, nothing dropped for lag
+    text = CONFIG.format(wait=10.0, batch=8, steps=3200).replace("  param_wait_s: 10.0\n",
+                                                                   "  param_wait_s: 10.0\n  lead_unrolls: 1\n")
+    (tmp_path / "lead.yaml").write_text(text)
+    run_dir = tmp_path / "lead"
+    proc = subprocess.run([sys.executable, "-m", "deploy.cli", "run", str(tmp_path / "lead.yaml"), "--run-dir",
+                           str(run_dir)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, timeout=240)
+    assert proc.returncode == 0, proc.stdout[-3000:]
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert summary["state"] == "finished" and summary["env_steps"] >= 3200
+    records = [r for r in read_metrics(str(run_dir)) if "perf/policy_lag_max" in r and r.get("perf/updates", 0) > 4]
+    assert records and all(r["perf/policy_lag_max"] == 1.0 for r in records), \
+        [(r["perf/updates"], r["perf/policy_lag_mean"], r["perf/policy_lag_max"]) for r in records]
+    assert records[-1]["perf/policy_lag_mean"] == 1.0
+    assert all(r["protocol/dropped_lag"] == 0 for r in records)
 
 
 @pytest.mark.parametrize("wait", [0.2, 120.0])

@@ -17,7 +17,8 @@ TRAIN = TaskAssignment(
 EVAL = TaskAssignment(**{**TRAIN.__dict__, "mode": "eval", "eval": EvalSpec(round=5000, episodes=10, greedy=True)})
 
 
-@pytest.mark.parametrize("asg", [TRAIN, EVAL])
+@pytest.mark.parametrize("asg", [TRAIN, EVAL, TaskAssignment(**{**TRAIN.__dict__, "param_wait_s": 10.0,
+                                                               "lead_unrolls": 1})])
 def test_round_trip_through_msgpack(asg: TaskAssignment) -> None:
     wire = msgpack.unpackb(msgpack.packb(asg.to_wire(), use_bin_type=True), raw=False)
     back = TaskAssignment.from_wire(wire)
@@ -44,6 +45,8 @@ def test_key_changes_with_what_needs_a_rebuild() -> None:
     ({"mode": "test"}, "'mode' must be one of"),
     ({"smoothness_weight": float("nan")}, "'smoothness_weight' must be a finite number"),
     ({"param_wait_s": -1}, "'param_wait_s' must be a finite non-negative"),
+    ({"lead_unrolls": -1}, "'lead_unrolls' must be a non-negative integer"),
+    ({"lead_unrolls": 1.0}, "'lead_unrolls' must be a non-negative integer"),
     ({"surprise": 1}, "unknown keys \\['surprise'\\]"),
     ({"mode": "eval"}, "'eval' is required when mode is 'eval'"),
     ({"eval": {"round": 1}}, "eval is missing 'episodes'"),
@@ -59,6 +62,8 @@ def test_bad_assignment_names_the_key(change, text) -> None:
 
 def test_missing_key_and_not_a_map() -> None:
     wire = TRAIN.to_wire()
+    del wire["lead_unrolls"]  # from a learner that predates the key: no lead
+    assert TaskAssignment.from_wire(wire).lead_unrolls == 0
     del wire["spaces"]
     with pytest.raises(ProtocolError, match="missing key 'spaces'"):
         TaskAssignment.from_wire(wire)

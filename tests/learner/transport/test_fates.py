@@ -166,5 +166,10 @@ def test_standing_names_the_senders_with_untrained_unrolls_and_their_newest_seq(
     _wait_for("a1", lambda: rx.standing("r1")[1].get("a") == 1 and rx.standing("r1")[1].get("c") == 2)
     assert rx.standing("r1")[0] == {"a"}
     assert rx.standing("r0") == (frozenset(), {})  # another run's
+    # actors that lead (actors.lead_unrolls) are told how many: a second unroll of a before its first is trained
+    send(push, mk("a", 2))
+    _wait_for("a2", lambda: rx.standing_counts("r1")[1].get("a") == 2)
+    assert rx.standing_counts("r1") == ({"a": 2}, {"a": 2, "b": 4, "c": 2})
+    assert rx.standing("r1")[0] == {"a"}
     rx.end_run()  # a1's columns are left over: nothing is held, and the run's sequence numbers are gone
     _wait_for("the run closed", lambda: rx.standing("r1") == (frozenset(), {}))
