@@ -51,19 +51,12 @@ def env_families(task_ids: Iterable[str]) -> list[str]:
 def child_env(threads: int, tmpdir: Optional[str] = None) -> dict[str, str]:
     """Environment for child processes: one BLAS/OpenMP thread each unless told otherwise, and a
     private TMPDIR (NLE makes a temporary directory per environment; a SIGKILLed process cannot
-    remove its own, so the supervisor removes the whole private folder after the process is gone).
-
-    OpenMP threads wait passively (``OMP_WAIT_POLICY=PASSIVE``) unless the caller's environment sets
-    ``OMP_WAIT_POLICY`` or ``GOMP_SPINCOUNT``: by default libgomp's workers spin after every parallel
-    region, so a learner with ``learner.threads > 1`` kept a core busy between its updates that the
-    actors needed (``benchmarks/pipeline_speed.py``)."""
+    remove its own, so the supervisor removes the whole private folder after the process is gone)."""
     env = dict(os.environ)
     if tmpdir:
         env["TMPDIR"] = tmpdir
     for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
         env[var] = str(threads)
-    if "OMP_WAIT_POLICY" not in env and "GOMP_SPINCOUNT" not in env:
-        env["OMP_WAIT_POLICY"] = "PASSIVE"
     env["PYTHONUNBUFFERED"] = "1"
     return env
 

@@ -41,16 +41,13 @@ def test_no_temp_folder_and_no_record_is_fine(tmp_path: Path) -> None:
     assert sup.clean_stale_tmp() == []
 
 
-def test_child_env_threads_and_openmp_wait(monkeypatch: pytest.MonkeyPatch) -> None:
+def test_child_env_sets_the_thread_counts_and_leaves_openmp_waiting_to_libgomp(monkeypatch: pytest.MonkeyPatch) -> None:
+    # libgomp's own spin-then-sleep is kept: benchmarks/pipeline_speed.py measured OMP_WAIT_POLICY=PASSIVE
+    # slower on a two-thread locomotion learner (11,694 against 12,526 SPS)
     for var in ("OMP_WAIT_POLICY", "GOMP_SPINCOUNT"):
         monkeypatch.delenv(var, raising=False)
     env = child_env(2, "/tmp/x")
     assert (env["OMP_NUM_THREADS"], env["MKL_NUM_THREADS"], env["OPENBLAS_NUM_THREADS"]) == ("2", "2", "2")
-    assert env["TMPDIR"] == "/tmp/x" and env["OMP_WAIT_POLICY"] == "PASSIVE"
-    # a user's own OpenMP wait settings are kept, and neither is added beside the other
-    monkeypatch.setenv("OMP_WAIT_POLICY", "ACTIVE")
-    assert child_env(1)["OMP_WAIT_POLICY"] == "ACTIVE"
-    monkeypatch.delenv("OMP_WAIT_POLICY")
-    monkeypatch.setenv("GOMP_SPINCOUNT", "10000")
-    env = child_env(1)
-    assert env["GOMP_SPINCOUNT"] == "10000" and "OMP_WAIT_POLICY" not in env
+    assert env["TMPDIR"] == "/tmp/x" and "OMP_WAIT_POLICY" not in env and "GOMP_SPINCOUNT" not in env
+    monkeypatch.setenv("OMP_WAIT_POLICY", "PASSIVE")  # a user's own setting travels
+    assert child_env(1)["OMP_WAIT_POLICY"] == "PASSIVE"
