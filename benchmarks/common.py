@@ -49,8 +49,12 @@ def read_metrics(run_dir: str) -> list[dict[str, Any]]:
 def run_dpnet(config: dict[str, Any], run_dir: str, max_seconds: float,
               stop_when: Optional[Callable[[list[dict[str, Any]]], bool]] = None,
               extra_args: tuple[str, ...] = (), progress: bool = True,
-              on_poll: Optional[Callable[[subprocess.Popen], None]] = None) -> dict[str, Any]:
+              on_poll: Optional[Callable[[subprocess.Popen], None]] = None,
+              tree: Optional[str] = None) -> dict[str, Any]:
     """Run ``dpnet run`` on ``config`` until it finishes, ``max_seconds`` pass, or ``stop_when(metrics)``.
+
+    ``tree``: run the ``dpnet`` of that source tree (its root folder; default this one), e.g. an earlier
+    commit checked out beside this one for a before/after comparison.
 
     ``on_poll(proc)`` is called every half second while it runs, last just before it is stopped (e.g. to
     sample the CPU clocks of its processes). Returns ``{"run_dir", "wall_s", "metrics", "stopped_early",
@@ -63,7 +67,7 @@ def run_dpnet(config: dict[str, Any], run_dir: str, max_seconds: float,
         yaml.safe_dump(config, f, sort_keys=False)
     t0 = time.time()
     proc = subprocess.Popen([sys.executable, "-m", "deploy.cli", "run", cfg_path, "--run-dir", run_dir, *extra_args],
-                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+                            cwd=tree or ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     stopped, stopped_at = False, None
     last_line = ""
     os.set_blocking(proc.stdout.fileno(), False)
@@ -230,21 +234,25 @@ def stop_group(proc: subprocess.Popen, grace_s: float = 10.0) -> None:
 def scaled_config(path: str, steps: Optional[int], overrides: Optional[dict[str, Any]] = None) -> dict[str, Any]:
     """The YAML config at ``path`` as a dict, with its total budget scaled to ``steps`` (None: unchanged).
 
-    Sequential curricula only: ``curriculum.steps_per_task`` is scaled by ``steps / (steps_per_task x
-    tasks x cycles)``, and so are the step counts tied to it (``evaluation.every_steps``,
-    ``regularizer.min_task_steps``), so that evaluations still fall on the same task boundaries.
-    ``overrides`` maps ``"section.key"`` to a value set afterwards (e.g. ``learner.checkpoint_every_s``).
+    Sequential curricula: ``curriculum.steps_per_task`` is scaled by ``steps / (steps_per_task x tasks x
+    cycles)``; staged ones: every stage's ``steps`` by ``steps / (their sum)``. The step counts tied to them
+    (``evaluation.every_steps``, ``regularizer.min_task_steps``) scale alike, so that evaluations still
+    fall on the same boundaries. ``overrides`` maps ``"section.key"`` to a value set afterwards (e.g.
+    ``learner.checkpoint_every_s``).
     """
     with open(path, encoding="utf-8") as f:
         cfg = yaml.safe_load(f)
     cur = cfg.setdefault("curriculum", {})
-    if steps is not None:
-        if cur.get("stages"):
-            raise ValueError(f"{path}: --steps scales sequential curricula only (this one has stages)")
+    if steps is not None and cur.get("stages"):
+        factor = steps / sum(int(st["steps"]) for st in cur["stages"])
+        for st in cur["stages"]:
+            st["steps"] = max(1, int(round(int(st["steps"]) * factor)))
+    elif steps is not None:
         per_task = int(cur.get("steps_per_task", 1_000_000))
         total = per_task * len(cfg.get("tasks", [])) * int(cur.get("cycles", 1))
         factor = steps / total
         cur["steps_per_task"] = max(1, int(round(per_task * factor)))
+    if steps is not None:
         ev = cur.get("evaluation")
         if isinstance(ev, dict) and ev.get("every_steps"):
             ev["every_steps"] = max(1, int(round(int(ev["every_steps"]) * factor)))

@@ -1,6 +1,7 @@
 # Quick locomotion run for a 2-core CPU: the Go1 learns forward velocity tracking on flat ground (the first,
-# atomic stage of locomotion-paper.yaml, with the smoothness reward) in 4e6 steps, about 13 minutes here
-# (2 actors x 128 robots and the learner share the 2 cores at ~5,000 env steps/s).
+# atomic stage of locomotion-paper.yaml, with the smoothness reward) in 4e6 steps, 5-13 minutes on 2 cores
+# (2 actors x 128 robots and the learner share them: 14,200 env steps/s on the fastest 2-core host measured,
+# ~5,000 on the slowest).
 #
 # The recipe is rsl_rl's PPO through the actor-learner pipe (BENCHMARKS.md, issue 6, session 3, has the
 # measurements behind each choice):
@@ -38,6 +39,10 @@ actors:
   unroll_length: 24
   wait_for_new_params: true
 learner:
+  # two torch threads: the actors wait for new weights (wait_for_new_params) while the learner runs its PPO
+  # epochs, so the learner has both cores then: 4M steps in 282 s against 371 s with one thread, the same
+  # tracking curve (benchmarks/pipeline_speed.py, BENCHMARKS.md "The locomotion pipeline")
+  threads: 2
   batch_size: 256
   epochs: 5
   minibatches: 4
