@@ -3,15 +3,23 @@ against ours (the quiet disclosure of ``actors.envs.minihack_tasks.QUIET_DISCLOS
 
 One env, random actions, thread CPU time (``time.thread_time_ns``) around NLE's ``_quit_game`` (called on
 every episode end that NetHack itself did not end) and around ``reset``; per episode, for each option set.
-Prints a table and writes ``benchmarks/results/episode_end.json``.
+Then the share of the reset that is NLE reloading the game's library: NLE's reset (``nle_reset`` in its
+``nledl.c``) ends the game, ``dlclose``s its private copy of ``libnethack.so`` and ``dlopen``s it again
+(to get fresh NetHack globals) before NetHack's own start-up; :func:`library_reload_us` times the
+``dlopen`` + ``dlclose`` pair alone on such a copy. Prints a table and writes
+``benchmarks/results/episode_end.json``.
 
     python benchmarks/episode_end.py [--task MiniHack-Room-Random-5x5-v0] [--steps 20000]
 """
 from __future__ import annotations
 
 import argparse
+import ctypes
 import os
+import shutil
+import statistics
 import sys
+import tempfile
 import time
 from typing import Any, Optional
 
@@ -58,6 +66,32 @@ def measure(task: str, steps: int, options: Optional[tuple[str, ...]], seed: int
     return {"episodes": episodes, "quit_us": spent["quit"] / n / 1e3, "reset_us": spent["reset"] / n / 1e3}
 
 
+def library_reload_us(repeats: int = 300) -> dict[str, float]:
+    """Median thread-CPU microseconds of ``dlopen(RTLD_LAZY)`` and of ``dlclose`` of a private copy of NLE's
+    ``libnethack.so`` (as NLE loads one per environment), over ``repeats`` pairs."""
+    import nle
+
+    libc = ctypes.CDLL(None)
+    libc.dlopen.restype, libc.dlopen.argtypes = ctypes.c_void_p, [ctypes.c_char_p, ctypes.c_int]
+    libc.dlclose.argtypes = [ctypes.c_void_p]
+    rtld_lazy = 1
+    opened, closed = [], []
+    with tempfile.TemporaryDirectory(prefix="nle-reload-") as d:
+        path = os.path.join(d, "libnethack.so")
+        shutil.copy(os.path.join(os.path.dirname(nle.__file__), "libnethack.so"), path)
+        for _ in range(repeats):
+            t0 = time.thread_time_ns()
+            handle = libc.dlopen(path.encode(), rtld_lazy)
+            t1 = time.thread_time_ns()
+            if not handle:
+                raise RuntimeError(f"dlopen of {path} failed")
+            libc.dlclose(handle)
+            closed.append(time.thread_time_ns() - t1)
+            opened.append(t1 - t0)
+    return {"dlopen_us": statistics.median(opened) / 1e3, "dlclose_us": statistics.median(closed) / 1e3,
+            "repeats": repeats}
+
+
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--task", default="MiniHack-Room-Random-5x5-v0")
@@ -82,9 +116,13 @@ def main() -> int:
     print(f"\n{'options':<28}{'episodes':>10}{'quit us/episode':>18}{'reset us/episode':>18}")
     for name, r in rows.items():
         print(f"{name:<28}{r['episodes']:>10}{r['quit_us']:>18.0f}{r['reset_us']:>18.0f}")
+    reload = library_reload_us()
+    print(f"of each reset, NLE's reload of libnethack.so: dlopen {reload['dlopen_us']:.0f} us + dlclose "
+          f"{reload['dlclose_us']:.0f} us (median of {reload['repeats']}); the rest is NetHack's own start-up")
     with open("/proc/loadavg", encoding="utf-8") as f:
         load = f.read().split()[:3]
-    path = save_results("episode_end", {"task": args.task, "steps": args.steps, "rows": rows, "load": load})
+    path = save_results("episode_end", {"task": args.task, "steps": args.steps, "rows": rows,
+                                        "library_reload": reload, "load": load})
     print(f"written to {path}")
     return 0
 
