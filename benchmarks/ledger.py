@@ -173,12 +173,19 @@ def _side(first: Mapping[str, Any], last: Mapping[str, Any], prefix: str, compon
 
 def dpnet_ledger(metrics: Sequence[Mapping[str, Any]], actors: int,
                  tree: Optional[ProcTree] = None) -> Optional[dict[str, Any]]:
-    """The ledger of a dpnet run between its first and last usable records (:func:`ledger_records`); None
-    if there are fewer than two. With ``tree``, /proc figures per role over the same wall-clock window."""
+    """The ledger of a dpnet run between its first usable record (:func:`ledger_records`) and the last one
+    whose actors' figures moved on from it; None if there is no such pair. With ``tree``, /proc figures per
+    role over the same wall-clock window."""
     recs = ledger_records(metrics, actors)
     if len(recs) < 2:
         return None
-    a, b = recs[0], recs[-1]
+    a = recs[0]
+    # the actors' figures change only when a heartbeat lands (once a second): the window ends on the last
+    # record that carries a newer one, so the actor side never divides by zero steps
+    moved = [r for r in recs[1:] if r["cpu/actors/steps"] > a["cpu/actors/steps"]]
+    if not moved:
+        return None
+    b = moved[-1]
     trained = float(b["step"] - a["step"])
     actor_steps = float(b["cpu/actors/steps"] - a["cpu/actors/steps"])
     out: dict[str, Any] = {

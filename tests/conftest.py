@@ -70,8 +70,9 @@ def make_real_run(base: Path) -> Path:
     run_dir = base / "real-run"
     if (run_dir / "summary.json").exists():
         return run_dir
-    # metrics every 0.25 s: a window of several records even where the 6,000 steps take two seconds
-    return run_to_end(tiny_run_config("tiny", 1, 6000, learner={"log_every_s": 0.25}), run_dir)
+    # metrics every 0.25 s, and 30,000 steps (3-6 s of training on these hosts): the actors' heartbeats (once a
+    # second) land several times inside the run, so the CPU ledger has an actor side to measure
+    return run_to_end(tiny_run_config("tiny", 1, 30000, learner={"log_every_s": 0.25}), run_dir)
 
 
 @pytest.fixture(scope="session")

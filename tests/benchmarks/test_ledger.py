@@ -38,8 +38,10 @@ def test_the_ledger_accounts_no_more_than_the_processes_cpu(real_run_dir: Path) 
     led = dpnet_ledger(metrics, actors=1)
     assert led is not None
     recs = ledger_records(metrics, actors=1)
-    a, b = recs[0], recs[-1]
+    a = recs[0]
+    b = [r for r in recs if r["cpu/actors/steps"] > a["cpu/actors/steps"]][-1]  # the last newer heartbeat
     assert led["window"]["trained_steps"] == b["step"] - a["step"] > 0
+    assert led["window"]["actor_steps"] == b["cpu/actors/steps"] - a["cpu/actors/steps"] > 0
     for side, prefix, comps in (("actor", "cpu/actors/", ACTOR_COMPONENTS), ("learner", "cpu/learner/", LEARNER_COMPONENTS)):
         s = led[side]
         assert all(s["cpu_s"][c] >= 0 for c in comps)

@@ -199,6 +199,6 @@ def test_run_uses_throw_away_keys_in_the_run_dir(real_run_dir: Path) -> None:
             assert stat.S_IMODE((keys / name).stat().st_mode) == 0o600, name
     assert "CURVE on" in (real_run_dir / "logs" / "learner.log").read_text()
     summary = json.loads((real_run_dir / "summary.json").read_text())
-    assert summary["state"] == "finished" and summary["env_steps"] >= 6000
+    assert summary["state"] == "finished" and summary["env_steps"] >= 30000
     acc = json.loads((real_run_dir / "accounting.json").read_text())
     assert sum(s["received"] for s in acc["senders"].values()) > 0

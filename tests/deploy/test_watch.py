@@ -65,7 +65,7 @@ def test_replay_of_the_real_run(real_run_dir: Path, capsys: pytest.CaptureFixtur
     progress = [l for l in printed.splitlines() if l.startswith("step ")]
     assert [int(l.split()[1].split("/")[0].replace(",", "")) for l in progress] == [r["step"] for r in recs]
     last = recs[-1]
-    assert progress[-1].startswith(f"step {last['step']:,}/6,000 (100.0%) | task 1/1 Room-Random-5x5 (room)")
+    assert progress[-1].startswith(f"step {last['step']:,}/30,000 (100.0%) | task 1/1 Room-Random-5x5 (room)")
     assert f"train Room-Random-5x5 {last['train/Room-Random-5x5/return']:+.3f}" in progress[-1]
     assert printed.splitlines()[-1] == f"watch: finished after {len(recs)} records"
 

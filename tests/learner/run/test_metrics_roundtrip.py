@@ -49,7 +49,7 @@ def test_a_real_run_writes_the_same_records_to_jsonl_and_tensorboard(real_run_di
     recs = read_jsonl(str(real_run_dir / "metrics.jsonl"))
     assert len(recs) >= 2
     summary = json.loads((real_run_dir / "summary.json").read_text())
-    assert recs[-1]["step"] == summary["env_steps"] >= 6000
+    assert recs[-1]["step"] == summary["env_steps"] >= 30000
     for key in ("perf/sps", "perf/learner_samples_per_s", "perf/policy_lag_mean", "perf/policy_lag_max",
                 "loss/pg", "loss/baseline", "loss/entropy", "loss/total", "grad/norm", "actors/alive",
                 "actors/restarts", "protocol/received", "protocol/dropped_lag", "protocol/rejected",
