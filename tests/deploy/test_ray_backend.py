@@ -34,7 +34,9 @@ pytestmark = [pytest.mark.slow, pytest.mark.timeout(420)]
 ROOT = Path(__file__).resolve().parents[2]
 CONFIG = {"name": "onray", "seed": 5, "actors": 2,
           "learner": {"batch_size": 8, "max_policy_lag": 3, "log_every_s": 2, "checkpoint_every_s": 5}}
-STEPS = {"run": 40000, "stop": 10_000_000}  # the budget of each run; the test writes TMP/NAME.yaml for the scenario
+# the budget of each run; the test writes TMP/NAME.yaml for the scenario. The first run must outlast the restarts
+# and the scale-up and -down (about 12 s in on a fast host, where 40,000 steps once ended first)
+STEPS = {"run": 120_000, "stop": 10_000_000}
 HOST_CLASSES = ("ray::ActorHost", "ray::LearnerHost", "ray::RunController")
 
 
@@ -216,7 +218,7 @@ def test_run_on_a_local_ray_cluster(tmp_path: Path, tiny_config) -> None:
 
     # 1. trained to the end, learner on the head, actors on both workers
     assert facts["rc"] == 0, facts["out"]
-    assert facts["summary"]["state"] == "finished" and facts["summary"]["env_steps"] >= 40000
+    assert facts["summary"]["state"] == "finished" and facts["summary"]["env_steps"] >= STEPS["run"]
     assert "SPS" in facts["out"] and "ETA" in facts["out"]  # the learner's progress line, streamed
     first, final = facts["first"], facts["ray_json"]
     assert first["learner"]["node_id"] == facts["head"]
