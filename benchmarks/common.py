@@ -243,16 +243,15 @@ def scaled_config(path: str, steps: Optional[int], overrides: Optional[dict[str,
     with open(path, encoding="utf-8") as f:
         cfg = yaml.safe_load(f)
     cur = cfg.setdefault("curriculum", {})
-    if steps is not None and cur.get("stages"):
-        factor = steps / sum(int(st["steps"]) for st in cur["stages"])
-        for st in cur["stages"]:
-            st["steps"] = max(1, int(round(int(st["steps"]) * factor)))
-    elif steps is not None:
-        per_task = int(cur.get("steps_per_task", 1_000_000))
-        total = per_task * len(cfg.get("tasks", [])) * int(cur.get("cycles", 1))
-        factor = steps / total
-        cur["steps_per_task"] = max(1, int(round(per_task * factor)))
     if steps is not None:
+        if cur.get("stages"):
+            factor = steps / sum(int(st["steps"]) for st in cur["stages"])
+            for st in cur["stages"]:
+                st["steps"] = max(1, int(round(int(st["steps"]) * factor)))
+        else:
+            per_task = int(cur.get("steps_per_task", 1_000_000))
+            factor = steps / (per_task * len(cfg.get("tasks", [])) * int(cur.get("cycles", 1)))
+            cur["steps_per_task"] = max(1, int(round(per_task * factor)))
         ev = cur.get("evaluation")
         if isinstance(ev, dict) and ev.get("every_steps"):
             ev["every_steps"] = max(1, int(round(int(ev["every_steps"]) * factor)))

@@ -46,7 +46,10 @@ from typing import Any, Iterator, Mapping, Optional
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
+import yaml  # noqa: E402
+
 from benchmarks.common import ROOT, Progress, run_dpnet, run_main, save_results, scaled_config  # noqa: E402
+from curricula.loader import parse_config  # noqa: E402
 
 PASSIVE = {"OMP_WAIT_POLICY": "PASSIVE"}
 #: variant -> (config overrides, environment variables set for `dpnet run` and its children)
@@ -103,7 +106,7 @@ def one_run(config: str, steps: int, variant: str, seed: int, max_seconds: float
     overrides, env = VARIANTS[variant]
     cfg = scaled_config(config, steps, {**overrides, "learner.log_every_s": 2.0})
     cfg["seed"] = seed
-    first = str(cfg["tasks"][0].get("name") or cfg["tasks"][0]["id"])
+    first = parse_config(yaml.safe_dump(cfg), config).tasks[0].label  # the name its metrics carry
     with contextlib.ExitStack() as stack:
         stack.enter_context(environment(env))
         parent = keep or stack.enter_context(tempfile.TemporaryDirectory(prefix=f"speed-{variant}-"))

@@ -225,10 +225,10 @@ class LearnerService:
 
     def _publish(self, run: Run) -> None:
         c = clock()
-        acfg, alive, (held, seqs) = run.cfg.actors, self.control.alive_names(), self.receiver.standing_counts(
-            run.run_id)
-        need = needed_actors(acfg.wait_for_new_params, run.assignments, alive, frozenset(held), seqs)
-        standing = standing_of(acfg.lead_unrolls * acfg.wait_for_new_params, run.assignments, alive, held, seqs)
+        acfg, alive = run.cfg.actors, self.control.alive_names()
+        held, seqs = self.receiver.standing_counts(run.run_id)  # a lead needs wait_for_new_params (validated)
+        need = needed_actors(acfg.wait_for_new_params, run.assignments, alive, held, seqs)
+        standing = standing_of(acfg.lead_unrolls, run.assignments, alive, held, seqs)
         send(self.params_pub, run.parameters_message(need, standing))
         self.cpu.lap("publish", c)
 

@@ -26,7 +26,7 @@ def needed_actors(on_policy: bool, assignments: Mapping[str, ActorJob], alive: S
     """
     if not on_policy:
         return None
-    training = [n for n in alive if (a := assignments.get(n)) is not None and a.mode == "train"]
+    training = _training(assignments, alive)
     need = [n for n in training if n not in holding] or training
     return {n: int(last_seq.get(n, -1)) for n in need}
 
@@ -38,5 +38,9 @@ def standing_of(lead_unrolls: int, assignments: Mapping[str, ActorJob], alive: S
     with a lead counts its outstanding unrolls from it (:func:`actors.param_wait.outstanding`)."""
     if lead_unrolls <= 0:
         return None
-    training = [n for n in alive if (a := assignments.get(n)) is not None and a.mode == "train"]
-    return {n: (int(last_seq.get(n, -1)), int(held.get(n, 0))) for n in training}
+    return {n: (int(last_seq.get(n, -1)), int(held.get(n, 0))) for n in _training(assignments, alive)}
+
+
+def _training(assignments: Mapping[str, ActorJob], alive: Sequence[str]) -> list[str]:
+    """The ``alive`` actors on a training assignment, in that order."""
+    return [n for n in alive if (a := assignments.get(n)) is not None and a.mode == "train"]

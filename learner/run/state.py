@@ -217,7 +217,7 @@ class Run:
             union=self.info.union.to_dict() if self.info.union is not None else None, mode=a.mode,
             seed=int(self.cfg.seed), smoothness_weight=float(a.smoothness_weight),
             param_wait_s=float(acfg.param_wait_s) if acfg.wait_for_new_params else 0.0, eval=ev,
-            park_tasks=self.park_tasks, lead_unrolls=int(acfg.lead_unrolls) if acfg.wait_for_new_params else 0)
+            park_tasks=self.park_tasks, lead_unrolls=int(acfg.lead_unrolls))  # 0 unless waiting (validated)
 
     def record_eval(self, rep: EvalReport, sender: Optional[str] = None) -> tuple[bool, bool]:
         """Fold an evaluator's report of this run into the open round: (pending set changed, round closed).
