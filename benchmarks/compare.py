@@ -13,7 +13,8 @@ counts are within 10% of each other (checked before anything runs):
   visit's worth of steps over the run, i.e. off in the first cycle): the other reading, measured;
 - ``joint``: the plain network on all ten tasks at once (one stage, actors rotating round-robin over the
   tasks), no regulariser: the multi-task upper reference;
-- ``dpnet``: DPNet (branches, gates) with progressive training: atomic-to-compositional order, EWC.
+- ``dpnet``: DPNet (branches, gates) with progressive training: atomic-to-compositional order, EWC;
+- ``dpnet-noreg``: the same DPNet and order without EWC: what the architecture does apart from the penalty.
 
 A run whose results file exists under ``benchmarks/results/compare/`` is skipped, so a table that does
 not fit one session is completed by running the same command again. The table (per task: final reward
@@ -45,7 +46,7 @@ MODELS = os.path.join(ROOT, "curricula", "models")
 PLAIN_MODEL = os.path.join(MODELS, "ablations", "minihack-quick-glyph-map-lstm-plain.yaml")
 DPNET_MODEL = os.path.join(MODELS, "minihack-quick-glyph-map-lstm.yaml")
 OUT_DIR = os.path.join(RESULTS, "compare")
-ARMS = ("naive", "ewc", "ewc-cora", "joint", "dpnet")
+ARMS = ("naive", "ewc", "ewc-cora", "joint", "dpnet", "dpnet-noreg")
 
 
 def load_model_block(path: str) -> dict[str, Any]:
@@ -63,7 +64,7 @@ def arm_config(base: dict[str, Any], arm: str, plain: dict[str, Any], dpnet: dic
     cfg["name"] = f"compare-{arm}"
     cfg["seed"] = int(seed)
     cfg["env"]["observation"] = observation
-    model = copy.deepcopy(dpnet if arm == "dpnet" else plain)
+    model = copy.deepcopy(dpnet if arm.startswith("dpnet") else plain)
     if core is not None:
         model["core"] = dict(core)
     cfg["model"] = model
@@ -74,7 +75,7 @@ def arm_config(base: dict[str, Any], arm: str, plain: dict[str, Any], dpnet: dic
     ev.update({"every_steps": int(eval_every), "final_episodes": int(final_episodes)})
     cur["evaluation"] = ev
     reg = dict(cur.get("regularizer") or {})
-    if arm in ("naive", "joint"):
+    if arm in ("naive", "joint", "dpnet-noreg"):
         cur["regularizer"] = {"kind": "none"}
     elif arm == "ewc-cora":
         cur["regularizer"] = {**reg, "kind": "ewc", "min_task_steps": int(steps_per_task),

@@ -1,0 +1,44 @@
+"""The arms of benchmarks/compare.py: each parses as a run config and trains what its name says, on equal budgets."""
+from __future__ import annotations
+
+import pytest
+import yaml
+
+from benchmarks.compare import ARMS, DPNET_MODEL, PLAIN_MODEL, QUICK, arm_config, load_model_block, result_path
+from curricula.loader import parse_config
+
+
+@pytest.fixture(scope="module")
+def configs() -> dict[str, dict]:
+    with open(QUICK, encoding="utf-8") as f:
+        base = yaml.safe_load(f)
+    plain, dpnet = load_model_block(PLAIN_MODEL), load_model_block(DPNET_MODEL)
+    return {a: arm_config(base, a, plain, dpnet, 1000, None, "glyph-map", 7, 1000, 20) for a in ARMS}
+
+
+def test_every_arm_is_a_valid_config_with_the_same_budget(configs: dict[str, dict]) -> None:
+    budgets = set()
+    for arm, cfg in configs.items():
+        rc = parse_config(yaml.safe_dump(cfg), f"<{arm}>")
+        assert rc.seed == 7 and rc.env.observation == "glyph-map"
+        stages = cfg["curriculum"].get("stages")
+        budgets.add(stages[0]["steps"] if stages else 1000 * len(cfg["tasks"]) * cfg["curriculum"]["cycles"])
+    assert budgets == {20_000}  # ten tasks x two cycles x 1,000 steps, the joint stage included
+
+
+@pytest.mark.parametrize("arm, arch, reg", [("naive", "cnn", "none"), ("ewc", "cnn", "ewc"), ("joint", "cnn", "none"),
+                                            ("dpnet", "dpnet-cnn", "ewc"), ("dpnet-noreg", "dpnet-cnn", "none")])
+def test_each_arm_trains_its_network_with_its_regulariser(configs: dict[str, dict], arm: str, arch: str,
+                                                          reg: str) -> None:
+    cfg = configs[arm]
+    assert cfg["model"]["arch"] == arch and cfg["curriculum"]["regularizer"]["kind"] == reg
+    if reg == "ewc":
+        assert cfg["curriculum"]["regularizer"]["min_task_steps"] == 0  # the penalty from the second task on
+    assert ("stages" in cfg["curriculum"]) == (arm == "joint")
+    if arm != "joint":
+        assert cfg["curriculum"]["order"] == "atomic-to-compositional"
+
+
+def test_result_files_keep_budgets_and_tags_apart() -> None:
+    assert result_path("dpnet-noreg", 2, 80000, "crop").endswith("dpnet-noreg-crop-spt80000-seed2.json")
+    assert result_path("naive", 1, 20000) != result_path("naive", 1, 40000)
