@@ -92,6 +92,23 @@ def arm_config(base: dict[str, Any], arm: str, plain: dict[str, Any], dpnet: dic
     return cfg
 
 
+def override(cfg: dict[str, Any], gate_lr_scale: Optional[float] = None, gate_eps: Optional[float] = None,
+             fisher_estimator: Optional[str] = None, ewc_lambda: Optional[float] = None) -> None:
+    """Apply the command line's settings (None: keep the quick config's) to one arm's ``cfg`` in place. The gate
+    settings go to every arm (a no-op for the plain network, which has no gates, so budgets stay equal); the
+    Fisher estimator and lambda only to the arms whose regulariser is EWC."""
+    if gate_lr_scale is not None:
+        cfg.setdefault("optimizer", {})["gate_lr_scale"] = gate_lr_scale
+    if gate_eps is not None:
+        cfg.setdefault("optimizer", {})["gate_eps"] = gate_eps
+    reg = cfg["curriculum"]["regularizer"]
+    if reg.get("kind") == "ewc":
+        if fisher_estimator is not None:
+            reg["fisher_estimator"] = fisher_estimator
+        if ewc_lambda is not None:
+            reg["lambda_"] = ewc_lambda
+
+
 def build_network(cfg: dict[str, Any]) -> tuple[Any, Any, Any]:
     """(network, parsed run config, task-set info) of ``cfg``: the network built for its task set as the
     learner builds it."""
@@ -240,6 +257,8 @@ def main() -> None:
     p.add_argument("--gate-eps", type=float, default=None, help="optimizer.gate_eps (DPNet's gates)")
     p.add_argument("--fisher-estimator", choices=("expected", "sampled"), default=None,
                    help="curriculum.regularizer.fisher_estimator of the EWC arms (default: the quick config's)")
+    p.add_argument("--ewc-lambda", type=float, default=None,
+                   help="curriculum.regularizer.lambda_ of the EWC arms (default: the quick config's, Table S1's 100)")
     p.add_argument("--tag", default="", help="a variant's name in its result files (e.g. gates10)")
     args = p.parse_args()
 
@@ -251,14 +270,9 @@ def main() -> None:
     every = args.eval_every or args.steps_per_task
     cfgs = {(a, s): arm_config(base, a, plain, dpnet, args.steps_per_task, core, args.observation, s, every,
                                args.final_episodes) for a in args.arms for s in args.seeds}
-    for cfg in cfgs.values():  # gate settings: a no-op for the plain arms (no gates), so budgets stay equal
-        if args.gate_lr_scale is not None:
-            cfg.setdefault("optimizer", {})["gate_lr_scale"] = args.gate_lr_scale
-        if args.gate_eps is not None:
-            cfg.setdefault("optimizer", {})["gate_eps"] = args.gate_eps
-        reg = cfg["curriculum"]["regularizer"]
-        if args.fisher_estimator is not None and reg.get("kind") == "ewc":
-            reg["fisher_estimator"] = args.fisher_estimator
+    for cfg in cfgs.values():
+        override(cfg, gate_lr_scale=args.gate_lr_scale, gate_eps=args.gate_eps,
+                 fisher_estimator=args.fisher_estimator, ewc_lambda=args.ewc_lambda)
     counts = {a: parameter_count(cfgs[(a, args.seeds[0])]) for a in args.arms}
     print("parameters: " + ", ".join(f"{a} {n:,}" for a, n in counts.items()), flush=True)
     lo, hi = min(counts.values()), max(counts.values())

@@ -1,10 +1,13 @@
 """The arms of benchmarks/compare.py: each parses as a run config and trains what its name says, on equal budgets."""
 from __future__ import annotations
 
+import copy
+
 import pytest
 import yaml
 
-from benchmarks.compare import ARMS, DPNET_MODEL, PLAIN_MODEL, QUICK, arm_config, load_model_block, result_path
+from benchmarks.compare import (ARMS, DPNET_MODEL, PLAIN_MODEL, QUICK, arm_config, load_model_block, override,
+                               result_path)
 from curricula.loader import parse_config
 
 
@@ -42,3 +45,19 @@ def test_each_arm_trains_its_network_with_its_regulariser(configs: dict[str, dic
 def test_result_files_keep_budgets_and_tags_apart() -> None:
     assert result_path("dpnet-noreg", 2, 80000, "crop").endswith("dpnet-noreg-crop-spt80000-seed2.json")
     assert result_path("naive", 1, 20000) != result_path("naive", 1, 40000)
+
+
+def test_overrides_reach_only_the_arms_they_are_for(configs: dict[str, dict]) -> None:
+    for arm in ("naive", "ewc", "dpnet", "dpnet-noreg"):
+        cfg = copy.deepcopy(configs[arm])
+        override(cfg, gate_lr_scale=10, gate_eps=1e-8, fisher_estimator="sampled", ewc_lambda=10)
+        parse_config(yaml.safe_dump(cfg), f"<{arm}>")
+        assert cfg["optimizer"]["gate_lr_scale"] == 10 and cfg["optimizer"]["gate_eps"] == 1e-8
+        reg = cfg["curriculum"]["regularizer"]
+        if arm in ("ewc", "dpnet"):
+            assert reg["lambda_"] == 10 and reg["fisher_estimator"] == "sampled"
+        else:
+            assert reg == {"kind": "none"}
+    cfg = copy.deepcopy(configs["ewc"])
+    override(cfg)  # nothing given: the quick config's own settings stay
+    assert cfg == configs["ewc"]
