@@ -12,6 +12,11 @@
 # EWC minimum task steps 0, as in the paper file: the penalty applies from the second task of cycle 1 on
 # (Appendix D: EWC "in each epoch"; CORA's rule, min_task_steps 5e4 with scope total, is off for all of cycle
 # 1 and is measured by benchmarks/compare.py's ewc-cora arm); set min_task_steps: 50_000 for CORA's rule.
+#
+# Measured at the quick scale (BENCHMARKS.md, "What EWC costs", three seeds at 80,000 steps per visit): this
+# file's method, DPNet + EWC, ends at R_final 0.556; the same DPNet without EWC (regularizer: {kind: none})
+# at 0.586, higher on every seed, and level with naive fine-tuning (0.596). This file keeps the paper's
+# progressive training; drop the regularizer for the best quick result.
 name: minihack-10-quick
 seed: 1
 tasks:  # Appendix D ids; type and direct reward of Table S2
