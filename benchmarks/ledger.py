@@ -177,7 +177,7 @@ def dpnet_ledger(metrics: Sequence[Mapping[str, Any]], actors: int,
     whose actors' figures moved on from it; None if there is no such pair. With ``tree``, /proc figures per
     role over the same wall-clock window."""
     recs = ledger_records(metrics, actors)
-    if len(recs) < 2:
+    if not recs:
         return None
     a = recs[0]
     # the actors' figures change only when a heartbeat lands (once a second): the window ends on the last

@@ -65,20 +65,30 @@ def dpnet_run_to_end() -> Callable[..., Path]:
     return run_to_end
 
 
+#: The budget of the shared real run (``real_run_dir``): 3-6 s of training on these hosts, so the actors'
+#: heartbeats (once a second) land several times inside it and the CPU ledger has an actor side to measure.
+REAL_RUN_STEPS = 30_000
+
+
 def make_real_run(base: Path) -> Path:
     """Run the tiny config once under ``base/real-run`` (reused if it already finished there)."""
     run_dir = base / "real-run"
     if (run_dir / "summary.json").exists():
         return run_dir
-    # metrics every 0.25 s, and 30,000 steps (3-6 s of training on these hosts): the actors' heartbeats (once a
-    # second) land several times inside the run, so the CPU ledger has an actor side to measure
-    return run_to_end(tiny_run_config("tiny", 1, 30000, learner={"log_every_s": 0.25}), run_dir)
+    # metrics every 0.25 s: a window of several records between the heartbeats
+    return run_to_end(tiny_run_config("tiny", 1, REAL_RUN_STEPS, learner={"log_every_s": 0.25}), run_dir)
 
 
 @pytest.fixture(scope="session")
 def real_run_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The directory of one short real run, shared by every test module of the session."""
     return make_real_run(tmp_path_factory.getbasetemp())
+
+
+@pytest.fixture(scope="session")
+def real_run_steps() -> int:
+    """The step budget of ``real_run_dir``'s run."""
+    return REAL_RUN_STEPS
 
 
 @pytest.fixture

@@ -189,7 +189,7 @@ def test_public_bind_needs_keys_or_insecure(tmp_path: Path) -> None:
         proc.wait(30)
 
 
-def test_run_uses_throw_away_keys_in_the_run_dir(real_run_dir: Path) -> None:
+def test_run_uses_throw_away_keys_in_the_run_dir(real_run_dir: Path, real_run_steps: int) -> None:
     """The session's real `dpnet run` (tests/conftest.py) trained to the end with CURVE on."""
     keys = real_run_dir / "keys"
     names = sorted(p.name for p in keys.iterdir())
@@ -199,6 +199,6 @@ def test_run_uses_throw_away_keys_in_the_run_dir(real_run_dir: Path) -> None:
             assert stat.S_IMODE((keys / name).stat().st_mode) == 0o600, name
     assert "CURVE on" in (real_run_dir / "logs" / "learner.log").read_text()
     summary = json.loads((real_run_dir / "summary.json").read_text())
-    assert summary["state"] == "finished" and summary["env_steps"] >= 30000
+    assert summary["state"] == "finished" and summary["env_steps"] >= real_run_steps
     acc = json.loads((real_run_dir / "accounting.json").read_text())
     assert sum(s["received"] for s in acc["senders"].values()) > 0

@@ -58,14 +58,15 @@ def test_replay_in_plain_mode_prints_a_row_per_record_and_evaluation(tmp_path: P
     assert lines[-1] == "watch: finished after 12 records"
 
 
-def test_replay_of_the_real_run(real_run_dir: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_replay_of_the_real_run(real_run_dir: Path, real_run_steps: int, capsys: pytest.CaptureFixture[str]) -> None:
     recs = read_jsonl(str(real_run_dir / "metrics.jsonl"))
     assert main([str(real_run_dir)]) == 0  # stdout is not a TTY here: plain lines
     printed = capsys.readouterr().out
     progress = [l for l in printed.splitlines() if l.startswith("step ")]
     assert [int(l.split()[1].split("/")[0].replace(",", "")) for l in progress] == [r["step"] for r in recs]
     last = recs[-1]
-    assert progress[-1].startswith(f"step {last['step']:,}/30,000 (100.0%) | task 1/1 Room-Random-5x5 (room)")
+    head = f"step {last['step']:,}/{real_run_steps:,} (100.0%) | task 1/1 Room-Random-5x5 (room)"
+    assert progress[-1].startswith(head)
     assert f"train Room-Random-5x5 {last['train/Room-Random-5x5/return']:+.3f}" in progress[-1]
     assert printed.splitlines()[-1] == f"watch: finished after {len(recs)} records"
 

@@ -45,11 +45,11 @@ def test_sinks_write_values_that_read_back_identically(tmp_path: Path) -> None:
     assert tb["actors/alive"] == [(0, 2.0), (40, 1.0), (80, 0.0)]
 
 
-def test_a_real_run_writes_the_same_records_to_jsonl_and_tensorboard(real_run_dir: Path) -> None:
+def test_a_real_run_writes_the_same_records_to_jsonl_and_tensorboard(real_run_dir: Path, real_run_steps: int) -> None:
     recs = read_jsonl(str(real_run_dir / "metrics.jsonl"))
     assert len(recs) >= 2
     summary = json.loads((real_run_dir / "summary.json").read_text())
-    assert recs[-1]["step"] == summary["env_steps"] >= 30000
+    assert recs[-1]["step"] == summary["env_steps"] >= real_run_steps
     for key in ("perf/sps", "perf/learner_samples_per_s", "perf/policy_lag_mean", "perf/policy_lag_max",
                 "loss/pg", "loss/baseline", "loss/entropy", "loss/total", "grad/norm", "actors/alive",
                 "actors/restarts", "protocol/received", "protocol/dropped_lag", "protocol/rejected",
