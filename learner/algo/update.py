@@ -28,6 +28,7 @@ from learner.models.distributions import (
     gaussian_entropy,
     gaussian_log_prob,
 )
+from learner.algo.grad_share import gradient_share, term_gradients
 from learner.algo.losses import LossConfig, LossTerms, impala_loss, vtrace_targets
 from learner.algo.vtrace import VTraceReturns
 from learner.models.base import ActorCritic, ModelOutput
@@ -270,13 +271,18 @@ def _step(model: ActorCritic, optimizer: torch.optim.Optimizer, terms: LossTerms
         with torch.no_grad():
             report["policy_mean_abs"] = out.policy.abs().mean().item()
             report["policy_std"] = out.log_std.exp().mean().item()
+    trainable = [p for p in model.parameters() if p.requires_grad]
+    pulls = []  # each extra term's own gradient, for how hard it pulls (learner.algo.grad_share)
     for fn in extra_losses:
         name, value = fn(model)
         total = total + value
         report[name] = float(value.detach())
+        pulls.append((name, term_gradients(value, trainable)))
     c = clock()
     optimizer.zero_grad(set_to_none=True)
     total.backward()
+    for name, grads in pulls:
+        report.update(gradient_share(name, grads, trainable))
     if cpu is not None:
         c = cpu.lap("backward", c)
     params = [p for p in model.parameters() if p.grad is not None]

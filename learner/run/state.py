@@ -23,6 +23,7 @@ from learner.transport.batching import Batch
 from learner.run.checkpoints import CheckpointError, save_atomic
 from learner.run.evaluators import EvaluatorWatch
 from learner.algo.continual import ContinualLearning
+from learner.algo.grad_share import gradient_share
 from learner.analysis.depth_stats import DepthStats
 from learner.models import ModelConfig, ModelConfigError, build_model, parse_model_config
 from learner.algo.algorithm import Algorithm
@@ -310,8 +311,8 @@ class Run:
         self.updates += 1
         self.env_steps += batch.steps
         self.last_terms, self.grad_norm = res.terms, res.grad_norm
-        if "ewc" not in self.last_terms and self.continual is not None:
-            self.last_terms["ewc"] = 0.0
+        if "ewc" not in self.last_terms and self.continual is not None:  # the same columns while it is off
+            self.last_terms.update({"ewc": 0.0, **gradient_share("ewc", None, ())})
         self.algo.schedule(self.env_steps / self.controller.total_steps,
                            self.controller.stage_settings(self.env_steps).lr)
         self.last_terms["lr"] = self.algo.lr

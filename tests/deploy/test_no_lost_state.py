@@ -147,6 +147,11 @@ def test_kill9_after_two_task_boundaries_resumes_at_the_third_task(tmp_path: Pat
     assert steps == sorted(steps), "metrics.jsonl has steps the resumed run trained again"
     updates = [r["perf/updates"] for r in _training(recs)]
     assert updates == sorted(updates)
+    # EWC pulls from the second task on, and the records say how hard (learner.algo.grad_share)
+    pulls = [(r["curriculum/task_index"], r["loss/ewc_grad_share"], r["loss/ewc_grad_dominant"])
+             for r in _training(recs) if "loss/ewc_grad_share" in r]
+    assert pulls and all(s == d == 0.0 for i, s, d in pulls if i == 0)
+    assert any(s > 0 and 0 < d < 1 for i, s, d in pulls if i >= 1)
     cut = _records(run_dir / "metrics.superseded.jsonl")
     assert cut and all(r["step"] >= ckpt_step for r in _training(cut))
 
