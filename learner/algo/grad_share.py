@@ -37,17 +37,18 @@ def gradient_share(name: str, term_grads: Optional[Sequence[Optional[torch.Tenso
     keys = (f"{name}_grad_norm", f"{name}_grad_share", f"{name}_grad_dominant")
     if term_grads is None:
         return dict.fromkeys(keys, 0.0)
-    term_sq = total_sq = 0.0
-    dominant = entries = 0
-    with torch.no_grad():
+    term_sq, total_sq, dominant, entries = [], [], [], 0
+    with torch.no_grad():  # sums stay tensors until the end: one device sync, not one per parameter
         for p, g_term in zip(params, term_grads):
             g_total = p.grad if p.grad is not None else torch.zeros_like(p)
             entries += p.numel()
-            total_sq += float(g_total.square().sum())
-            if g_term is None:
-                continue
-            term_sq += float(g_term.square().sum())
-            dominant += int((g_term.abs() > (g_total - g_term).abs()).sum())
+            total_sq.append(g_total.double().square().sum())
+            if g_term is not None:
+                term_sq.append(g_term.double().square().sum())
+                dominant.append((g_term.abs() > (g_total - g_term).abs()).sum())
+        zero = torch.zeros((), dtype=torch.float64, device=params[0].device if params else None)
+        sums = torch.stack([sum(x, zero) for x in (term_sq, total_sq, dominant)]).cpu().tolist()
+    term_sq, total_sq, dominant = sums
     norm = term_sq ** 0.5
     share = norm / total_sq ** 0.5 if total_sq > 0 else 0.0
     return dict(zip(keys, (norm, share, dominant / entries if entries else 0.0)))
