@@ -51,8 +51,9 @@ class Algorithm:
         return float(self.optimizer.param_groups[0]["lr"])
 
     def update(self, batch: Batch, extra_losses: Sequence[Callable[[], torch.Tensor]] = (),
-               record: bool = False) -> UpdateResult:
-        """One update on ``batch`` (already on the model's device): targets, gradient steps, KL-adapted lr."""
+               record: bool = False, pull: bool = False) -> UpdateResult:
+        """One update on ``batch`` (already on the model's device): targets, gradient steps, KL-adapted lr
+        (``pull``: also measure the extra terms' pull, :func:`learner.algo.update.apply_update`)."""
         ocfg, lcfg = self.opt_cfg, self.learner_cfg
         adapt: Optional[Callable[[Mapping[str, float]], Any]] = None
         if ocfg.lr_schedule == "adaptive-kl":  # rsl_rl adapts after every gradient step (minibatch)
@@ -60,7 +61,7 @@ class Algorithm:
         return apply_update(self.model, self.optimizer, batch, self.loss_cfg, lcfg.reward_clip, ocfg.grad_clip,
                             extra_losses=extra_losses, record=record, epochs=lcfg.epochs,
                             minibatches=lcfg.minibatches, after_step=adapt, generator=self.shuffle,
-                            minibatch_unit=lcfg.minibatch_unit, cpu=self.cpu)
+                            minibatch_unit=lcfg.minibatch_unit, cpu=self.cpu, pull=pull)
 
     def apply_stage(self, weight_decay: float, lr: float) -> None:
         """A stage's settings: its weight decay on every group and its base learning rate."""

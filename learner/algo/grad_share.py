@@ -15,7 +15,8 @@ penalty, cheap beside the network's backward); ``dL_rl/dtheta = dL/dtheta - dP/d
 """
 from __future__ import annotations
 
-from typing import Optional, Sequence
+import time
+from typing import Callable, Optional, Sequence
 
 import torch
 
@@ -52,3 +53,34 @@ def gradient_share(name: str, term_grads: Optional[Sequence[Optional[torch.Tenso
     norm = term_sq ** 0.5
     share = norm / total_sq ** 0.5 if total_sq > 0 else 0.0
     return dict(zip(keys, (norm, share, dominant / entries if entries else 0.0)))
+
+
+class PullSampler:
+    """When to measure an extra term's pull, and the latest figures for every metrics record in between.
+
+    Measuring costs about as much CPU as the term itself (a second backward through the penalty: +10% of a
+    DPNet + EWC update with ten snapshots on this project's 2-core host, 20-45 ms), so the learner measures at
+    most once every ``every_s`` seconds (its metrics interval, at most 5 s) and repeats the last measurement
+    until the next. While the term is off the figures are zeros.
+    """
+
+    def __init__(self, name: str = "ewc", every_s: float = 5.0,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        self.name, self.every_s, self.clock = name, float(every_s), clock
+        self.latest = gradient_share(name, None, ())
+        self._due = float("-inf")
+
+    def due(self) -> bool:
+        """Whether the next update with the term on should measure its pull."""
+        return self.clock() >= self._due
+
+    def merge(self, terms: dict[str, float], measured: bool) -> None:
+        """Put the latest pull into an update's ``terms``: its own if it ``measured`` (then the next is due in
+        ``every_s``), zeros (and the penalty 0.0) if the term was off, else the last measurement."""
+        if self.name not in terms:
+            terms[self.name] = 0.0
+            self.latest = gradient_share(self.name, None, ())
+        elif measured and f"{self.name}_grad_share" in terms:
+            self.latest = {k: terms[k] for k in self.latest}
+            self._due = self.clock() + self.every_s
+        terms.update(self.latest)

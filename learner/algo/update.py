@@ -142,7 +142,7 @@ def apply_update(model: ActorCritic, optimizer: torch.optim.Optimizer, batch: Ba
                  extra_losses: tuple[ExtraLoss, ...] = (), record: bool = False, epochs: int = 1,
                  minibatches: int = 1, after_step: Optional[Callable[[dict[str, float]], None]] = None,
                  generator: Optional[torch.Generator] = None, minibatch_unit: str = "steps",
-                 cpu: Optional[CpuLedger] = None, normalize_once: bool = True) -> UpdateResult:
+                 cpu: Optional[CpuLedger] = None, normalize_once: bool = True, pull: bool = False) -> UpdateResult:
     """Update on ``batch``: ``epochs`` passes, each over ``minibatches`` shuffled subsets of its steps
     (``minibatch_unit="steps"``, as PPO samples them) or of its columns (``"columns"``: whole
     trajectories) -- PPO-style; 1 x 1 is IMPALA's single step. With more than one gradient step the
@@ -159,8 +159,12 @@ def apply_update(model: ActorCritic, optimizer: torch.optim.Optimizer, batch: Ba
     and every forward takes it as it is (``normalize_once``; the same result to the bit: the statistics are
     fixed during the update and the operation is elementwise).
 
+    With ``pull`` the first gradient step also measures how hard each extra term pulls
+    (:mod:`learner.algo.grad_share`: ``<name>_grad_norm``, ``_share``, ``_dominant``; about as much CPU as the
+    term itself, so the caller samples it).
+
     Returns the terms averaged over the gradient steps (``gradient_steps`` = their number, when > 1,
-    and ``approx_kl_start``, the first step's KL) and the mean gradient norm.
+    and ``approx_kl_start``, the first step's KL; the pull is the first step's) and the mean gradient norm.
     """
     T, B = batch.rewards.shape
     by_steps = minibatch_unit == "steps"
@@ -177,12 +181,13 @@ def apply_update(model: ActorCritic, optimizer: torch.optim.Optimizer, batch: Ba
         batch = dataclasses.replace(batch, obs=model.normalize(batch.obs), trunc_obs=model.normalize(batch.trunc_obs))
     with model.given_normalized() if once else contextlib.nullcontext():
         results, recorded = _epochs(model, optimizer, batch, cfg, reward_clip, grad_clip, extra_losses, record,
-                                    epochs, parts, by_steps, after_step, generator, cpu)
+                                    epochs, parts, by_steps, after_step, generator, cpu, pull)
     if hasattr(model, "update_normalizer"):  # after the steps: the loss saw the statistics the actors used
         model.update_normalizer(raw_obs.reshape(-1, *raw_obs.shape[2:]))
     if len(results) == 1:
         return results[0]
-    terms = {k: sum(r.terms[k] for r in results) / len(results) for k in results[0].terms}
+    terms = {k: sum(r.terms[k] for r in results) / len(results) for k in results[-1].terms}
+    terms.update({k: v for k, v in results[0].terms.items() if k not in terms})  # the pull: first step only
     terms["gradient_steps"] = float(len(results))
     terms["approx_kl_start"] = results[0].terms["approx_kl"]  # behaviour vs learner before any step
     return UpdateResult(terms=terms, grad_norm=sum(r.grad_norm for r in results) / len(results),
@@ -193,7 +198,7 @@ def _epochs(model: ActorCritic, optimizer: torch.optim.Optimizer, batch: Batch, 
             reward_clip: Optional[float], grad_clip: Optional[float], extra_losses: tuple[ExtraLoss, ...],
             record: bool, epochs: int, parts: int, by_steps: bool,
             after_step: Optional[Callable[[dict[str, float]], None]], generator: Optional[torch.Generator],
-            cpu: Optional[CpuLedger]) -> tuple[list[UpdateResult], Optional[ModelOutput]]:
+            cpu: Optional[CpuLedger], pull: bool = False) -> tuple[list[UpdateResult], Optional[ModelOutput]]:
     """The gradient steps of :func:`apply_update`: its results and the analysis record (or None)."""
     T, B = batch.rewards.shape
     targets = batch_targets(model, batch, cfg, reward_clip) if epochs * parts > 1 else None
@@ -208,17 +213,19 @@ def _epochs(model: ActorCritic, optimizer: torch.optim.Optimizer, batch: Batch, 
     for _ in range(epochs):
         if parts == 1:
             steps = [lambda: _gradient_step(model, optimizer, batch, cfg, reward_clip, grad_clip, extra_losses,
-                                            record and not results, targets, cpu)]
+                                            record and not results, targets, cpu, pull and not results)]
         elif by_steps:
             order = torch.randperm(T * B, generator=generator).to(batch.rewards.device)
             steps = [lambda idx=idx: _sample_gradient_step(model, optimizer, batch, idx, targets, cfg, grad_clip,
-                                                           extra_losses, record and not results, cpu)
+                                                           extra_losses, record and not results, cpu,
+                                                           pull and not results)
                      for idx in torch.tensor_split(order, parts)]
         else:
             order = torch.randperm(B, generator=generator)
             steps = [lambda c=c: _gradient_step(model, optimizer, batch.columns(c), cfg, reward_clip, grad_clip,
                                                 extra_losses, record and not results,
-                                                VTraceReturns(targets.vs[:, c], targets.pg_advantages[:, c]), cpu)
+                                                VTraceReturns(targets.vs[:, c], targets.pg_advantages[:, c]), cpu,
+                                                pull and not results)
                      for c in torch.tensor_split(order, parts)]
         for step in steps:
             res = step()
@@ -231,17 +238,18 @@ def _epochs(model: ActorCritic, optimizer: torch.optim.Optimizer, batch: Batch, 
 def _gradient_step(model: ActorCritic, optimizer: torch.optim.Optimizer, batch: Batch, cfg: LossConfig,
                    reward_clip: Optional[float], grad_clip: Optional[float],
                    extra_losses: tuple[ExtraLoss, ...], record: bool,
-                   targets: Optional[VTraceReturns] = None, cpu: Optional[CpuLedger] = None) -> UpdateResult:
+                   targets: Optional[VTraceReturns] = None, cpu: Optional[CpuLedger] = None,
+                   pull: bool = False) -> UpdateResult:
     """One loss evaluation, backward pass and optimiser step on ``batch``."""
     out = forward_batch(model, batch, record=record)
     terms, out = compute_loss(model, batch, cfg, reward_clip, out, targets)
-    return _step(model, optimizer, terms, out, grad_clip, extra_losses, record, cpu)
+    return _step(model, optimizer, terms, out, grad_clip, extra_losses, record, cpu, pull)
 
 
 def _sample_gradient_step(model: ActorCritic, optimizer: torch.optim.Optimizer, batch: Batch, idx: torch.Tensor,
                           targets: VTraceReturns, cfg: LossConfig, grad_clip: Optional[float],
                           extra_losses: tuple[ExtraLoss, ...], record: bool,
-                          cpu: Optional[CpuLedger] = None) -> UpdateResult:
+                          cpu: Optional[CpuLedger] = None, pull: bool = False) -> UpdateResult:
     """One gradient step on the steps ``idx`` (flat ``t * B + b`` positions) of ``batch`` with fixed targets."""
     T, B = batch.rewards.shape
     t, b = idx // B, idx % B
@@ -254,12 +262,12 @@ def _sample_gradient_step(model: ActorCritic, optimizer: torch.optim.Optimizer, 
     terms = impala_loss(row(target_logp), row(batch.behaviour_logp[t, b]), row(entropy), row(out.value),
                         zeros[0], zeros, zeros, cfg,
                         targets=VTraceReturns(row(targets.vs[t, b]), row(targets.pg_advantages[t, b])))
-    return _step(model, optimizer, terms, out, grad_clip, extra_losses, record, cpu)
+    return _step(model, optimizer, terms, out, grad_clip, extra_losses, record, cpu, pull)
 
 
 def _step(model: ActorCritic, optimizer: torch.optim.Optimizer, terms: LossTerms, out: ModelOutput,
           grad_clip: Optional[float], extra_losses: tuple[ExtraLoss, ...], record: bool,
-          cpu: Optional[CpuLedger] = None) -> UpdateResult:
+          cpu: Optional[CpuLedger] = None, pull: bool = False) -> UpdateResult:
     """Add the extra terms to the loss, back-propagate, clip the gradient norm, step; report plain floats
     (``cpu``: charge the backward pass and the optimiser's part to the ledger)."""
     total = terms.total
@@ -277,7 +285,8 @@ def _step(model: ActorCritic, optimizer: torch.optim.Optimizer, terms: LossTerms
         name, value = fn(model)
         total = total + value
         report[name] = float(value.detach())
-        pulls.append((name, term_gradients(value, trainable)))
+        if pull:
+            pulls.append((name, term_gradients(value, trainable)))
     c = clock()
     optimizer.zero_grad(set_to_none=True)
     total.backward()

@@ -23,7 +23,7 @@ from learner.transport.batching import Batch
 from learner.run.checkpoints import CheckpointError, save_atomic
 from learner.run.evaluators import EvaluatorWatch
 from learner.algo.continual import ContinualLearning
-from learner.algo.grad_share import gradient_share
+from learner.algo.grad_share import PullSampler
 from learner.analysis.depth_stats import DepthStats
 from learner.models import ModelConfig, ModelConfigError, build_model, parse_model_config
 from learner.algo.algorithm import Algorithm
@@ -130,6 +130,7 @@ class Run:
         self.error: Optional[str] = None  # why the run failed while training (None: it did not)
         self.depth = DepthStats(seed=cfg.seed)
         self.record_every = 10  # updates between recorded (EDD) forwards
+        self.pull = PullSampler("ewc", min(5.0, cfg.learner.log_every_s))  # how hard EWC pulls, sampled
         self.assignments: dict[str, Assignment] = {}
         self._sent: dict[str, TaskAssignment] = {}
         self.eval_timeout_s = 600.0
@@ -302,17 +303,17 @@ class Run:
             self.continual.observe(batch)
             if self.controller.regularizer_active(self.env_steps):
                 extra = (self.continual.extra_loss(),)
-        res = self.algo.update(batch, extra_losses=extra, record=record)
+        pull = bool(extra) and self.pull.due()
+        res = self.algo.update(batch, extra_losses=extra, record=record, pull=pull)
         if record and res.output is not None:
             if not self.depth.add(res.output.record, batch.tasks, batch.obs.shape[0]):
                 self.record_every = 0  # a plain network records nothing: stop asking
         before = self.env_steps
-        self.version += 1
-        self.updates += 1
+        self.version, self.updates = self.version + 1, self.updates + 1
         self.env_steps += batch.steps
         self.last_terms, self.grad_norm = res.terms, res.grad_norm
-        if "ewc" not in self.last_terms and self.continual is not None:  # the same columns while it is off
-            self.last_terms.update({"ewc": 0.0, **gradient_share("ewc", None, ())})
+        if self.continual is not None:  # the same columns while the penalty is off
+            self.pull.merge(self.last_terms, measured=pull)
         self.algo.schedule(self.env_steps / self.controller.total_steps,
                            self.controller.stage_settings(self.env_steps).lr)
         self.last_terms["lr"] = self.algo.lr
