@@ -58,8 +58,8 @@ def gradient_share(name: str, term_grads: Optional[Sequence[Optional[torch.Tenso
 class PullSampler:
     """When to measure an extra term's pull, and the latest figures for every metrics record in between.
 
-    Measuring costs about as much CPU as the term itself (a second backward through the penalty: +10% of a
-    DPNet + EWC update with ten snapshots on this project's 2-core host, 20-45 ms), so the learner measures at
+    Measuring costs a second backward through the penalty (+12% of a quick DPNet + EWC update with ten
+    snapshots, 198 against 176 CPU-ms: ``benchmarks/ewc_pull_cost.py``), so the learner measures at
     most once every ``every_s`` seconds (its metrics interval, at most 5 s) and repeats the last measurement
     until the next. While the term is off the figures are zeros.
     """
