@@ -279,7 +279,7 @@ def _step(model: ActorCritic, optimizer: torch.optim.Optimizer, terms: LossTerms
         with torch.no_grad():
             report["policy_mean_abs"] = out.policy.abs().mean().item()
             report["policy_std"] = out.log_std.exp().mean().item()
-    trainable = [p for p in model.parameters() if p.requires_grad]
+    trainable = [p for p in model.parameters() if p.requires_grad] if pull and extra_losses else []
     pulls = []  # each extra term's own gradient, for how hard it pulls (learner.algo.grad_share)
     for fn in extra_losses:
         name, value = fn(model)
