@@ -6,6 +6,11 @@ model, MiniHack's default rewards, Room-Random-5x5 to 0.95 and Corridor-R2 to 0.
 
     python benchmarks/learn.py [--model curricula/models/minihack-quick-glyph.yaml] [--seeds 1 2 3]
         [--tasks room corridor] [--max-seconds 900] [--tag dpnet] [--observation glyph-map]
+        [--entropy-cost 0.001] [--max-steps 600000]
+
+Besides the first crossing, every run reports its late plateau: the mean of the running return and
+success rate over the records of the run's last third (`late_window`), which separates "fewer wasted
+actions" (the return, under MiniHack's step penalty) from "reaches the goal more often" (the success).
 """
 from __future__ import annotations
 
@@ -40,6 +45,28 @@ def first_crossing(metrics: list[dict], label: str, target: float, min_episodes:
     return None
 
 
+def late_window(metrics: list[dict], label: str, fraction: float = 1 / 3) -> dict[str, float | int | None]:
+    """Mean running return and success of ``label`` over the records in the last ``fraction`` of the run's steps.
+
+    Each record carries the running mean over the last 100 episodes; averaging the records of the window
+    smooths the single-record noise of a first crossing. Returns ``{"return", "success", "records"}``
+    (None where the window holds no record of the task).
+    """
+    key, s_key = f"train/{label}/return", f"train/{label}/success"
+    rows = [r for r in metrics if r.get(key) is not None]
+    if not rows:
+        return {"return": None, "success": None, "records": 0}
+    start = rows[-1]["step"] - fraction * rows[-1]["step"]
+    window = [r for r in rows if r["step"] >= start]
+    successes = [r[s_key] for r in window if r.get(s_key) is not None]
+    return {"return": float(np.mean([r[key] for r in window])),
+            "success": float(np.mean(successes)) if successes else None, "records": len(window)}
+
+
+def _fmt(x: float | None) -> str:
+    return "-" if x is None else f"{x:+.3f}"
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--model", default=None, help="YAML with a top-level model: block (default: the peers' cnn)")
@@ -48,7 +75,9 @@ def main() -> None:
     p.add_argument("--max-seconds", type=float, default=900.0)
     p.add_argument("--max-steps", type=int, default=3_000_000)
     p.add_argument("--tag", default="cnn")
-    p.add_argument("--observation", default="glyph-crop", help="env.observation preset (glyph-map: map + crop + blstats)")
+    p.add_argument("--observation", default="glyph-crop",
+                   help="env.observation preset (glyph-map: map + crop + blstats)")
+    p.add_argument("--entropy-cost", type=float, default=0.01, help="loss.entropy_cost (default: the loss default)")
     args = p.parse_args()
     model = PEER_MODEL
     if args.model:
@@ -64,6 +93,7 @@ def main() -> None:
                       "actors": {"count": 2, "envs_per_actor": 16, "unroll_length": 20},
                       "learner": {"batch_size": 32, "log_every_s": 2, "max_policy_lag": 20},
                       "optimizer": {"name": "rmsprop", "lr": 6e-4, "eps": 0.01}, "model": model,
+                      "loss": {"entropy_cost": args.entropy_cost},
                       "curriculum": {"steps_per_task": args.max_steps}}
             run_dir = tempfile.mkdtemp(dir=bench_dir(), prefix=f"dpnet-learn-{task}-{seed}-")
             res = run_dpnet(config, run_dir, args.max_seconds, progress=False,
@@ -74,14 +104,20 @@ def main() -> None:
             row = {"task": label, "seed": seed, "target": target, "reached": hit is not None,
                    "env_steps": hit[0] if hit else None, "wall_s": hit[1] if hit else None,
                    "final_return": last.get(f"train/{label}/return"), "steps_run": last.get("step"),
-                   "edd_metrics": edd, "run_dir": run_dir}
+                   "late": late_window(res["metrics"], label), "edd_metrics": edd, "run_dir": run_dir}
             out["runs"].append(row)
-            print(f"  -> {'reached' if hit else 'NOT reached'}: {row['env_steps']} steps, {row['wall_s']} s", flush=True)
+            late = row["late"]
+            print(f"  -> {'reached' if hit else 'NOT reached'}: {row['env_steps']} steps, {row['wall_s']} s; "
+                  f"last third of {row['steps_run']} steps: return {late['return']}, success {late['success']}",
+                  flush=True)
             save_results(f"learn-{args.tag}", out)
-    print("\n| task | target | seed | env steps to target | wall s |\n|---|---|---|---|---|")
+    print("\n| task | target | seed | env steps to target | wall s | steps run | late return | late success |\n"
+          "|---|---|---|---|---|---|---|---|")
     for r in out["runs"]:
-        print(f"| {r['task']} | {r['target']} | {r['seed']} | {r['env_steps'] if r['reached'] else 'not reached'} | "
-              f"{r['wall_s']:.0f} |" if r["reached"] else f"| {r['task']} | {r['target']} | {r['seed']} | not reached | - |")
+        late = r["late"]
+        reached = (f"{r['env_steps']} | {r['wall_s']:.0f}" if r["reached"] else "not reached | -")
+        print(f"| {r['task']} | {r['target']} | {r['seed']} | {reached} | {r['steps_run']} | {_fmt(late['return'])} | "
+              f"{_fmt(late['success'])} |")
     for task in args.tasks:
         label = TARGETS[task][1]
         steps = [r["env_steps"] for r in out["runs"] if r["task"] == label and r["reached"]]

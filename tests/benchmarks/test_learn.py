@@ -1,0 +1,33 @@
+"""benchmarks/learn.py's summaries of a run's metrics: the first crossing and the late plateau."""
+from __future__ import annotations
+
+from benchmarks.learn import first_crossing, late_window
+
+
+def _records(rows: list[tuple[int, float | None, float | None, int]]) -> list[dict]:
+    out = []
+    for i, (step, ret, succ, episodes) in enumerate(rows):
+        r = {"step": step, "time": 100.0 + i, "train/T/episodes": episodes}
+        if ret is not None:
+            r["train/T/return"] = ret
+        if succ is not None:
+            r["train/T/success"] = succ
+        out.append(r)
+    return out
+
+
+def test_late_window_averages_the_records_of_the_last_third() -> None:
+    m = _records([(0, None, None, 0), (300, -1.0, 0.2, 50), (600, 0.0, 0.5, 120),
+                  (900, 1.0, 0.8, 200), (1200, 0.5, None, 260)])
+    late = late_window(m, "T")
+    # the last third of 1,200 steps starts at step 800: the records at 900 and 1,200
+    assert late == {"return": 0.75, "success": 0.8, "records": 2}
+    assert late_window(m, "T", fraction=1.0)["records"] == 4
+    assert late_window(m, "other") == {"return": None, "success": None, "records": 0}
+
+
+def test_first_crossing_needs_enough_episodes() -> None:
+    m = _records([(100, 0.99, 1.0, 20), (200, 0.5, 0.5, 110), (300, 0.96, 1.0, 150)])
+    assert first_crossing(m, "T", 0.95) == (300, 2.0)
+    assert first_crossing(m, "T", 0.95, min_episodes=10) == (100, 0.0)
+    assert first_crossing(m, "T", 0.99, t0=90.0) is None
