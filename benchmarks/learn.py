@@ -63,6 +63,15 @@ def late_window(metrics: list[dict], label: str, fraction: float = 1 / 3) -> dic
             "success": float(np.mean(successes)) if successes else None, "records": len(window)}
 
 
+def curve(metrics: list[dict], label: str, points: int = 200) -> list[list[float]]:
+    """``[step, running return, running success]`` of ``label``'s records, thinned to about ``points`` rows (kept in
+    the results file, so the curve outlives the run directory)."""
+    key, s_key = f"train/{label}/return", f"train/{label}/success"
+    rows = [r for r in metrics if r.get(key) is not None]
+    stride = max(1, len(rows) // points)
+    return [[r["step"], r[key], r.get(s_key)] for r in rows[::stride]]
+
+
 def _fmt(x: float | None) -> str:
     return "-" if x is None else f"{x:+.3f}"
 
@@ -104,7 +113,8 @@ def main() -> None:
             row = {"task": label, "seed": seed, "target": target, "reached": hit is not None,
                    "env_steps": hit[0] if hit else None, "wall_s": hit[1] if hit else None,
                    "final_return": last.get(f"train/{label}/return"), "steps_run": last.get("step"),
-                   "late": late_window(res["metrics"], label), "edd_metrics": edd, "run_dir": run_dir}
+                   "late": late_window(res["metrics"], label), "curve": curve(res["metrics"], label),
+                   "edd_metrics": edd, "run_dir": run_dir}
             out["runs"].append(row)
             late = row["late"]
             print(f"  -> {'reached' if hit else 'NOT reached'}: {row['env_steps']} steps, {row['wall_s']} s; "

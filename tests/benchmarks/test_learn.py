@@ -1,7 +1,7 @@
 """benchmarks/learn.py's summaries of a run's metrics: the first crossing and the late plateau."""
 from __future__ import annotations
 
-from benchmarks.learn import first_crossing, late_window
+from benchmarks.learn import curve, first_crossing, late_window
 
 
 def _records(rows: list[tuple[int, float | None, float | None, int]]) -> list[dict]:
@@ -31,3 +31,10 @@ def test_first_crossing_needs_enough_episodes() -> None:
     assert first_crossing(m, "T", 0.95) == (300, 2.0)
     assert first_crossing(m, "T", 0.95, min_episodes=10) == (100, 0.0)
     assert first_crossing(m, "T", 0.99, t0=90.0) is None
+
+
+def test_curve_keeps_the_task_records_thinned() -> None:
+    m = _records([(s, s / 1000, 0.5, 100) for s in range(0, 1000, 10)] + [(2000, None, None, 0)])
+    rows = curve(m, "T", points=10)
+    assert len(rows) == 10 and rows[0] == [0, 0.0, 0.5] and rows[1][0] == 100
+    assert curve(m, "other") == []
