@@ -1,0 +1,109 @@
+"""Do closed doors decide Corridor-R2? Success of episodes that saw a closed door against those that saw none.
+
+Corridor-R2's two rooms are joined by NetHack's random corridors, and NetHack makes some of their doors
+closed, locked or secret (BENCHMARKS.md, "The entropy cost on Corridor-R2"). This plays ``--episodes``
+episodes with a uniformly random policy over the task's actions and records for each whether a closed
+door was ever on the hero's map (glyph ``S_vcdoor`` / ``S_hcdoor``), whether the hero stood in a
+doorway or an open door, and whether the episode reached the goal. A secret door looks like wall until
+it is found, so "no closed door seen" still holds some levels that are blocked. Prints the table and
+writes ``benchmarks/results/corridor_doors.json``.
+
+    python benchmarks/corridor_doors.py [--task MiniHack-Corridor-R2-v0] [--episodes 300] [--seed 1]
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from typing import Any
+
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+from benchmarks.common import Progress, save_results  # noqa: E402
+
+# NetHack 3.6's map symbols (defsym.h order) after NLE's GLYPH_CMAP_OFF: 12 doorway (no door or broken),
+# 13/14 open door (vertical/horizontal wall), 15/16 closed door. The test checks them against NLE's own
+# screen descriptions.
+DOORWAY, OPEN_DOORS, CLOSED_DOORS = (12,), (13, 14), (15, 16)
+
+
+def door_glyphs() -> dict[str, np.ndarray]:
+    """Glyph ids of the doorway, open-door and closed-door map symbols."""
+    from nle import nethack
+
+    off = nethack.GLYPH_CMAP_OFF
+    return {name: np.array([off + i for i in idx], dtype=np.int16)
+            for name, idx in (("doorway", DOORWAY), ("open", OPEN_DOORS), ("closed", CLOSED_DOORS))}
+
+
+def play(task: str, episodes: int, seed: int, progress: bool = True) -> list[dict[str, Any]]:
+    """One row per episode: ``success``, ``length``, ``closed_seen`` and ``passage_seen`` (a doorway or an
+    open door on the map)."""
+    from actors.envs.minihack_tasks import construct_env
+
+    env = construct_env(task, {}, ("glyphs",))
+    glyphs = door_glyphs()
+    rng = np.random.default_rng(seed)
+    rows: list[dict[str, Any]] = []
+    bar = Progress("episodes", episodes) if progress else None
+    try:
+        obs, _ = env.reset(seed=seed)
+        n_actions = env.action_space.n
+        closed = passage = False
+        length = 0
+        while len(rows) < episodes:
+            g = obs["glyphs"]
+            closed = closed or bool(np.isin(g, glyphs["closed"]).any())
+            passage = passage or bool(np.isin(g, glyphs["doorway"]).any() or np.isin(g, glyphs["open"]).any())
+            obs, reward, terminated, truncated, _ = env.step(int(rng.integers(n_actions)))
+            length += 1
+            if terminated or truncated:
+                rows.append({"success": bool(terminated and reward > 0.5), "length": length,
+                             "closed_seen": closed, "passage_seen": passage})
+                if bar is not None:
+                    bar.update(len(rows))
+                obs, _ = env.reset()
+                closed = passage = False
+                length = 0
+    finally:
+        env.close()
+    return rows
+
+
+def summarise(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """Success rate overall and split by whether a closed door was seen (None where a group is empty)."""
+    def rate(group: list[dict[str, Any]]) -> float | None:
+        return float(np.mean([r["success"] for r in group])) if group else None
+
+    seen = [r for r in rows if r["closed_seen"]]
+    unseen = [r for r in rows if not r["closed_seen"]]
+    return {"episodes": len(rows), "success": rate(rows), "closed_seen_share": len(seen) / len(rows) if rows else None,
+            "success_closed_seen": rate(seen), "success_no_closed_seen": rate(unseen),
+            "episodes_closed_seen": len(seen), "episodes_no_closed_seen": len(unseen),
+            "mean_length": float(np.mean([r["length"] for r in rows])) if rows else None}
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--task", default="MiniHack-Corridor-R2-v0")
+    p.add_argument("--episodes", type=int, default=300)
+    p.add_argument("--seed", type=int, default=1)
+    args = p.parse_args()
+    t0 = time.time()
+    rows = play(args.task, args.episodes, args.seed)
+    s = summarise(rows)
+    print(f"\n{args.task}, uniformly random policy, {s['episodes']} episodes ({time.time() - t0:.0f} s)")
+    print("| episodes | share | success |\n|---|---|---|")
+    print(f"| all | 1.00 | {s['success']:.3f} |")
+    for key, label in (("closed_seen", "a closed door seen"), ("no_closed_seen", "no closed door seen")):
+        n = s[f"episodes_{key}"]
+        rate = s[f"success_{key}"]
+        print(f"| {label} | {n / max(1, s['episodes']):.2f} | {'-' if rate is None else f'{rate:.3f}'} |")
+    print(f"written to {save_results('corridor_doors', {'settings': vars(args), 'summary': s, 'rows': rows})}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,43 @@
+"""benchmarks/corridor_doors.py: the door glyphs are NetHack's, episodes are tallied, the split adds up."""
+from __future__ import annotations
+
+import numpy as np
+
+from benchmarks.corridor_doors import door_glyphs, play, summarise
+
+
+def test_door_glyphs_match_nle_screen_descriptions() -> None:
+    from actors.envs.minihack_tasks import construct_env
+
+    env = construct_env("MiniHack-Corridor-R2-v0", {}, ("glyphs", "screen_descriptions"))
+    found: dict[str, set[int]] = {}
+    try:
+        for seed in range(40):
+            obs, _ = env.reset(seed=seed)
+            g, sd = obs["glyphs"], obs["screen_descriptions"]
+            for y, x in zip(*np.nonzero(g)):
+                text = bytes(sd[y, x]).rstrip(b"\0").decode()
+                if text in ("doorway", "open door", "closed door"):
+                    found.setdefault(text, set()).add(int(g[y, x]))
+            if len(found) == 3:
+                break
+    finally:
+        env.close()
+    glyphs = door_glyphs()
+    assert found.get("closed door") and found["closed door"] <= set(glyphs["closed"].tolist())
+    assert found.get("doorway") and found["doorway"] <= set(glyphs["doorway"].tolist())
+    if "open door" in found:
+        assert found["open door"] <= set(glyphs["open"].tolist())
+
+
+def test_play_and_summarise() -> None:
+    rows = play("MiniHack-Room-5x5-v0", episodes=5, seed=3, progress=False)
+    assert len(rows) == 5 and all(r["length"] >= 1 for r in rows)
+    s = summarise(rows)
+    assert s["episodes_closed_seen"] + s["episodes_no_closed_seen"] == 5
+    made = summarise([{"success": True, "length": 3, "closed_seen": True, "passage_seen": True},
+                      {"success": False, "length": 9, "closed_seen": False, "passage_seen": False},
+                      {"success": True, "length": 5, "closed_seen": False, "passage_seen": True}])
+    assert made["success"] == 2 / 3 and made["success_closed_seen"] == 1.0 and made["success_no_closed_seen"] == 0.5
+    assert made["closed_seen_share"] == 1 / 3 and made["mean_length"] == 17 / 3
+    assert summarise([])["success"] is None
