@@ -9,6 +9,11 @@ it is found, so "no closed door seen" still holds some levels that are blocked. 
 writes ``benchmarks/results/corridor_doors.json``.
 
     python benchmarks/corridor_doors.py [--task MiniHack-Corridor-R2-v0] [--episodes 300] [--seed 1]
+    python benchmarks/corridor_doors.py --run RUN_DIR [--envs 16] [--episodes 320]
+
+``--run`` plays a trained policy instead: the run's latest checkpoint on its (first) task, actions sampled,
+through the run's own observation preset, ``--envs`` environments in lockstep. Each environment
+contributes its first ``episodes / envs`` episodes, so short episodes are not over-counted.
 """
 from __future__ import annotations
 
@@ -73,6 +78,64 @@ def play(task: str, episodes: int, seed: int, progress: bool = True) -> list[dic
     return rows
 
 
+def play_policy(run_dir: str, episodes: int, seed: int, envs: int = 16) -> list[dict[str, Any]]:
+    """The rows of :func:`play` for the checkpoint of ``run_dir`` (its first task; MiniHack's direct path)."""
+    import torch
+
+    from actors.envs.tasks import describe_task_set
+    from actors.vector import LockstepEnvs
+    from curricula.loader import load_config
+    from learner.models.core import reset_ended, step_once
+    from learner.models.distributions import categorical_sample
+    from learner.run.checkpoints import policy_from_checkpoint
+    from learner.run.state import task_specs
+
+    torch.set_num_threads(1)
+    model, _ = policy_from_checkpoint(run_dir)
+    cfg = load_config(os.path.join(run_dir, "config.yaml"))
+    specs = list(task_specs(cfg))
+    spec = specs[0]
+    info = describe_task_set(specs, cfg.env.observation)
+    mask = info.masks.get(spec.label)
+    tmask = None if mask is None else torch.as_tensor(mask, dtype=torch.bool)
+    lock = LockstepEnvs.from_task(spec.env_id, cfg.env.observation, envs, dict(spec.env_kwargs), seed=seed,
+                                  max_episode_steps=spec.max_episode_steps)
+    glyphs = door_glyphs()
+    per_env = -(-episodes // envs)
+    done_by_env = np.zeros(envs, dtype=np.int64)
+    closed, passage = np.zeros(envs, dtype=bool), np.zeros(envs, dtype=bool)
+    gen = torch.Generator().manual_seed(seed)
+    rows: list[dict[str, Any]] = []
+    bar = Progress("episodes", per_env * envs)
+    try:
+        maps = [env.glyph_map() for env in lock.envs]
+        if any(m is None for m in maps):
+            raise SystemExit(f"{spec.env_id}: the glyph map needs MiniHack's direct path (actors.envs.minihack_fast)")
+        obs = lock.reset(seeds=[seed + i for i in range(envs)])
+        state = None
+        with torch.inference_mode():
+            while (done_by_env < per_env).any():
+                for i, g in enumerate(maps):
+                    closed[i] |= bool(np.isin(g, glyphs["closed"]).any())
+                    passage[i] |= bool(np.isin(g, glyphs["doorway"]).any() or np.isin(g, glyphs["open"]).any())
+                out, state = step_once(model, torch.from_numpy(obs), state)
+                a = categorical_sample(out.policy, tmask, generator=gen).numpy().astype(np.int64)
+                res = lock.step(info.union.to_local(spec.env_id, a) if info.union is not None else a)
+                state = reset_ended(state, res.terminated | res.truncated)
+                for ep in res.episodes:
+                    i = ep.env_index
+                    if done_by_env[i] < per_env:
+                        rows.append({"success": ep.success, "length": ep.length, "closed_seen": bool(closed[i]),
+                                     "passage_seen": bool(passage[i])})
+                    done_by_env[i] += 1
+                    closed[i] = passage[i] = False
+                bar.update(len(rows))
+                obs = res.obs
+    finally:
+        lock.close()
+    return rows
+
+
 def summarise(rows: list[dict[str, Any]]) -> dict[str, Any]:
     """Success rate overall and split by whether a closed door was seen (None where a group is empty)."""
     def rate(group: list[dict[str, Any]]) -> float | None:
@@ -91,18 +154,24 @@ def main() -> None:
     p.add_argument("--task", default="MiniHack-Corridor-R2-v0")
     p.add_argument("--episodes", type=int, default=300)
     p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--run", default=None, help="a run directory: play its checkpoint instead of the random policy")
+    p.add_argument("--envs", type=int, default=16, help="--run: environments in lockstep")
+    p.add_argument("--out", default="corridor_doors", help="results file name")
     args = p.parse_args()
     t0 = time.time()
-    rows = play(args.task, args.episodes, args.seed)
+    rows = play_policy(args.run, args.episodes, args.seed, args.envs) if args.run else play(args.task, args.episodes,
+                                                                                            args.seed)
     s = summarise(rows)
-    print(f"\n{args.task}, uniformly random policy, {s['episodes']} episodes ({time.time() - t0:.0f} s)")
+    who = f"the checkpoint of {args.run}" if args.run else f"{args.task}, uniformly random policy"
+    print(f"\n{who}, {s['episodes']} episodes ({time.time() - t0:.0f} s)")
     print("| episodes | share | success |\n|---|---|---|")
     print(f"| all | 1.00 | {s['success']:.3f} |")
     for key, label in (("closed_seen", "a closed door seen"), ("no_closed_seen", "no closed door seen")):
         n = s[f"episodes_{key}"]
         rate = s[f"success_{key}"]
         print(f"| {label} | {n / max(1, s['episodes']):.2f} | {'-' if rate is None else f'{rate:.3f}'} |")
-    print(f"written to {save_results('corridor_doors', {'settings': vars(args), 'summary': s, 'rows': rows})}")
+    print(f"mean episode length {s['mean_length']:.0f}")
+    print(f"written to {save_results(args.out, {'settings': vars(args), 'summary': s, 'rows': rows})}")
 
 
 if __name__ == "__main__":

@@ -165,6 +165,15 @@ class MiniHackEnv:
         """True if this env steps NLE directly (:mod:`actors.envs.minihack_fast`), False on MiniHack's path."""
         return self._direct is not None
 
+    def glyph_map(self) -> np.ndarray | None:
+        """A read-only view of NetHack's 21x79 glyph map as of the last step or reset, on the direct path
+        (:attr:`fast_path`); None on MiniHack's path, which does not keep it. For analysis, not for policies."""
+        if self._direct is None:
+            return None
+        view = self._direct.glyphs.view()
+        view.flags.writeable = False
+        return view
+
     @property
     def closed(self) -> bool:
         """True once :meth:`close` has run."""

@@ -156,6 +156,11 @@ class DirectNLE:
         """NLE's own step limit (it aborts the game at this step)."""
         return self._max_steps
 
+    @property
+    def glyphs(self) -> np.ndarray:
+        """NLE's live 21x79 glyph buffer (NetHack rewrites it in place at every step and reset)."""
+        return self._glyphs
+
     def _observation(self) -> Mapping[str, np.ndarray]:
         """The raw dict: ``glyphs_crop`` as MiniHack's ``_crop_observation`` would build it, the live buffers."""
         blstats, glyphs = self._blstats, self._glyphs

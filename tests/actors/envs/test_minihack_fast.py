@@ -143,3 +143,25 @@ def test_crop_equals_minihack_crop_at_every_position(pad: int, nle_tmp: Path) ->
                 expected = nle_env._crop_observation(glyphs, blstats[:2])
                 got = direct._observation()["glyphs_crop"]
                 assert got.dtype == expected.dtype == np.int16 and np.array_equal(got, expected), (x, y)
+
+
+def test_glyph_map_is_the_live_read_only_map_the_crop_is_cut_from() -> None:
+    env = make_minihack("MiniHack-Corridor-R2-v0", "glyph-crop", seed=5)
+    slow = make_minihack("MiniHack-Corridor-R2-v0", "glyph-crop", seed=5, fast=False)
+    try:
+        assert slow.glyph_map() is None
+        crop = env.reset()
+        rng = np.random.default_rng(0)
+        for _ in range(30):
+            g = env.glyph_map()
+            assert g.shape == (21, 79) and not g.flags.writeable
+            padded = np.pad(g, 4, constant_values=0)  # MiniHack pads the crop with 0
+            windows = np.lib.stride_tricks.sliding_window_view(padded, (9, 9))
+            # the 9x9 crop (out-of-map cells are 0) is one window of the map, the hero's
+            assert (windows == crop.reshape(9, 9)).all(axis=(-1, -2)).any()
+            crop, _, term, trunc, _ = env.step(int(rng.integers(env.num_actions)))
+            if term or trunc:
+                crop = env.reset()
+    finally:
+        env.close()
+        slow.close()
