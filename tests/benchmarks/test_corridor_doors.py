@@ -57,23 +57,10 @@ model:
 
 
 def test_play_policy_counts_each_envs_first_episodes(tmp_path) -> None:
-    import torch
-
-    from actors.envs.tasks import describe_task_set
     from benchmarks.corridor_doors import play_policy
-    from curricula.loader import dump_config, parse_config
-    from learner.models import build_model
-    from learner.run.state import task_specs
+    from tests.fresh_checkpoint import write_fresh_checkpoint
 
-    cfg = parse_config(RUN_CONFIG)
-    (tmp_path / "config.yaml").write_text(dump_config(cfg))
-    info = describe_task_set(task_specs(cfg), cfg.env.observation)
-    torch.manual_seed(0)
-    model = build_model(dict(cfg.model), info.obs_space, info.action_space)
-    (tmp_path / "checkpoints").mkdir()
-    torch.save({"run_id": "x", "version": 1, "env_steps": 0, "updates": 0, "model": model.state_dict(),
-                "optimizer": {}, "model_config": dict(cfg.model), "spaces": info.space_meta()},
-               tmp_path / "checkpoints" / "latest.pt")
+    write_fresh_checkpoint(tmp_path, RUN_CONFIG, version=1, env_steps=0)
     rows = play_policy(str(tmp_path), episodes=7, seed=2, envs=4)
     assert len(rows) == 8  # 2 per env: each env's first ceil(7 / 4) episodes
     assert all(r["length"] >= 1 and r["closed_seen"] is False for r in rows)  # a 5x5 room has no doors

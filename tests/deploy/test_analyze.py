@@ -17,7 +17,7 @@ import torch
 
 from actors.envs.tasks import describe_task_set
 from actors.vector import LockstepEnvs
-from curricula.loader import dump_config, parse_config
+from curricula.loader import parse_config
 from deploy import report_figures as figs
 from deploy.analyze import analyze, main, rollout
 from deploy.report import write_report
@@ -25,6 +25,7 @@ from learner.models import build_model
 from learner.models.edd import effective_decision_depth
 from learner.run.state import task_specs
 from learner.analysis.spectrum import action_spectrum
+from tests.fresh_checkpoint import write_fresh_checkpoint
 
 DPNET_CONFIG = """
 name: dpnet-analyze
@@ -49,17 +50,7 @@ model:
 @pytest.fixture(scope="module")
 def dpnet_checkpoint(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """RUN_DIR/checkpoints/latest.pt of an untrained DPNet-CNN, with the run's config.yaml beside it."""
-    run_dir = tmp_path_factory.mktemp("dpnet-run")
-    cfg = parse_config(DPNET_CONFIG)
-    (run_dir / "config.yaml").write_text(dump_config(cfg))
-    info = describe_task_set(task_specs(cfg), cfg.env.observation)
-    torch.manual_seed(0)
-    model = build_model(dict(cfg.model), info.obs_space, info.action_space)
-    (run_dir / "checkpoints").mkdir()
-    path = run_dir / "checkpoints" / "latest.pt"
-    torch.save({"run_id": "x", "version": 3, "env_steps": 1200, "updates": 3, "model": model.state_dict(),
-                "optimizer": {}, "model_config": dict(cfg.model), "spaces": info.space_meta()}, path)
-    return path
+    return write_fresh_checkpoint(tmp_path_factory.mktemp("dpnet-run"), DPNET_CONFIG)
 
 
 def test_analyze_cli_on_the_real_run_checkpoint(real_run_dir: Path, tmp_path: Path,
