@@ -21,6 +21,7 @@ import sys
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from benchmarks.common import read_metrics, save_results  # noqa: E402
+from benchmarks.learn import curve  # noqa: E402
 
 
 def at_steps(run_dir: str, task: str, steps: list[int]) -> list[dict]:
@@ -38,9 +39,9 @@ def at_steps(run_dir: str, task: str, steps: list[int]) -> list[dict]:
 def run_curve(run: dict, task: str) -> list[list]:
     """``[step, return, success]`` rows of one learn.py run: its run directory's records, else its kept curve."""
     if os.path.isdir(run.get("run_dir") or ""):
-        recs = [r for r in read_metrics(run["run_dir"]) if r.get(f"train/{task}/return") is not None]
-        if recs:
-            return [[r["step"], r[f"train/{task}/return"], r.get(f"train/{task}/success")] for r in recs]
+        rows = curve(read_metrics(run["run_dir"]), task, points=None)
+        if rows:
+            return rows
     return run.get("curve") or []
 
 

@@ -36,12 +36,19 @@ DOORWAY, OPEN_DOORS, CLOSED_DOORS = (12,), (13, 14), (15, 16)
 
 
 def door_glyphs() -> dict[str, np.ndarray]:
-    """Glyph ids of the doorway, open-door and closed-door map symbols."""
+    """Glyph ids of the doorway, open-door and closed-door map symbols (and ``passage``: doorway or open)."""
     from nle import nethack
 
     off = nethack.GLYPH_CMAP_OFF
-    return {name: np.array([off + i for i in idx], dtype=np.int16)
-            for name, idx in (("doorway", DOORWAY), ("open", OPEN_DOORS), ("closed", CLOSED_DOORS))}
+    out = {name: np.array([off + i for i in idx], dtype=np.int16)
+           for name, idx in (("doorway", DOORWAY), ("open", OPEN_DOORS), ("closed", CLOSED_DOORS))}
+    out["passage"] = np.concatenate((out["doorway"], out["open"]))
+    return out
+
+
+def doors_in_view(glyph_map: np.ndarray, glyphs: dict[str, np.ndarray]) -> tuple[bool, bool]:
+    """(a closed door, a doorway or open door) on ``glyph_map``; ``glyphs`` from :func:`door_glyphs`."""
+    return bool(np.isin(glyph_map, glyphs["closed"]).any()), bool(np.isin(glyph_map, glyphs["passage"]).any())
 
 
 def play(task: str, episodes: int, seed: int, progress: bool = True) -> list[dict[str, Any]]:
@@ -60,9 +67,8 @@ def play(task: str, episodes: int, seed: int, progress: bool = True) -> list[dic
         closed = passage = False
         length = 0
         while len(rows) < episodes:
-            g = obs["glyphs"]
-            closed = closed or bool(np.isin(g, glyphs["closed"]).any())
-            passage = passage or bool(np.isin(g, glyphs["doorway"]).any() or np.isin(g, glyphs["open"]).any())
+            seen_closed, seen_passage = doors_in_view(obs["glyphs"], glyphs)
+            closed, passage = closed or seen_closed, passage or seen_passage
             obs, reward, terminated, truncated, _ = env.step(int(rng.integers(n_actions)))
             length += 1
             if terminated or truncated:
@@ -116,8 +122,9 @@ def play_policy(run_dir: str, episodes: int, seed: int, envs: int = 16) -> list[
         with torch.inference_mode():
             while (done_by_env < per_env).any():
                 for i, g in enumerate(maps):
-                    closed[i] |= bool(np.isin(g, glyphs["closed"]).any())
-                    passage[i] |= bool(np.isin(g, glyphs["doorway"]).any() or np.isin(g, glyphs["open"]).any())
+                    seen_closed, seen_passage = doors_in_view(g, glyphs)
+                    closed[i] |= seen_closed
+                    passage[i] |= seen_passage
                 out, state = step_once(model, torch.from_numpy(obs), state)
                 a = categorical_sample(out.policy, tmask, generator=gen).numpy().astype(np.int64)
                 res = lock.step(info.union.to_local(spec.env_id, a) if info.union is not None else a)

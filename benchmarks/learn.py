@@ -63,12 +63,12 @@ def late_window(metrics: list[dict], label: str, fraction: float = 1 / 3) -> dic
             "success": float(np.mean(successes)) if successes else None, "records": len(window)}
 
 
-def curve(metrics: list[dict], label: str, points: int = 200) -> list[list[float]]:
+def curve(metrics: list[dict], label: str, points: int | None = 200) -> list[list[float]]:
     """``[step, running return, running success]`` of ``label``'s records, thinned to about ``points`` rows (kept in
-    the results file, so the curve outlives the run directory)."""
+    the results file, so the curve outlives the run directory; None: every record)."""
     key, s_key = f"train/{label}/return", f"train/{label}/success"
     rows = [r for r in metrics if r.get(key) is not None]
-    stride = max(1, len(rows) // points)
+    stride = max(1, len(rows) // points) if points else 1
     return [[r["step"], r[key], r.get(s_key)] for r in rows[::stride]]
 
 
