@@ -53,30 +53,34 @@ def doors_in_view(glyph_map: np.ndarray, glyphs: dict[str, np.ndarray]) -> tuple
 
 def play(task: str, episodes: int, seed: int, progress: bool = True) -> list[dict[str, Any]]:
     """One row per episode: ``success``, ``length``, ``closed_seen`` and ``passage_seen`` (a doorway or an
-    open door on the map)."""
-    from actors.envs.minihack_tasks import construct_env
+    open door on the map). dpnet's own env (:func:`actors.envs.minihack.make_minihack`, glyph crop, MiniHack's
+    default rewards) seeds NetHack at every reset from ``seed``, and the actions come from ``seed`` too, so
+    a run repeats exactly."""
+    from actors.envs.minihack import make_minihack
 
-    env = construct_env(task, {}, ("glyphs",))
+    env = make_minihack(task, "glyph-crop", seed=seed)
     glyphs = door_glyphs()
     rng = np.random.default_rng(seed)
     rows: list[dict[str, Any]] = []
     bar = Progress("episodes", episodes) if progress else None
     try:
-        obs, _ = env.reset(seed=seed)
-        n_actions = env.action_space.n
+        env.reset()
+        g = env.glyph_map()  # a live view: NetHack rewrites it at every step and reset
+        if g is None:
+            raise SystemExit(f"{task}: the glyph map needs MiniHack's direct path (actors.envs.minihack_fast)")
         closed = passage = False
         length = 0
         while len(rows) < episodes:
-            seen_closed, seen_passage = doors_in_view(obs["glyphs"], glyphs)
+            seen_closed, seen_passage = doors_in_view(g, glyphs)
             closed, passage = closed or seen_closed, passage or seen_passage
-            obs, reward, terminated, truncated, _ = env.step(int(rng.integers(n_actions)))
+            _, _, terminated, truncated, info = env.step(int(rng.integers(env.num_actions)))
             length += 1
             if terminated or truncated:
-                rows.append({"success": bool(terminated and reward > 0.5), "length": length,
+                rows.append({"success": bool(info["success"]), "length": length,
                              "closed_seen": closed, "passage_seen": passage})
                 if bar is not None:
                     bar.update(len(rows))
-                obs, _ = env.reset()
+                env.reset()
                 closed = passage = False
                 length = 0
     finally:

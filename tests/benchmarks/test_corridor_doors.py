@@ -33,6 +33,7 @@ def test_door_glyphs_match_nle_screen_descriptions() -> None:
 def test_play_and_summarise() -> None:
     rows = play("MiniHack-Room-5x5-v0", episodes=5, seed=3, progress=False)
     assert len(rows) == 5 and all(r["length"] >= 1 for r in rows)
+    assert play("MiniHack-Room-5x5-v0", episodes=5, seed=3, progress=False) == rows  # the seed fixes the run
     s = summarise(rows)
     assert s["episodes_closed_seen"] + s["episodes_no_closed_seen"] == 5
     made = summarise([{"success": True, "length": 3, "closed_seen": True, "passage_seen": True},
@@ -63,5 +64,6 @@ def test_play_policy_counts_each_envs_first_episodes(tmp_path) -> None:
     write_fresh_checkpoint(tmp_path, RUN_CONFIG, version=1, env_steps=0)
     rows = play_policy(str(tmp_path), episodes=7, seed=2, envs=4)
     assert len(rows) == 8  # 2 per env: each env's first ceil(7 / 4) episodes
+    assert play_policy(str(tmp_path), episodes=7, seed=2, envs=4) == rows  # the seed fixes the run
     assert all(r["length"] >= 1 and r["closed_seen"] is False for r in rows)  # a 5x5 room has no doors
     assert summarise(rows)["episodes"] == 8
