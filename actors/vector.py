@@ -14,6 +14,10 @@ CPU time: :meth:`LockstepEnvs.cpu_seconds` is this object's part of the CPU-time
 (:mod:`protocol.cputime`): its environments' own ``cpu_seconds`` summed, and ``env_loop``, the rest of
 the thread CPU time spent inside ``reset``/``step``.
 
+Exploration bonus (``exploration_bonus`` > 0, :mod:`actors.envs.exploration`): the rewards ``step`` returns
+add the bonus for newly seen map cells; the episode returns it tallies stay the task's own, and each
+episode's per-step mean bonus is its extra ``reward/exploration``.
+
 Buffers: ``reset``/``step`` write the batch into ``out`` when given (e.g. the slot of an unroll
 buffer, saving a copy) and otherwise into a fresh array. A returned array is never written
 again by this class, so callers may keep it.
@@ -29,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from actors.envs import ActorEnv, make_env
+from actors.envs.exploration import NewCellsBonus
 from actors.episodes import EpisodeRecord, EpisodeTracker
 
 __all__ = ["EpisodeRecord", "LockstepEnvs", "StepResult"]
@@ -55,8 +60,10 @@ class StepResult:
 class LockstepEnvs:
     """Step a list of envs (all running one task) together; owns and closes them."""
 
-    def __init__(self, envs: Sequence[ActorEnv]) -> None:
-        """Take ownership of ``envs`` (non-empty, all with the same observation space)."""
+    def __init__(self, envs: Sequence[ActorEnv], exploration_bonus: float = 0.0) -> None:
+        """Take ownership of ``envs`` (non-empty, all with the same observation space). ``exploration_bonus``
+        > 0 adds :mod:`actors.envs.exploration`'s reward for newly seen map cells to the rewards ``step``
+        returns (not to the episode returns it tallies); it needs MiniHack's direct path (a glyph map)."""
         self._envs = list(envs)
         self._closed = False
         if not self._envs:
@@ -71,6 +78,15 @@ class LockstepEnvs:
                     f"env 0 observes {space.shape}/{space.dtype}"
                 )
         self.observation_space = space
+        self._bonus = None
+        if exploration_bonus:
+            maps = [getattr(env, "glyph_map", lambda: None)() for env in self._envs]
+            if any(m is None for m in maps):
+                why = getattr(self._envs[0], "slow_reason", None) or "it has no glyph map"
+                self.close()
+                raise ValueError(f"exploration_bonus {exploration_bonus} needs MiniHack's direct path with a "
+                                 f"glyph map; {self._envs[0]!r} has none ({why})")
+            self._bonus = NewCellsBonus(maps, exploration_bonus)
         self._episodes = EpisodeTracker(len(self._envs))
         self._started = False
         self._cpu_total = 0.0  # thread CPU seconds inside reset() and step()
@@ -84,6 +100,7 @@ class LockstepEnvs:
         env_kwargs: Mapping[str, Any] | None = None,
         seed: int | None = None,
         max_episode_steps: int | None = None,
+        exploration_bonus: float = 0.0,
     ) -> LockstepEnvs:
         """Build ``num_envs`` copies of one task via ``make_env``; env i is seeded ``seed + i``.
 
@@ -100,7 +117,7 @@ class LockstepEnvs:
             for env in envs:
                 env.close()
             raise
-        return cls(envs)
+        return cls(envs, exploration_bonus)
 
     @property
     def num_envs(self) -> int:
@@ -139,6 +156,8 @@ class LockstepEnvs:
         obs = self._buffer(out)
         for i, env in enumerate(self._envs):
             obs[i] = env.reset(seed=None if seeds is None else seeds[i])
+        if self._bonus is not None:
+            self._bonus.restart_all()
         self._episodes.reset()
         self._started = True
         self._cpu_total += time.thread_time() - c0
@@ -160,19 +179,26 @@ class LockstepEnvs:
         truncated = np.zeros(self.num_envs, dtype=bool)
         success = np.zeros(self.num_envs, dtype=bool)
         final_obs: dict[int, np.ndarray] = {}
+        bonus, bonus_of = None, None
+        if self._bonus is not None:
+            bonus, bonus_of = np.zeros(self.num_envs, dtype=np.float64), self._bonus
         for i, env in enumerate(self._envs):
             o, r, term, trunc, info = env.step(local_actions[i])
             raw_reward[i] = r
+            if bonus_of is not None:
+                bonus[i] = bonus_of.reward(i)  # from the map this step made, before a reset replaces it
             if term or trunc:
                 terminated[i], truncated[i] = bool(term), bool(trunc) and not term
                 success[i] = bool(info.get("success", False))
                 if truncated[i]:
                     final_obs[i] = np.array(o, copy=True)  # the env may reuse o
                 o = env.reset()
+                if bonus_of is not None:
+                    bonus_of.restart(i)
             obs[i] = o
-        self._episodes.add(raw_reward)
+        self._episodes.add(raw_reward, None if bonus is None else {"exploration": bonus})
         episodes = self._episodes.finish(terminated | truncated, truncated, success)
-        reward = raw_reward.astype(np.float32)
+        reward = (raw_reward if bonus is None else raw_reward + bonus).astype(np.float32)
         self._cpu_total += time.thread_time() - c0
         return StepResult(obs, reward, terminated, truncated, final_obs, episodes)
 

@@ -6,7 +6,7 @@ model, MiniHack's default rewards, Room-Random-5x5 to 0.95 and Corridor-R2 to 0.
 
     python benchmarks/learn.py [--model curricula/models/minihack-quick-glyph.yaml] [--seeds 1 2 3]
         [--tasks room corridor] [--max-seconds 900] [--tag dpnet] [--observation glyph-map]
-        [--entropy-cost 0.001] [--max-steps 600000]
+        [--entropy-cost 0.001] [--max-steps 600000] [--exploration-bonus 0.01]
 
 Besides the first crossing, every run reports its late plateau: the mean of the running return and
 success rate over the records of the run's last third (`late_window`), which separates "fewer wasted
@@ -87,6 +87,8 @@ def main() -> None:
     p.add_argument("--observation", default="glyph-crop",
                    help="env.observation preset (glyph-map: map + crop + blstats)")
     p.add_argument("--entropy-cost", type=float, default=0.01, help="loss.entropy_cost (default: the loss default)")
+    p.add_argument("--exploration-bonus", type=float, default=0.0,
+                   help="env.exploration_bonus: training reward per newly seen map cell (returns stay the task's)")
     args = p.parse_args()
     model = PEER_MODEL
     if args.model:
@@ -98,7 +100,7 @@ def main() -> None:
         for seed in args.seeds:
             print(f"[{label} seed {seed}] training to a mean return of {target}", flush=True)
             config = {"name": f"learn-{task}-{seed}", "seed": seed, "tasks": [{"id": env_id, "type": task}],
-                      "env": {"observation": args.observation},
+                      "env": {"observation": args.observation, "exploration_bonus": args.exploration_bonus},
                       "actors": {"count": 2, "envs_per_actor": 16, "unroll_length": 20},
                       "learner": {"batch_size": 32, "log_every_s": 2, "max_policy_lag": 20},
                       "optimizer": {"name": "rmsprop", "lr": 6e-4, "eps": 0.01}, "model": model,

@@ -76,6 +76,9 @@ class EnvConfig:
                                     factory=dict)
     max_episode_steps: Optional[int] = _f(None, "time limit (truncation) for every task", min=1,
                                           max=MAX_EPISODE_STEPS)
+    exploration_bonus: float = _f(0.0, "MiniHack glyph presets: training reward per map cell the hero sees for "
+                                       "the first time in an episode (0: none); returns and evaluations report "
+                                       "the task's own reward", min=0.0, max=1.0)
 
 
 @dataclass(frozen=True)
@@ -331,6 +334,9 @@ class RunConfig:
         if self.actors.lead_unrolls > self.learner.max_policy_lag:
             raise ValueError(f"actors: lead_unrolls ({self.actors.lead_unrolls}) exceeds learner.max_policy_lag "
                              f"({self.learner.max_policy_lag}): the learner would drop the unrolls made ahead")
+        if self.env.exploration_bonus and self.env.observation not in ("glyph-crop", "glyph-map"):
+            raise ValueError(f"env: exploration_bonus ({self.env.exploration_bonus}) counts glyph-map cells, so it "
+                             f"needs observation glyph-crop or glyph-map, got {self.env.observation!r}")
         cur = self.curriculum
         self.stage_models  # noqa: B018  every grown model block is valid (errors name its key path)
         if not cur.staged:

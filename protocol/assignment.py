@@ -56,6 +56,8 @@ class TaskAssignment:
     # on-policy actors (param_wait_s > 0): unrolls the actor may have outstanding at the learner when it starts
     # the next one (``actors.lead_unrolls``; 0: every unroll is made by the weights it is trained with)
     lead_unrolls: int = 0
+    # MiniHack training tasks: the reward per newly seen map cell (``env.exploration_bonus``; 0: none)
+    exploration_bonus: float = 0.0
 
     @property
     def key(self) -> tuple:
@@ -99,6 +101,7 @@ class TaskAssignment:
             values["eval"] = _eval_from_wire(values["eval"])
         values["smoothness_weight"] = float(values["smoothness_weight"])
         values["param_wait_s"] = float(values["param_wait_s"])
+        values["exploration_bonus"] = float(values["exploration_bonus"])
         return cls(**values)
 
 
@@ -143,6 +146,7 @@ _CHECKS: dict[str, tuple[Callable[[Any], bool], str]] = {
     "eval": (lambda v: v is None or isinstance(v, dict), "a map or null"),
     "park_tasks": (lambda v: _is_int(v) and v >= 0, "a non-negative integer"),
     "lead_unrolls": (lambda v: _is_int(v) and v >= 0, "a non-negative integer"),
+    "exploration_bonus": (lambda v: _finite(v) and v >= 0, "a finite non-negative number"),
 }
 # keys a learner that predates them leaves out: the fields with a default take it
 _OPTIONAL: dict[str, Any] = {f.name: f.default for f in fields(TaskAssignment) if f.default is not MISSING}

@@ -205,8 +205,7 @@ class Run:
     def payload(self, a: Assignment) -> TaskAssignment:
         """Everything an actor needs to run ``a`` (``to_wire()`` of it goes in WELCOME / TASK_ASSIGNMENT)."""
         t = self.by_label[a.task]
-        acfg = self.cfg.actors
-        ev = None
+        acfg, bonus, ev = self.cfg.actors, float(self.cfg.env.exploration_bonus), None
         if a.mode == "eval":
             # the open round's count: the final round's final_episodes, else episodes (per mode)
             ev = EvalSpec(int(self.controller.eval_round_step), int(self.controller.eval_round_episodes),
@@ -217,7 +216,7 @@ class Run:
             envs=int(acfg.envs_per_actor), unroll_length=int(acfg.unroll_length), threads=int(acfg.threads),
             model=dict(self.model_config), model_rev=self.model_rev, spaces=self.info.space_meta(),
             union=self.info.union.to_dict() if self.info.union is not None else None, mode=a.mode,
-            seed=int(self.cfg.seed), smoothness_weight=float(a.smoothness_weight),
+            seed=int(self.cfg.seed), smoothness_weight=float(a.smoothness_weight), exploration_bonus=bonus,
             param_wait_s=float(acfg.param_wait_s) if acfg.wait_for_new_params else 0.0, eval=ev,
             park_tasks=self.park_tasks, lead_unrolls=int(acfg.lead_unrolls))  # 0 unless waiting (validated)
 

@@ -142,6 +142,18 @@ def test_lead_unrolls_needs_waiting_actors_and_a_lag_limit_that_keeps_their_unro
     assert cfg.actors.lead_unrolls == 1 and parse_config(ONE_TASK).actors.lead_unrolls == 0
 
 
+def test_exploration_bonus_needs_a_glyph_preset_and_a_sane_size(tmp_path: Path) -> None:
+    err, path = _error(tmp_path, ONE_TASK + "env:\n  observation: pixel84\n  exploration_bonus: 0.01\n")
+    assert str(err) == (f"{path}: env: exploration_bonus (0.01) counts glyph-map cells, so it needs observation "
+                        "glyph-crop or glyph-map, got 'pixel84'")
+    err, path = _error(tmp_path, ONE_TASK + "env:\n  exploration_bonus: -0.1\n")
+    assert "env.exploration_bonus" in str(err) and "-0.1" in str(err)
+    err, path = _error(tmp_path, ONE_TASK + "env:\n  exploration_bonus: 2\n")
+    assert "env.exploration_bonus" in str(err)
+    cfg = parse_config(ONE_TASK + "env:\n  observation: glyph-map\n  exploration_bonus: 0.01\n")
+    assert cfg.env.exploration_bonus == 0.01 and parse_config(ONE_TASK).env.exploration_bonus == 0.0
+
+
 def test_model_block_needs_an_arch(tmp_path: Path) -> None:
     err, path = _error(tmp_path, ONE_TASK + "model:\n  hidden: [64]\n")
     assert str(err) == f"{path}: model: expected a mapping with an 'arch' key"

@@ -1,5 +1,6 @@
 """`env.observation: glyph-map` end to end: `dpnet model-info` names the branched trunk, and a short real
-`dpnet run` with a DPNet-CNN on the packed map + crop + blstats observation trains."""
+`dpnet run` with a DPNet-CNN on the packed map + crop + blstats observation trains (with the new-cells
+exploration bonus on, whose per-episode extra the learner logs)."""
 from __future__ import annotations
 
 import json
@@ -11,7 +12,8 @@ from deploy.model_info import model_info_text
 
 REPO = Path(__file__).resolve().parents[2]
 
-CONFIG = {"name": "glyph-map", "seed": 5, "steps_per_task": 600, "env": {"observation": "glyph-map"},
+CONFIG = {"name": "glyph-map", "seed": 5, "steps_per_task": 600,
+          "env": {"observation": "glyph-map", "exploration_bonus": 0.05},
           "learner": {"max_policy_lag": 50},
           "model": {"arch": "dpnet-cnn", "embedding_dim": 4, "block_convs": 1, "pool": [3, 3], "hidden": [16], "span": 1,
                     "gate_hidden": 8, "shared_trunk": True,
@@ -37,5 +39,9 @@ def test_a_short_glyph_map_run_trains(tmp_path: Path, tiny_config, dpnet_run_to_
     assert max(r.get("perf/updates", 0) for r in records) >= 5
     losses = [r["loss/total"] for r in records if "loss/total" in r]
     assert losses and all(abs(x) < 1e6 for x in losses)
+    # the new-cells bonus reached the actors (its per-episode extra is logged) and the returns stay the task's
+    bonus = [v for r in records for k, v in r.items() if k.startswith("train/") and k.endswith("/reward/exploration")]
+    assert bonus and all(0.0 <= v <= 0.05 * 21 * 79 for v in bonus)
+    assert all(v <= 1.0 for r in records for k, v in r.items() if k.startswith("train/") and k.endswith("/return"))
     acc = json.loads((run_dir / "accounting.json").read_text())
     assert acc["malformed"] == 0 and all(s["rejected"] == 0 for s in acc["senders"].values())

@@ -18,7 +18,8 @@ EVAL = TaskAssignment(**{**TRAIN.__dict__, "mode": "eval", "eval": EvalSpec(roun
 
 
 @pytest.mark.parametrize("asg", [TRAIN, EVAL, TaskAssignment(**{**TRAIN.__dict__, "param_wait_s": 10.0,
-                                                               "lead_unrolls": 1})])
+                                                               "lead_unrolls": 1}),
+                                 TaskAssignment(**{**TRAIN.__dict__, "exploration_bonus": 0.01})])
 def test_round_trip_through_msgpack(asg: TaskAssignment) -> None:
     wire = msgpack.unpackb(msgpack.packb(asg.to_wire(), use_bin_type=True), raw=False)
     back = TaskAssignment.from_wire(wire)
@@ -47,6 +48,8 @@ def test_key_changes_with_what_needs_a_rebuild() -> None:
     ({"param_wait_s": -1}, "'param_wait_s' must be a finite non-negative"),
     ({"lead_unrolls": -1}, "'lead_unrolls' must be a non-negative integer"),
     ({"lead_unrolls": 1.0}, "'lead_unrolls' must be a non-negative integer"),
+    ({"exploration_bonus": -0.01}, "'exploration_bonus' must be a finite non-negative number"),
+    ({"exploration_bonus": float("inf")}, "'exploration_bonus' must be a finite non-negative number"),
     ({"surprise": 1}, "unknown keys \\['surprise'\\]"),
     ({"mode": "eval"}, "'eval' is required when mode is 'eval'"),
     ({"eval": {"round": 1}}, "eval is missing 'episodes'"),
@@ -64,6 +67,8 @@ def test_missing_key_and_not_a_map() -> None:
     wire = TRAIN.to_wire()
     del wire["lead_unrolls"]  # from a learner that predates the key: no lead
     assert TaskAssignment.from_wire(wire).lead_unrolls == 0
+    del wire["exploration_bonus"]  # likewise: no bonus
+    assert TaskAssignment.from_wire(wire).exploration_bonus == 0.0
     del wire["spaces"]
     with pytest.raises(ProtocolError, match="missing key 'spaces'"):
         TaskAssignment.from_wire(wire)
