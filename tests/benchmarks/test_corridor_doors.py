@@ -36,11 +36,32 @@ def test_play_and_summarise() -> None:
     assert play("MiniHack-Room-5x5-v0", episodes=5, seed=3, progress=False) == rows  # the seed fixes the run
     s = summarise(rows)
     assert s["episodes_closed_seen"] + s["episodes_no_closed_seen"] == 5
+    for r in rows:  # how it ended agrees with success; one count per step; the room's cells were seen
+        assert r["end"] == "success" if r["success"] else r["end"] in ("death", "time limit")
+        assert sum(r["actions"]) == r["length"] and r["cells_seen"] > 0
+        assert not r["success"] or r["goal_seen"]
+    assert sum(e["episodes"] for e in s["ends"].values()) == 5
+    assert sum(e["episodes"] for e in s["start"].values()) == 5
+    assert abs(sum(s["action_share"]) - 1.0) < 1e-9
     made = summarise([{"success": True, "length": 3, "closed_seen": True, "passage_seen": True},
                       {"success": False, "length": 9, "closed_seen": False, "passage_seen": False},
                       {"success": True, "length": 5, "closed_seen": False, "passage_seen": True}])
     assert made["success"] == 2 / 3 and made["success_closed_seen"] == 1.0 and made["success_no_closed_seen"] == 0.5
     assert made["closed_seen_share"] == 1 / 3 and made["mean_length"] == 17 / 3
+    assert made["action_share"] == [] and all(e["episodes"] == 0 for e in made["ends"].values())  # older rows
+    rows = [{"success": True, "length": 2, "end": "success", "closed_seen": False, "passage_seen": False,
+             "goal_seen": True, "cells_seen": 10, "goal_at_start": True, "exit_at_start": False, "actions": [2, 0]},
+            {"success": False, "length": 4, "end": "time limit", "closed_seen": True, "passage_seen": True,
+             "goal_seen": False, "cells_seen": 30, "goal_at_start": False, "exit_at_start": True, "actions": [1, 3]},
+            {"success": False, "length": 6, "end": "death", "closed_seen": False, "passage_seen": False,
+             "goal_seen": True, "cells_seen": 20, "goal_at_start": False, "exit_at_start": False, "actions": [3, 3]}]
+    made = summarise(rows)
+    assert made["action_share"] == [0.5, 0.5]
+    assert made["ends"]["time limit"] == {"episodes": 1, "share": 1 / 3, "goal_seen": 0.0, "cells_seen": 30.0,
+                                          "mean_length": 4.0}
+    assert made["ends"]["death"]["goal_seen"] == 1.0 and made["ends"]["success"]["cells_seen"] == 10.0
+    assert [made["start"][k]["success"] for k in ("goal in view", "an exit in view, no goal", "neither")] == \
+        [1.0, 0.0, 0.0]
     assert summarise([])["success"] is None
 
 
