@@ -50,8 +50,9 @@ def test_result_files_keep_budgets_and_tags_apart() -> None:
 def test_overrides_reach_only_the_arms_they_are_for(configs: dict[str, dict]) -> None:
     for arm in ("naive", "ewc", "dpnet", "dpnet-noreg"):
         cfg = copy.deepcopy(configs[arm])
-        override(cfg, gate_lr_scale=10, gate_eps=1e-8, fisher_estimator="sampled", ewc_lambda=10, entropy_cost=1e-3)
-        parse_config(yaml.safe_dump(cfg), f"<{arm}>")
+        override(cfg, gate_lr_scale=10, gate_eps=1e-8, fisher_estimator="sampled", ewc_lambda=10, entropy_cost=1e-3,
+                 exploration_bonus=0.05)
+        assert parse_config(yaml.safe_dump(cfg), f"<{arm}>").env.exploration_bonus == 0.05
         assert cfg["optimizer"]["gate_lr_scale"] == 10 and cfg["optimizer"]["gate_eps"] == 1e-8
         assert cfg["loss"]["entropy_cost"] == 1e-3
         reg = cfg["curriculum"]["regularizer"]
