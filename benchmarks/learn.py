@@ -7,14 +7,21 @@ model, MiniHack's default rewards, Room-Random-5x5 to 0.95 and Corridor-R2 to 0.
     python benchmarks/learn.py [--model curricula/models/minihack-quick-glyph.yaml] [--seeds 1 2 3]
         [--tasks room corridor] [--max-seconds 900] [--tag dpnet] [--observation glyph-map]
         [--entropy-cost 0.001] [--max-steps 600000] [--exploration-bonus 0.01]
+        [--eval-every 200000 --eval-episodes 32]
 
 Besides the first crossing, every run reports its late plateau: the mean of the running return and
 success rate over the records of the run's last third (`late_window`), which separates "fewer wasted
 actions" (the return, under MiniHack's step penalty) from "reaches the goal more often" (the success).
+The running figures are over the last 100 episodes to finish, so they lean to short episodes: on
+Corridor-R2, where a success takes ~10 steps and a failure 1,000, they overstate the success. With
+``--eval-every N`` the run holds an evaluation round every N steps (``--eval-episodes`` per round, a fixed
+number per env, sampled actions) and reports those rounds (`evaluations`) and their last third
+(`late_eval`), which do not lean.
 """
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
 import tempfile
@@ -72,6 +79,30 @@ def curve(metrics: list[dict], label: str, points: int | None = 200) -> list[lis
     return [[r["step"], r[key], r.get(s_key)] for r in rows[::stride]]
 
 
+def evaluation_rounds(run_dir: str, label: str) -> list[list[float]]:
+    """``[step, return, success, episodes]`` of ``label`` in every evaluation round of ``run_dir``
+    (``evaluations.json``; empty without rounds). Each round runs a fixed number of episodes per env, so
+    unlike the training curve its rate does not lean to the short episodes."""
+    path = os.path.join(run_dir, "evaluations.json")
+    if not os.path.exists(path):
+        return []
+    with open(path, encoding="utf-8") as f:
+        rounds = json.load(f)
+    return [[r["step"], t["return"], t["success"], t["episodes"]] for r in rounds
+            for t in [r.get("tasks", {}).get(label)] if t and t.get("episodes")]
+
+
+def late_evaluation(rounds: list[list[float]], fraction: float = 1 / 3) -> dict[str, float | int | None]:
+    """Episode-weighted return and success of the evaluation rounds in the last ``fraction`` of the steps."""
+    if not rounds:
+        return {"return": None, "success": None, "episodes": 0}
+    start = rounds[-1][0] - fraction * rounds[-1][0]
+    window = [r for r in rounds if r[0] >= start]
+    n = sum(r[3] for r in window)
+    return {"return": sum(r[1] * r[3] for r in window) / n, "success": sum(r[2] * r[3] for r in window) / n,
+            "episodes": n}
+
+
 def _fmt(x: float | None) -> str:
     return "-" if x is None else f"{x:+.3f}"
 
@@ -89,6 +120,9 @@ def main() -> None:
     p.add_argument("--entropy-cost", type=float, default=0.01, help="loss.entropy_cost (default: the loss default)")
     p.add_argument("--exploration-bonus", type=float, default=0.0,
                    help="env.exploration_bonus: training reward per newly seen map cell (returns stay the task's)")
+    p.add_argument("--eval-every", type=int, default=0,
+                   help="an evaluation round every N steps (curriculum.evaluation; 0: none): unbiased success")
+    p.add_argument("--eval-episodes", type=int, default=32, help="episodes per evaluation round")
     args = p.parse_args()
     model = PEER_MODEL
     if args.model:
@@ -106,6 +140,10 @@ def main() -> None:
                       "optimizer": {"name": "rmsprop", "lr": 6e-4, "eps": 0.01}, "model": model,
                       "loss": {"entropy_cost": args.entropy_cost},
                       "curriculum": {"steps_per_task": args.max_steps}}
+            if args.eval_every:
+                config["curriculum"]["evaluation"] = {
+                    "episodes": args.eval_episodes, "final_episodes": args.eval_episodes,
+                    "every_steps": args.eval_every, "at_start": False, "both_modes": False}
             run_dir = tempfile.mkdtemp(dir=bench_dir(), prefix=f"dpnet-learn-{task}-{seed}-")
             res = run_dpnet(config, run_dir, args.max_seconds, progress=False,
                             stop_when=lambda m, l=label, t=target: first_crossing(m, l, t) is not None)
@@ -117,19 +155,22 @@ def main() -> None:
                    "final_return": last.get(f"train/{label}/return"), "steps_run": last.get("step"),
                    "late": late_window(res["metrics"], label), "curve": curve(res["metrics"], label),
                    "edd_metrics": edd, "run_dir": run_dir}
+            row["evaluations"] = evaluation_rounds(run_dir, label)
+            row["late_eval"] = late_evaluation(row["evaluations"])
             out["runs"].append(row)
-            late = row["late"]
+            late, ev = row["late"], row["late_eval"]
             print(f"  -> {'reached' if hit else 'NOT reached'}: {row['env_steps']} steps, {row['wall_s']} s; "
-                  f"last third of {row['steps_run']} steps: return {late['return']}, success {late['success']}",
-                  flush=True)
+                  f"last third of {row['steps_run']} steps: return {late['return']}, success {late['success']}; "
+                  f"evaluation rounds there ({ev['episodes']} episodes): return {ev['return']}, "
+                  f"success {ev['success']}", flush=True)
             save_results(f"learn-{args.tag}", out)
-    print("\n| task | target | seed | env steps to target | wall s | steps run | late return | late success |\n"
-          "|---|---|---|---|---|---|---|---|")
+    print("\n| task | target | seed | env steps to target | wall s | steps run | late return | late success "
+          "| late eval return | late eval success |\n|---|---|---|---|---|---|---|---|---|---|")
     for r in out["runs"]:
-        late = r["late"]
+        late, ev = r["late"], r["late_eval"]
         reached = (f"{r['env_steps']} | {r['wall_s']:.0f}" if r["reached"] else "not reached | -")
         print(f"| {r['task']} | {r['target']} | {r['seed']} | {reached} | {r['steps_run']} | {_fmt(late['return'])} | "
-              f"{_fmt(late['success'])} |")
+              f"{_fmt(late['success'])} | {_fmt(ev['return'])} | {_fmt(ev['success'])} |")
     for task in args.tasks:
         label = TARGETS[task][1]
         steps = [r["env_steps"] for r in out["runs"] if r["task"] == label and r["reached"]]

@@ -1,7 +1,7 @@
 """benchmarks/learn.py's summaries of a run's metrics: the first crossing and the late plateau."""
 from __future__ import annotations
 
-from benchmarks.learn import curve, first_crossing, late_window
+from benchmarks.learn import curve, evaluation_rounds, first_crossing, late_evaluation, late_window
 
 
 def _records(rows: list[tuple[int, float | None, float | None, int]]) -> list[dict]:
@@ -38,3 +38,21 @@ def test_curve_keeps_the_task_records_thinned() -> None:
     rows = curve(m, "T", points=10)
     assert len(rows) == 10 and rows[0] == [0, 0.0, 0.5] and rows[1][0] == 100
     assert curve(m, "other") == []
+
+
+def test_evaluation_rounds_and_their_late_third(tmp_path) -> None:
+    import json
+
+    assert evaluation_rounds(str(tmp_path), "T") == [] and late_evaluation([])["success"] is None
+    rounds = [{"step": 0, "tasks": {"T": {"return": 0.0, "success": 0.0, "episodes": 0}}},  # no episodes: skipped
+              {"step": 400, "tasks": {"T": {"return": -1.0, "success": 0.25, "episodes": 8}}},
+              {"step": 900, "tasks": {"T": {"return": 0.5, "success": 0.5, "episodes": 10}, "U": {}}},
+              {"step": 1200, "tasks": {"T": {"return": 0.2, "success": 0.8, "episodes": 30}}},
+              {"step": 1300, "tasks": {"U": {"return": 1.0, "success": 1.0, "episodes": 4}}}]
+    (tmp_path / "evaluations.json").write_text(json.dumps(rounds))
+    got = evaluation_rounds(str(tmp_path), "T")
+    assert got == [[400, -1.0, 0.25, 8], [900, 0.5, 0.5, 10], [1200, 0.2, 0.8, 30]]
+    late = late_evaluation(got)  # the last third of 1,200 steps: the rounds at 900 and 1,200, by episodes
+    assert late["episodes"] == 40
+    assert abs(late["success"] - (0.5 * 10 + 0.8 * 30) / 40) < 1e-12
+    assert abs(late["return"] - (0.5 * 10 + 0.2 * 30) / 40) < 1e-12
