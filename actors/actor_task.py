@@ -35,6 +35,8 @@ class ActorTask:
         self.plan = EvalPlan(self.eval, self.E) if self.eval is not None else None
         self.T = asg.unroll_length
         seed = (asg.seed * 1_000_003 + actor_id * 10_007 + incarnation * 101) % (2**31 - 1)
+        if self.eval is not None:  # each round plays fresh levels (and action noise); a round repeats exactly
+            seed = (seed + (self.eval.round + 1) * 7_919) % (2**31 - 1)
         self.seed = seed
         self.union = ActionUnion.from_dict(asg.union) if asg.union else None
         self.mask = self.union.mask(asg.env_id) if self.union is not None else None

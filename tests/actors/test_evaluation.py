@@ -129,3 +129,25 @@ def test_the_evaluator_reports_each_modes_episodes_tagged(run: Run) -> None:
     assert closed[-1] == (True, True) and not run.controller.eval_pending()
     h = run.controller.history[-1]
     assert h["final"] and h["episodes"] == {"room": 3} and h["other_mode"]["episodes"] == {"room": 3}
+
+
+def test_each_round_plays_fresh_levels_and_a_round_repeats(run: Run) -> None:
+    """The evaluator's environments are seeded from the round: two rounds start from other levels (Room-Random's
+    random layouts), the same round from the same ones; training tasks keep their seeds."""
+    def first_obs(step: int) -> np.ndarray:
+        _open_round(run, step)
+        task = _Task(_job(run), 0, 0, envs_override=4)
+        try:
+            return task.obs[0].copy()
+        finally:
+            task.close()
+
+    a, b, again = first_obs(500), first_obs(1000), first_obs(500)
+    assert np.array_equal(a, again) and not np.array_equal(a, b)
+    train = run.payload(ActorJob("room", "train", 0.0, False))
+    t1, t2 = _Task(train, 0, 0, envs_override=4), _Task(train, 0, 0, envs_override=4)
+    try:
+        assert t1.seed == t2.seed and np.array_equal(t1.obs[0], t2.obs[0])
+    finally:
+        t1.close()
+        t2.close()
