@@ -7,6 +7,15 @@ on its job (the job's start, or its last report of evaluation episodes). One sil
 job to another actor (:func:`curricula.allocation.allocate`, ``barred``). When every live actor is barred
 the round is closed incomplete with the reason (``evaluations.json``: ``"complete": false, "reason"``).
 A new round clears the bars: an actor that was slow once is tried again.
+
+One evaluator's episodes count per task. When several actors evaluate the same task (every actor once the
+budget is spent, or more evaluators than tasks), each plays the round's full, fixed plan of episodes
+(:mod:`actors.evaluation`); if the round took the first episodes to arrive from any of them, it would take
+the short ones, and on a task whose failures outlast its successes (a time limit) it would overstate the
+success. So each task of the round has an *owner*, the first of its evaluators (by name) when the task
+gets its first, kept while it evaluates that task; only the owner's episodes count, and the others' are
+ignored. Only when an owner leaves the task mid-round (barred, dead) does a new owner's plan complete the
+count that the old one started.
 """
 from __future__ import annotations
 
@@ -27,6 +36,7 @@ class EvaluatorWatch:
         self.round: Optional[int] = None
         self.since: dict[str, tuple[str, float]] = {}  # actor -> (its evaluation task, last progress)
         self.barred: set[str] = set()
+        self.owner: dict[str, str] = {}  # task -> the evaluator whose episodes count this round
         self.timed_out = 0  # evaluation jobs taken away, over the run
 
     def jobs(self, round_step: Optional[int], jobs: Mapping[str, Any], now: float) -> None:
@@ -34,11 +44,20 @@ class EvaluatorWatch:
         if round_step != self.round:
             self.round, self.barred = round_step, set()
             self.since.clear()
+            self.owner.clear()
         evaluating = {n: j.task for n, j in jobs.items() if j.mode == "eval"}
         for n in [n for n in self.since if self.since[n][0] != evaluating.get(n)]:
             del self.since[n]  # no longer evaluating, or on another task: its clock restarts
         for n, task in evaluating.items():
             self.since.setdefault(n, (task, now))
+        for task in set(evaluating.values()):
+            if evaluating.get(self.owner.get(task, "")) != task:  # no owner yet, or it left the task
+                self.owner[task] = min(n for n, t in evaluating.items() if t == task)
+
+    def counts(self, actor: str, task: str) -> bool:
+        """Whether ``actor``'s evaluation episodes of ``task`` count in this round (it owns the task, or
+        the task has no owner: no assignment was made through :meth:`jobs`)."""
+        return self.owner.get(task, actor) == actor
 
     def progress(self, actor: str, now: float) -> None:
         """``actor`` reported evaluation episodes of the open round."""

@@ -224,14 +224,15 @@ class Run:
         """Fold an evaluator's report of this run into the open round: (pending set changed, round closed).
 
         A report of another round (a late one) changes nothing. ``sender``: the reporting actor (its
-        evaluation job made progress)."""
+        evaluation job made progress; only the task's owner counts, :mod:`learner.run.evaluators`)."""
         step = self.controller.eval_round_step
         if rep.run != self.run_id or step is None or rep.round != step:
             return False, False
         if sender is not None and rep.episodes:
             self.evaluators.progress(sender, time.monotonic())
-        closed_before = len(self.controller.history)
-        changed = False
+        if sender is not None and not self.evaluators.counts(sender, rep.task):
+            return False, False  # a second evaluator of the task: only its owner's fixed plan counts
+        closed_before, changed = len(self.controller.history), False
         for ep in rep.episodes:  # mode "eval" (sampled) or EVAL_GREEDY (checked by EvalReport.from_wire)
             self.episodes.add(EpisodeStat(rep.task, ep.episode_return, ep.length, ep.success, ep.mode, ep.extras))
             changed |= self.controller.record_eval(rep.task, ep.episode_return, ep.success,
