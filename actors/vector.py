@@ -179,9 +179,8 @@ class LockstepEnvs:
         truncated = np.zeros(self.num_envs, dtype=bool)
         success = np.zeros(self.num_envs, dtype=bool)
         final_obs: dict[int, np.ndarray] = {}
-        bonus, bonus_of = None, None
-        if self._bonus is not None:
-            bonus, bonus_of = np.zeros(self.num_envs, dtype=np.float64), self._bonus
+        bonus_of = self._bonus
+        bonus = None if bonus_of is None else np.zeros(self.num_envs, dtype=np.float64)
         for i, env in enumerate(self._envs):
             o, r, term, trunc, info = env.step(local_actions[i])
             raw_reward[i] = r

@@ -33,24 +33,25 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
+from actors.envs.exploration import seen_cells  # noqa: E402
 from benchmarks.common import Progress, save_results  # noqa: E402
 
 # NetHack 3.6's map symbols (defsym.h order) after NLE's GLYPH_CMAP_OFF: 12 doorway (no door or broken),
 # 13/14 open door (vertical/horizontal wall), 15/16 closed door. The test checks them against NLE's own
 # screen descriptions.
 DOORWAY, OPEN_DOORS, CLOSED_DOORS = (12,), (13, 14), (15, 16)
-STONE, DOWN_STAIRS = 0, 24  # S_stone (unseen or solid rock), S_dnstair (MiniHack's goal in the corridor tasks)
+DOWN_STAIRS = 24  # S_dnstair, MiniHack's goal in the corridor tasks
 
 
 def door_glyphs() -> dict[str, np.ndarray]:
-    """Glyph ids of the doorway, open-door and closed-door map symbols (and ``passage``: doorway or open)."""
+    """Glyph ids of the doorway, open-door and closed-door map symbols (``passage``: doorway or open) and of the
+    goal (the down staircase)."""
     from nle import nethack
 
     off = nethack.GLYPH_CMAP_OFF
     out = {name: np.array([off + i for i in idx], dtype=np.int16)
            for name, idx in (("doorway", DOORWAY), ("open", OPEN_DOORS), ("closed", CLOSED_DOORS))}
     out["passage"] = np.concatenate((out["doorway"], out["open"]))
-    out["stone"] = np.array([off + STONE], dtype=np.int16)
     out["goal"] = np.array([off + DOWN_STAIRS], dtype=np.int16)
     return out
 
@@ -83,7 +84,7 @@ class EpisodeWatch:
         self.goal = self.goal or goal
         if self.goal_at_start is None:
             self.goal_at_start, self.exit_at_start = goal, closed or passage
-        self.cells = int((self.map != self.glyphs["stone"][0]).sum())  # NetHack's map remembers what was seen
+        self.cells = seen_cells(self.map)  # NetHack's map remembers what was seen
 
     def act(self, action: int) -> None:
         """Count the action taken at this step."""

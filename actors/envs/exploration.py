@@ -19,28 +19,25 @@ each episode's per-step mean bonus is reported as the extra ``reward/exploration
 """
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 
 import numpy as np
 
-__all__ = ["NewCellsBonus", "STONE_GLYPH", "seen_cells"]
+__all__ = ["NewCellsBonus", "seen_cells", "stone_glyph"]
 
 
-def _stone_glyph() -> int:
+@functools.cache
+def stone_glyph() -> int:
+    """NLE's glyph of S_stone, the first map symbol: unseen, or solid rock (NLE imported on first use)."""
     from nle import nethack
 
-    return int(nethack.GLYPH_CMAP_OFF)  # S_stone, the first map symbol: unseen, or solid rock
-
-
-STONE_GLYPH: int | None = None  # resolved on first use, so importing this module does not import NLE
+    return int(nethack.GLYPH_CMAP_OFF)
 
 
 def seen_cells(glyph_map: np.ndarray) -> int:
     """Cells of a glyph map that are not blank stone (seen, or remembered, by the hero)."""
-    global STONE_GLYPH
-    if STONE_GLYPH is None:
-        STONE_GLYPH = _stone_glyph()
-    return int(np.count_nonzero(glyph_map != STONE_GLYPH))
+    return int(np.count_nonzero(glyph_map != stone_glyph()))
 
 
 class NewCellsBonus:
