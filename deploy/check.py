@@ -64,7 +64,7 @@ def check_config(path: str) -> CheckSummary:
     from learner.run.state import task_specs
 
     try:
-        info = describe_task_set(task_specs(cfg), cfg.env.observation)
+        info = describe_task_set(task_specs(cfg), cfg.env.observation, cfg.env.exploration_bonus)
     except ValueError as exc:
         key, sep, problem = str(exc).partition(": ")
         raise ConfigError(path, key if sep else "tasks", problem if sep else str(exc)) from None

@@ -66,16 +66,40 @@ def is_minihack(env_id: str) -> bool:
     return env_id.startswith("MiniHack-")
 
 
-def describe_task_set(tasks: Sequence[TaskSpecLite], observation: str) -> TaskSetInfo:
-    """Work out the shared spaces and per-task masks (builds one environment per family if needed).
+def check_exploration_bonus(tasks: Sequence[TaskSpecLite], observation: str) -> None:
+    """Raise ValueError naming the first task whose environments cannot pay ``env.exploration_bonus``.
+
+    The bonus counts cells of NetHack's glyph map, which an env keeps only on MiniHack's direct path
+    (:mod:`actors.envs.minihack_fast`); this builds each task's env once (no reset) and asks, so a curriculum
+    that the actors could not run is refused when it is submitted, not in an actor restart loop."""
+    for t in tasks:
+        if not is_minihack(t.env_id):
+            raise ValueError(f"tasks: {t.label} ({t.env_id}): env.exploration_bonus counts MiniHack map cells, "
+                             "and this task has no map")
+        env = make_env(t.env_id, observation, dict(t.env_kwargs), seed=0, max_episode_steps=t.max_episode_steps)
+        try:
+            why = None if getattr(env, "fast_path", False) else getattr(env, "slow_reason", None) or "no glyph map"
+        finally:
+            env.close()
+        if why is not None:
+            raise ValueError(f"tasks: {t.label} ({t.env_id}): env.exploration_bonus needs MiniHack's direct path, "
+                             f"which keeps the glyph map the bonus counts; this task does not take it ({why})")
+
+
+def describe_task_set(tasks: Sequence[TaskSpecLite], observation: str,
+                      exploration_bonus: float = 0.0) -> TaskSetInfo:
+    """Work out the shared spaces and per-task masks (builds one environment per family if needed, and one
+    per task with ``exploration_bonus`` > 0: :func:`check_exploration_bonus`).
 
     Raises:
-        ValueError: if the tasks mix MiniHack with continuous-control families, or the continuous
-            tasks disagree on their spaces.
+        ValueError: if the tasks mix MiniHack with continuous-control families, the continuous tasks disagree
+            on their spaces, or a task cannot pay the exploration bonus.
     """
     kinds = {is_minihack(t.env_id) for t in tasks}
     if len(kinds) > 1:
         raise ValueError("tasks: a task set cannot mix MiniHack and continuous-control tasks")
+    if exploration_bonus:
+        check_exploration_bonus(tasks, observation)
     if kinds == {True}:
         union = ActionUnion.from_tasks([(t.env_id, dict(t.env_kwargs)) for t in tasks])
         masks = {t.label: union.mask(t.env_id) for t in tasks}
