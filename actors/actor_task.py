@@ -43,7 +43,8 @@ class ActorTask:
         self.policy = self._make_policy(asg)
         self.envs = make_vector_envs(asg.env_id, asg.observation, self.E, dict(asg.env_kwargs),
                                      seed=seed, max_episode_steps=asg.max_episode_steps,
-                                     exploration_bonus=asg.exploration_bonus if self.mode == "train" else 0.0)
+                                     exploration_bonus=asg.exploration_bonus if self.mode == "train" else 0.0,
+                                     exploration_stop=asg.exploration_stop)
         space = self.envs.observation_space
         self.obs = np.empty((self.T + 1, self.E, *space.shape), dtype=space.dtype)
         self.envs.reset(seeds=[seed + i for i in range(self.E)], out=self.obs[0])

@@ -107,9 +107,9 @@ class BatchedQuadrupedEnvs:
 
 def make_vector_envs(env_id: str, observation: str, num_envs: int, env_kwargs: Optional[Mapping[str, Any]] = None,
                      seed: Optional[int] = None, max_episode_steps: Optional[int] = None,
-                     exploration_bonus: float = 0.0) -> Any:
+                     exploration_bonus: float = 0.0, exploration_stop: str = "never") -> Any:
     """The fastest vector form of a task: one MuJoCo batch for the Go1 terrains, lockstep envs otherwise
-    (``exploration_bonus``: MiniHack's new-cells bonus, :mod:`actors.envs.exploration`)."""
+    (``exploration_bonus``/``exploration_stop``: MiniHack's new-cells bonus, :mod:`actors.envs.exploration`)."""
     if env_id.startswith("dpnet/Go1-"):
         if exploration_bonus:
             raise ValueError(f"exploration_bonus is MiniHack's (newly seen map cells); {env_id} has no map")
@@ -117,4 +117,5 @@ def make_vector_envs(env_id: str, observation: str, num_envs: int, env_kwargs: O
     from actors.vector import LockstepEnvs
 
     return LockstepEnvs.from_task(env_id, observation, num_envs, env_kwargs or {}, seed=seed,
-                                  max_episode_steps=max_episode_steps, exploration_bonus=exploration_bonus)
+                                  max_episode_steps=max_episode_steps, exploration_bonus=exploration_bonus,
+                                  exploration_stop=exploration_stop)

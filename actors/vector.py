@@ -60,10 +60,12 @@ class StepResult:
 class LockstepEnvs:
     """Step a list of envs (all running one task) together; owns and closes them."""
 
-    def __init__(self, envs: Sequence[ActorEnv], exploration_bonus: float = 0.0) -> None:
+    def __init__(self, envs: Sequence[ActorEnv], exploration_bonus: float = 0.0,
+                 exploration_stop: str = "never") -> None:
         """Take ownership of ``envs`` (non-empty, all with the same observation space). ``exploration_bonus``
         > 0 adds :mod:`actors.envs.exploration`'s reward for newly seen map cells to the rewards ``step``
-        returns (not to the episode returns it tallies); it needs MiniHack's direct path (a glyph map)."""
+        returns (not to the episode returns it tallies), ended per episode as ``exploration_stop`` says; it
+        needs MiniHack's direct path (a glyph map)."""
         self._envs = list(envs)
         self._closed = False
         if not self._envs:
@@ -86,7 +88,11 @@ class LockstepEnvs:
                 self.close()
                 raise ValueError(f"exploration_bonus {exploration_bonus} needs MiniHack's direct path with a "
                                  f"glyph map; {self._envs[0]!r} has none ({why})")
-            self._bonus = NewCellsBonus(maps, exploration_bonus)
+            try:
+                self._bonus = NewCellsBonus(maps, exploration_bonus, exploration_stop)
+            except ValueError:
+                self.close()
+                raise
         self._episodes = EpisodeTracker(len(self._envs))
         self._started = False
         self._cpu_total = 0.0  # thread CPU seconds inside reset() and step()
@@ -101,6 +107,7 @@ class LockstepEnvs:
         seed: int | None = None,
         max_episode_steps: int | None = None,
         exploration_bonus: float = 0.0,
+        exploration_stop: str = "never",
     ) -> LockstepEnvs:
         """Build ``num_envs`` copies of one task via ``make_env``; env i is seeded ``seed + i``.
 
@@ -117,7 +124,7 @@ class LockstepEnvs:
             for env in envs:
                 env.close()
             raise
-        return cls(envs, exploration_bonus)
+        return cls(envs, exploration_bonus, exploration_stop)
 
     @property
     def num_envs(self) -> int:

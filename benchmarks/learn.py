@@ -6,7 +6,7 @@ model, MiniHack's default rewards, Room-Random-5x5 to 0.95 and Corridor-R2 to 0.
 
     python benchmarks/learn.py [--model curricula/models/minihack-quick-glyph.yaml] [--seeds 1 2 3]
         [--tasks room corridor] [--max-seconds 900] [--tag dpnet] [--observation glyph-map]
-        [--entropy-cost 0.001] [--max-steps 600000] [--exploration-bonus 0.01]
+        [--entropy-cost 0.001] [--max-steps 600000] [--exploration-bonus 0.01 [--exploration-stop goal_seen]]
         [--eval-every 200000 --eval-episodes 32]
 
 Besides the first crossing, every run reports its late plateau: the mean of the running return and
@@ -120,6 +120,8 @@ def main() -> None:
     p.add_argument("--entropy-cost", type=float, default=0.01, help="loss.entropy_cost (default: the loss default)")
     p.add_argument("--exploration-bonus", type=float, default=0.0,
                    help="env.exploration_bonus: training reward per newly seen map cell (returns stay the task's)")
+    p.add_argument("--exploration-stop", default="never", choices=("never", "goal_seen"),
+                   help="env.exploration_stop: goal_seen ends an episode's bonus once the goal is on the map")
     p.add_argument("--eval-every", type=int, default=0,
                    help="an evaluation round every N steps (curriculum.evaluation; 0: none): unbiased success")
     p.add_argument("--eval-episodes", type=int, default=32, help="episodes per evaluation round")
@@ -134,7 +136,8 @@ def main() -> None:
         for seed in args.seeds:
             print(f"[{label} seed {seed}] training to a mean return of {target}", flush=True)
             config = {"name": f"learn-{task}-{seed}", "seed": seed, "tasks": [{"id": env_id, "type": task}],
-                      "env": {"observation": args.observation, "exploration_bonus": args.exploration_bonus},
+                      "env": {"observation": args.observation, "exploration_bonus": args.exploration_bonus,
+                              "exploration_stop": args.exploration_stop},
                       "actors": {"count": 2, "envs_per_actor": 16, "unroll_length": 20},
                       "learner": {"batch_size": 32, "log_every_s": 2, "max_policy_lag": 20},
                       "optimizer": {"name": "rmsprop", "lr": 6e-4, "eps": 0.01}, "model": model,

@@ -79,6 +79,9 @@ class EnvConfig:
     exploration_bonus: float = _f(0.0, "MiniHack glyph presets: training reward per map cell the hero sees for "
                                        "the first time in an episode (0: none); returns and evaluations report "
                                        "the task's own reward", min=0.0, max=1.0)
+    exploration_stop: Literal["never", "goal_seen"] = _f(
+        "never", "when an episode's exploration bonus ends: never, or goal_seen (once the down staircase, the "
+                 "navigation tasks' goal, is on the map, so exploring cannot outbid the goal)")
 
 
 @dataclass(frozen=True)

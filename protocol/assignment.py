@@ -13,6 +13,7 @@ from typing import Any, Callable, Mapping, Optional
 from protocol.errors import ProtocolError
 
 MODES = ("train", "eval")
+EXPLORATION_STOPS = ("never", "goal_seen")  # actors.envs.exploration.STOPS (protocol imports no actor code)
 
 
 @dataclass(frozen=True)
@@ -58,6 +59,8 @@ class TaskAssignment:
     lead_unrolls: int = 0
     # MiniHack training tasks: the reward per newly seen map cell (``env.exploration_bonus``; 0: none)
     exploration_bonus: float = 0.0
+    # when an episode's bonus ends (``env.exploration_stop``: never, or once the goal is on the map)
+    exploration_stop: str = "never"
 
     @property
     def key(self) -> tuple:
@@ -147,6 +150,7 @@ _CHECKS: dict[str, tuple[Callable[[Any], bool], str]] = {
     "park_tasks": (lambda v: _is_int(v) and v >= 0, "a non-negative integer"),
     "lead_unrolls": (lambda v: _is_int(v) and v >= 0, "a non-negative integer"),
     "exploration_bonus": (lambda v: _finite(v) and v >= 0, "a finite non-negative number"),
+    "exploration_stop": (lambda v: v in EXPLORATION_STOPS, f"one of {list(EXPLORATION_STOPS)}"),
 }
 # keys a learner that predates them leaves out: the fields with a default take it
 _OPTIONAL: dict[str, Any] = {f.name: f.default for f in fields(TaskAssignment) if f.default is not MISSING}

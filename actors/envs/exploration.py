@@ -16,6 +16,13 @@ corridor and maze tasks; it needs no model and no state beyond one integer per e
 training signal only: episode returns, success and evaluations report the task's own reward
 (:class:`actors.vector.LockstepEnvs` adds it to the reward it returns, not to the returns it tallies), and
 each episode's per-step mean bonus is reported as the extra ``reward/exploration``.
+
+``env.exploration_stop: goal_seen`` ends the bonus for the rest of an episode once the goal (the down
+staircase, the goal of every MiniHack navigation task) is on the map: the step that reveals it is still
+paid, later steps are not, and an episode whose first observation shows the goal earns nothing. Without it
+(``never``, the default) a large ``beta`` outbids the goal's reward of 1: a hundred unseen cells are worth
+``100 * beta``, and a policy that sees the goal may prefer to explore on. With it, uncovering the map pays
+only while it is the way to the goal.
 """
 from __future__ import annotations
 
@@ -24,7 +31,10 @@ from collections.abc import Sequence
 
 import numpy as np
 
-__all__ = ["NewCellsBonus", "seen_cells", "stone_glyph"]
+__all__ = ["STOPS", "NewCellsBonus", "goal_glyph", "seen_cells", "stone_glyph"]
+
+STOPS = ("never", "goal_seen")  # when an episode's bonus ends (``env.exploration_stop``)
+DOWN_STAIRS = 24  # S_dnstair's index in NetHack's map symbols
 
 
 @functools.cache
@@ -35,6 +45,14 @@ def stone_glyph() -> int:
     return int(nethack.GLYPH_CMAP_OFF)
 
 
+@functools.cache
+def goal_glyph() -> int:
+    """NLE's glyph of S_dnstair, the down staircase: the goal of MiniHack's navigation tasks."""
+    from nle import nethack
+
+    return int(nethack.GLYPH_CMAP_OFF) + DOWN_STAIRS
+
+
 def seen_cells(glyph_map: np.ndarray) -> int:
     """Cells of a glyph map that are not blank stone (seen, or remembered, by the hero)."""
     return int(np.count_nonzero(glyph_map != stone_glyph()))
@@ -43,17 +61,25 @@ def seen_cells(glyph_map: np.ndarray) -> int:
 class NewCellsBonus:
     """The bonus for E environments whose live glyph maps are ``maps`` (views NetHack rewrites in place)."""
 
-    def __init__(self, maps: Sequence[np.ndarray], beta: float) -> None:
-        """``beta`` > 0 and finite: the reward per newly seen cell."""
+    def __init__(self, maps: Sequence[np.ndarray], beta: float, stop: str = "never") -> None:
+        """``beta`` > 0 and finite: the reward per newly seen cell; ``stop``: one of :data:`STOPS`."""
         if not np.isfinite(beta) or beta <= 0:
             raise ValueError(f"exploration bonus beta must be a finite positive number, got {beta!r}")
+        if stop not in STOPS:
+            raise ValueError(f"exploration_stop must be one of {list(STOPS)}, got {stop!r}")
         self.maps = list(maps)
         self.beta = float(beta)
+        self.stop = stop
         self.best = np.zeros(len(self.maps), dtype=np.int64)
+        self.stopped = np.zeros(len(self.maps), dtype=bool)  # this episode's bonus has ended
+
+    def _goal_in_view(self, i: int) -> bool:
+        return self.stop == "goal_seen" and bool(np.any(self.maps[i] == goal_glyph()))
 
     def restart(self, i: int) -> None:
         """Environment ``i`` has just been reset: what its first observation shows is the new baseline."""
         self.best[i] = seen_cells(self.maps[i])
+        self.stopped[i] = self._goal_in_view(i)
 
     def restart_all(self) -> None:
         """Every environment has just been reset."""
@@ -62,9 +88,12 @@ class NewCellsBonus:
 
     def reward(self, i: int) -> float:
         """The bonus of environment ``i``'s step that just ran (call before resetting an ended episode)."""
+        if self.stopped[i]:
+            return 0.0
         cells = seen_cells(self.maps[i])
         new = cells - int(self.best[i])
         if new <= 0:
             return 0.0
         self.best[i] = cells
+        self.stopped[i] = self._goal_in_view(i)  # the step that reveals the goal is still paid
         return self.beta * new

@@ -39,9 +39,7 @@ STATE_FORMAT = 1
 
 def resolve_device(name: str) -> torch.device:
     """``auto`` -> the first GPU when present, else the CPU; anything else as torch reads it."""
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    return torch.device(name)
+    return torch.device(("cuda" if torch.cuda.is_available() else "cpu") if name == "auto" else name)
 
 
 def task_specs(cfg: RunConfig) -> list[TaskSpecLite]:
@@ -103,7 +101,7 @@ class Run:
         self.park_tasks = park_tasks(cfg)  # the same in every assignment of the run
         self.tasks = task_specs(cfg)
         self.by_label = {t.label: t for t in self.tasks}
-        self.info = describe_task_set(self.tasks, cfg.env.observation)
+        self.info = describe_task_set(self.tasks, cfg.env.observation, cfg.env.exploration_bonus)
         self.controller = Controller(cfg)
         self.model_config: ModelConfig = self.controller.model_config(0)
         self.model_rev = 0
@@ -205,18 +203,19 @@ class Run:
     def payload(self, a: Assignment) -> TaskAssignment:
         """Everything an actor needs to run ``a`` (``to_wire()`` of it goes in WELCOME / TASK_ASSIGNMENT)."""
         t = self.by_label[a.task]
-        acfg, bonus, ev = self.cfg.actors, float(self.cfg.env.exploration_bonus), None
+        acfg, env, ev = self.cfg.actors, self.cfg.env, None
         if a.mode == "eval":
             # the open round's count: the final round's final_episodes, else episodes (per mode)
             ev = EvalSpec(int(self.controller.eval_round_step), int(self.controller.eval_round_episodes),
                           bool(a.greedy), bool(self.cfg.curriculum.evaluation.both_modes))
         return TaskAssignment(
             run=self.run_id, task=t.label, env_id=t.env_id, env_kwargs=dict(t.env_kwargs),
-            max_episode_steps=t.max_episode_steps, observation=self.cfg.env.observation,
+            max_episode_steps=t.max_episode_steps, observation=env.observation,
             envs=int(acfg.envs_per_actor), unroll_length=int(acfg.unroll_length), threads=int(acfg.threads),
             model=dict(self.model_config), model_rev=self.model_rev, spaces=self.info.space_meta(),
             union=self.info.union.to_dict() if self.info.union is not None else None, mode=a.mode,
-            seed=int(self.cfg.seed), smoothness_weight=float(a.smoothness_weight), exploration_bonus=bonus,
+            seed=int(self.cfg.seed), smoothness_weight=float(a.smoothness_weight),
+            exploration_bonus=float(env.exploration_bonus), exploration_stop=str(env.exploration_stop),
             param_wait_s=float(acfg.param_wait_s) if acfg.wait_for_new_params else 0.0, eval=ev,
             park_tasks=self.park_tasks, lead_unrolls=int(acfg.lead_unrolls))  # 0 unless waiting (validated)
 

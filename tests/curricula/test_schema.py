@@ -152,6 +152,11 @@ def test_exploration_bonus_needs_a_glyph_preset_and_a_sane_size(tmp_path: Path) 
     assert "env.exploration_bonus" in str(err)
     cfg = parse_config(ONE_TASK + "env:\n  observation: glyph-map\n  exploration_bonus: 0.01\n")
     assert cfg.env.exploration_bonus == 0.01 and parse_config(ONE_TASK).env.exploration_bonus == 0.0
+    assert cfg.env.exploration_stop == "never"
+    err, path = _error(tmp_path, ONE_TASK + "env:\n  exploration_bonus: 0.05\n  exploration_stop: goal\n")
+    assert "env.exploration_stop" in str(err) and "goal_seen" in str(err) and "'goal'" in str(err)
+    stop = parse_config(ONE_TASK + "env:\n  exploration_bonus: 0.05\n  exploration_stop: goal_seen\n")
+    assert stop.env.exploration_stop == "goal_seen"
 
 
 def test_model_block_needs_an_arch(tmp_path: Path) -> None:

@@ -13,7 +13,7 @@ from deploy.model_info import model_info_text
 REPO = Path(__file__).resolve().parents[2]
 
 CONFIG = {"name": "glyph-map", "seed": 5, "steps_per_task": 600,
-          "env": {"observation": "glyph-map", "exploration_bonus": 0.05},
+          "env": {"observation": "glyph-map", "exploration_bonus": 0.05, "exploration_stop": "goal_seen"},
           "learner": {"max_policy_lag": 50},
           "model": {"arch": "dpnet-cnn", "embedding_dim": 4, "block_convs": 1, "pool": [3, 3], "hidden": [16], "span": 1,
                     "gate_hidden": 8, "shared_trunk": True,

@@ -19,7 +19,9 @@ EVAL = TaskAssignment(**{**TRAIN.__dict__, "mode": "eval", "eval": EvalSpec(roun
 
 @pytest.mark.parametrize("asg", [TRAIN, EVAL, TaskAssignment(**{**TRAIN.__dict__, "param_wait_s": 10.0,
                                                                "lead_unrolls": 1}),
-                                 TaskAssignment(**{**TRAIN.__dict__, "exploration_bonus": 0.01})])
+                                 TaskAssignment(**{**TRAIN.__dict__, "exploration_bonus": 0.01}),
+                                 TaskAssignment(**{**TRAIN.__dict__, "exploration_bonus": 0.05,
+                                                   "exploration_stop": "goal_seen"})])
 def test_round_trip_through_msgpack(asg: TaskAssignment) -> None:
     wire = msgpack.unpackb(msgpack.packb(asg.to_wire(), use_bin_type=True), raw=False)
     back = TaskAssignment.from_wire(wire)
@@ -50,6 +52,8 @@ def test_key_changes_with_what_needs_a_rebuild() -> None:
     ({"lead_unrolls": 1.0}, "'lead_unrolls' must be a non-negative integer"),
     ({"exploration_bonus": -0.01}, "'exploration_bonus' must be a finite non-negative number"),
     ({"exploration_bonus": float("inf")}, "'exploration_bonus' must be a finite non-negative number"),
+    ({"exploration_stop": "goal"}, "'exploration_stop' must be one of \\['never', 'goal_seen'\\]"),
+    ({"exploration_stop": None}, "'exploration_stop' must be one of"),
     ({"surprise": 1}, "unknown keys \\['surprise'\\]"),
     ({"mode": "eval"}, "'eval' is required when mode is 'eval'"),
     ({"eval": {"round": 1}}, "eval is missing 'episodes'"),
