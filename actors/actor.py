@@ -187,8 +187,13 @@ class Actor:
         return is_needed(need, self.name, self.sent_by_run.get(run, 0) - 1) if said == run else None
 
     def _apply_params(self) -> None:
+        """Load the newest published weights into the current task's policy. An evaluation job keeps the
+        weights it started with: a round measures one version of the policy, not the versions training
+        publishes while its episodes run (the newest weights stay pending for the next job)."""
         msg, task = self.pending_params, self.task
         if msg is None or task is None or msg.meta.get("run") != task.asg.run:
+            return
+        if task.mode == "eval" and task.policy.version >= 0:
             return
         if msg.policy_version != task.policy.version:
             try:

@@ -151,3 +151,35 @@ def test_each_round_plays_fresh_levels_and_a_round_repeats(run: Run) -> None:
     finally:
         t1.close()
         t2.close()
+
+
+def test_an_evaluation_job_keeps_the_weights_it_started_with(run: Run) -> None:
+    """Weights published while a round's episodes run are not loaded into the evaluator (the round measures one
+    version); they stay pending and a training job loads them."""
+    from protocol.messages import Kind, Message
+
+    _open_round(run, 500)
+    actor = Actor("tcp://127.0.0.1:1", name="ev")  # never started: no sockets are used
+    weights = {k: v.numpy() for k, v in run.model.state_dict().items()}
+    newer = Message(Kind.PARAMETERS, policy_version=2, meta={"run": "r1"},
+                    arrays={k: np.full_like(v, 0.5) for k, v in weights.items()})
+    task = _Task(_job(run), 0, 0, envs_override=4)
+    train = _Task(run.payload(ActorJob("room", "train", 0.0, False)), 0, 0, envs_override=4)
+    try:
+        actor.task, actor.pending_params = task, Message(Kind.PARAMETERS, policy_version=1, meta={"run": "r1"},
+                                                         arrays=weights)
+        actor._apply_params()  # the job's first weights are loaded
+        assert task.policy.version == 1 and actor.pending_params is None
+        actor._evaluate(task)
+        actor.pending_params = newer
+        actor._apply_params()
+        assert task.policy.version == 1 and actor.pending_params is newer
+        first = next(iter(task.policy.model.state_dict().values()))
+        assert not torch.all(first == 0.5)
+        actor.task = train
+        actor._apply_params()
+        assert train.policy.version == 2 and actor.pending_params is None
+    finally:
+        task.close()
+        train.close()
+        actor.ctx.destroy(linger=0)
