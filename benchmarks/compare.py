@@ -94,15 +94,18 @@ def arm_config(base: dict[str, Any], arm: str, plain: dict[str, Any], dpnet: dic
 
 def override(cfg: dict[str, Any], gate_lr_scale: Optional[float] = None, gate_eps: Optional[float] = None,
              fisher_estimator: Optional[str] = None, ewc_lambda: Optional[float] = None,
-             entropy_cost: Optional[float] = None, exploration_bonus: Optional[float] = None) -> None:
+             entropy_cost: Optional[float] = None, exploration_bonus: Optional[float] = None,
+             exploration_stop: Optional[str] = None) -> None:
     """Apply the command line's settings (None: keep the quick config's) to one arm's ``cfg`` in place. The gate
     settings go to every arm (a no-op for the plain network, which has no gates, so budgets stay equal); the
     Fisher estimator and lambda only to the arms whose regulariser is EWC; the entropy cost and the
-    exploration bonus to every arm."""
+    exploration bonus (and when it stops) to every arm."""
     if entropy_cost is not None:
         cfg.setdefault("loss", {})["entropy_cost"] = entropy_cost
     if exploration_bonus is not None:
         cfg.setdefault("env", {})["exploration_bonus"] = exploration_bonus
+    if exploration_stop is not None:
+        cfg.setdefault("env", {})["exploration_stop"] = exploration_stop
     if gate_lr_scale is not None:
         cfg.setdefault("optimizer", {})["gate_lr_scale"] = gate_lr_scale
     if gate_eps is not None:
@@ -269,6 +272,8 @@ def main() -> None:
                    help="loss.entropy_cost of every arm (default: the quick config's, Table S1's 0.01)")
     p.add_argument("--exploration-bonus", type=float, default=None,
                    help="env.exploration_bonus of every arm: training reward per newly seen map cell (default: none)")
+    p.add_argument("--exploration-stop", choices=("never", "goal_seen"), default=None,
+                   help="env.exploration_stop of every arm (goal_seen: no bonus once the goal is on the map)")
     p.add_argument("--tag", default="", help="a variant's name in its result files (e.g. gates10)")
     args = p.parse_args()
 
@@ -283,7 +288,7 @@ def main() -> None:
     for cfg in cfgs.values():
         override(cfg, gate_lr_scale=args.gate_lr_scale, gate_eps=args.gate_eps,
                  fisher_estimator=args.fisher_estimator, ewc_lambda=args.ewc_lambda, entropy_cost=args.entropy_cost,
-                 exploration_bonus=args.exploration_bonus)
+                 exploration_bonus=args.exploration_bonus, exploration_stop=args.exploration_stop)
     counts = {a: parameter_count(cfgs[(a, args.seeds[0])]) for a in args.arms}
     print("parameters: " + ", ".join(f"{a} {n:,}" for a, n in counts.items()), flush=True)
     lo, hi = min(counts.values()), max(counts.values())

@@ -51,8 +51,9 @@ def test_overrides_reach_only_the_arms_they_are_for(configs: dict[str, dict]) ->
     for arm in ("naive", "ewc", "dpnet", "dpnet-noreg"):
         cfg = copy.deepcopy(configs[arm])
         override(cfg, gate_lr_scale=10, gate_eps=1e-8, fisher_estimator="sampled", ewc_lambda=10, entropy_cost=1e-3,
-                 exploration_bonus=0.05)
-        assert parse_config(yaml.safe_dump(cfg), f"<{arm}>").env.exploration_bonus == 0.05
+                 exploration_bonus=0.05, exploration_stop="goal_seen")
+        env = parse_config(yaml.safe_dump(cfg), f"<{arm}>").env
+        assert env.exploration_bonus == 0.05 and env.exploration_stop == "goal_seen"
         assert cfg["optimizer"]["gate_lr_scale"] == 10 and cfg["optimizer"]["gate_eps"] == 1e-8
         assert cfg["loss"]["entropy_cost"] == 1e-3
         reg = cfg["curriculum"]["regularizer"]
