@@ -92,8 +92,10 @@ class NewCellsBonus:
             return 0.0
         cells = seen_cells(self.maps[i])
         new = cells - int(self.best[i])
+        # the step that reveals the goal is still paid; the goal may also appear on a cell already seen
+        # (a monster that stood on the stairs moves away), which ends the bonus as well
+        self.stopped[i] = self._goal_in_view(i)
         if new <= 0:
             return 0.0
         self.best[i] = cells
-        self.stopped[i] = self._goal_in_view(i)  # the step that reveals the goal is still paid
         return self.beta * new

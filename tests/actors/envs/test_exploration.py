@@ -95,6 +95,10 @@ def test_goal_seen_ends_the_episode_bonus() -> None:
     assert not gated.stopped[0]
     maps[0][0, 0] = 1
     assert gated.reward(0) == pytest.approx(0.5)
+    maps[0][0, 0] = goal  # the goal shows on a cell already seen (a monster left the stairs): no new cell ...
+    assert gated.reward(0) == 0.0 and gated.stopped[0]
+    maps[0][0, 1] = 1
+    assert gated.reward(0) == 0.0  # ... and the bonus has ended all the same
     with pytest.raises(ValueError, match="exploration_stop"):
         NewCellsBonus(maps, 0.5, "goal")
 
