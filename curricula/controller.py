@@ -170,14 +170,14 @@ class Controller:
         self.rounds.abandon(reason)
 
     def record_eval(self, task: str, episode_return: float, success: Optional[bool] = None,
-                    greedy: Optional[bool] = None) -> bool:
-        """Count one finished evaluation episode (``greedy``: its mode; None: the primary one); True when
-        the set of pending tasks changed.
+                    greedy: Optional[bool] = None, version: Optional[int] = None) -> bool:
+        """Count one finished evaluation episode (``greedy``: its mode; None: the primary one; ``version``: the
+        policy version that played it); True when the set of pending tasks changed.
 
         Episodes beyond the round's count per task and mode, of unknown tasks, or with no round open are
         ignored. The round closes (into ``history``) when every task has its episodes in both modes.
         """
-        return self.rounds.record(task, episode_return, success, greedy)
+        return self.rounds.record(task, episode_return, success, greedy, version)
 
     def finished(self, env_steps: int) -> bool:
         """The budget is spent and the final evaluation (if configured) is done."""

@@ -94,7 +94,7 @@ class EvaluationRounds:
 
     def _new_round(self, at_step: int, final: bool) -> dict[str, Any]:
         return {"step": at_step, "final": final, "episodes": self.episodes_for(final),
-                **_side(self.labels), "other": _side(self.labels) if self.both else None}
+                **_side(self.labels), "other": _side(self.labels) if self.both else None, "versions": {}}
 
     def _open(self, at_step: int, final: bool) -> None:
         self._round = self._new_round(at_step, final)
@@ -133,10 +133,11 @@ class EvaluationRounds:
         return [x for x in self._round["returns"] if self._task_pending(x)]
 
     def record(self, task: str, episode_return: float, success: Optional[bool] = None,
-               greedy: Optional[bool] = None) -> bool:
+               greedy: Optional[bool] = None, version: Optional[int] = None) -> bool:
         """Count one finished evaluation episode; True when the set of pending tasks changed.
 
-        ``greedy``: the mode the episode was played in (None: the primary mode). Episodes beyond the
+        ``greedy``: the mode the episode was played in (None: the primary mode); ``version``: the policy
+        version that played it (the round reports each task's lowest and highest). Episodes beyond the
         round's count per task and mode, of the other mode without ``both_modes``, of unknown tasks, or
         with no round open are ignored. The round closes (into ``history``) when every task has its episodes.
         """
@@ -148,6 +149,9 @@ class EvaluationRounds:
             return False
         was_pending = self._task_pending(task)
         side["returns"][task].append(float(episode_return))
+        if version is not None:
+            lo, hi = rnd["versions"].get(task, (int(version), int(version)))
+            rnd["versions"][task] = [min(lo, int(version)), max(hi, int(version))]
         if success is not None:
             side["success"][task].append(bool(success))
         if self._task_pending(task) or not was_pending:
@@ -170,6 +174,8 @@ class EvaluationRounds:
         if rnd["other"] is not None:
             entry["other_mode"] = {"mode": mode_name(not primary),
                                    **_summary(rnd["other"]["returns"], rnd["other"]["success"])}
+        if rnd.get("versions"):  # the policy versions that played each task's episodes: [lowest, highest]
+            entry["policy_versions"] = {k: list(v) for k, v in rnd["versions"].items()}
         if not complete:
             entry["reason"] = reason or "closed before every task had its episodes"
         return entry
@@ -223,7 +229,8 @@ class EvaluationRounds:
             other = rnd.get("other")
             self._round = {"step": int(rnd["step"]), "final": final,
                            "episodes": int(rnd.get("episodes") or self.episodes_for(final)), **side(rnd),
-                           "other": (side(other) if other is not None else _side(self.labels)) if self.both else None}
+                           "other": (side(other) if other is not None else _side(self.labels)) if self.both else None,
+                           "versions": {k: [int(x) for x in v] for k, v in (rnd.get("versions") or {}).items()}}
         self.history = copy.deepcopy([dict(h) for h in state["history"]])
         self.last_step = state["last_eval_step"]
         queued = state.get("queued")  # absent in state saved before `overdue`

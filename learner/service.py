@@ -323,7 +323,7 @@ class LearnerService:
             if run is None or rep.run != run.run_id:
                 self.acc.episodes_of_other_run(len(rep.episodes))
                 continue
-            moved, closed = run.record_eval(rep, name)
+            moved, closed = run.record_eval(rep, name, msg.policy_version)
             changed |= moved
             if closed:
                 publish_round(run, self.sinks)

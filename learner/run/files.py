@@ -56,7 +56,7 @@ def _mode_record(entry: Mapping[str, Any]) -> dict[str, Any]:
 def eval_record(entry: Mapping[str, Any]) -> dict[str, Any]:
     """One controller history entry in the ``evaluations.json`` shape (older entries without the modes too)."""
     rec = {"step": entry["step"], **_mode_record(entry), "complete": bool(entry.get("complete", True))}
-    for key in ("mode", "final"):
+    for key in ("mode", "final", "policy_versions"):  # policy_versions: {task: [lowest, highest]}
         if key in entry:
             rec[key] = entry[key]
     if isinstance(entry.get("other_mode"), Mapping):

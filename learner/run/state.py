@@ -219,11 +219,12 @@ class Run:
             param_wait_s=float(acfg.param_wait_s) if acfg.wait_for_new_params else 0.0, eval=ev,
             park_tasks=self.park_tasks, lead_unrolls=int(acfg.lead_unrolls))  # 0 unless waiting (validated)
 
-    def record_eval(self, rep: EvalReport, sender: Optional[str] = None) -> tuple[bool, bool]:
+    def record_eval(self, rep: EvalReport, sender: Optional[str] = None,
+                    version: Optional[int] = None) -> tuple[bool, bool]:
         """Fold an evaluator's report of this run into the open round: (pending set changed, round closed).
 
-        A report of another round (a late one) changes nothing. ``sender``: the reporting actor (its
-        evaluation job made progress; only the task's owner counts, :mod:`learner.run.evaluators`)."""
+        A late report changes nothing. ``sender``: the reporting actor (only a task's owner counts,
+        :mod:`learner.run.evaluators`); ``version``: the policy version of its episodes (the round records it)."""
         step = self.controller.eval_round_step
         if rep.run != self.run_id or step is None or rep.round != step:
             return False, False
@@ -235,7 +236,7 @@ class Run:
         for ep in rep.episodes:  # mode "eval" (sampled) or EVAL_GREEDY (checked by EvalReport.from_wire)
             self.episodes.add(EpisodeStat(rep.task, ep.episode_return, ep.length, ep.success, ep.mode, ep.extras))
             changed |= self.controller.record_eval(rep.task, ep.episode_return, ep.success,
-                                                   greedy=ep.mode == EVAL_GREEDY)
+                                                   greedy=ep.mode == EVAL_GREEDY, version=version)
         return changed, len(self.controller.history) > closed_before
 
     def watch_evaluators(self, alive: Sequence[str]) -> bool:

@@ -195,3 +195,20 @@ def test_results_have_the_standard_error_of_every_final_reward(tmp_path: Path) -
 def test_standard_error_helper() -> None:
     assert standard_error([]) is None and standard_error([1.0]) is None
     assert standard_error([1.0, 2.0, 4.0]) == pytest.approx(np.std([1, 2, 4], ddof=1) / math.sqrt(3))
+
+
+def test_a_round_records_the_policy_versions_that_played_each_task() -> None:
+    """Each task's lowest and highest version go into the round's record (evaluations.json), also across a
+    checkpoint of the open round; episodes without a version leave a task out."""
+    cfg = config("episodes: 2, final_episodes: 2, at_start: false, both_modes: false")
+    ctl = Controller(cfg)
+    ctl.advance(-1, 200)
+    ctl.record_eval("A", 1.0, True, version=7)
+    back = Controller(cfg)
+    back.load_state_dict(json.loads(json.dumps(ctl.state_dict())))
+    for c in (ctl, back):
+        c.record_eval("A", 0.0, False, version=5)
+        c.record_eval("B", 1.0, True)
+        c.record_eval("B", 1.0, True)
+    assert ctl.history == back.history and ctl.history[-1]["policy_versions"] == {"A": [5, 7]}
+    assert eval_record(ctl.history[-1])["policy_versions"] == {"A": [5, 7]}

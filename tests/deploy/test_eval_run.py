@@ -89,6 +89,10 @@ def test_rounds_due_faster_than_one_evaluator_runs_them_wait_and_complete(tmp_pa
     for e in opened:
         assert e["complete"] is True, e
         assert {t: v["episodes"] for t, v in e["tasks"].items()} == {"room": 8, "dark": 8}
+        # each task's episodes come from one version of the policy (an evaluator keeps its job's weights),
+        # also in the rounds that run while training goes on
+        assert set(e["policy_versions"]) == {"room", "dark"}, e
+        assert all(lo == hi for lo, hi in e["policy_versions"].values()), e["policy_versions"]
     skipped = [e for e in evals if e not in opened]
     assert all(v["episodes"] == 0 for e in skipped for v in e["tasks"].values())
     assert [e["step"] for e in evals] == sorted(e["step"] for e in evals)
