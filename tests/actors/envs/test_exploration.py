@@ -178,7 +178,8 @@ def test_a_task_off_the_direct_path_is_refused_when_the_run_is_described() -> No
     """MiniHack-Eat has a reward manager, so its envs keep no glyph map: a curriculum with the bonus is refused
     with the task's name (not in the actors' restart loop); without the bonus the same task set is fine."""
     tasks = [TaskSpecLite("room", "MiniHack-Room-5x5-v0", {}, None), TaskSpecLite("eat", "MiniHack-Eat-v0", {}, None)]
-    with pytest.raises(ValueError, match=r"tasks: eat \(MiniHack-Eat-v0\): env.exploration_bonus needs .*reward manager"):
+    refused = r"tasks: eat \(MiniHack-Eat-v0\): env.exploration_bonus needs .*reward manager"
+    with pytest.raises(ValueError, match=refused):
         describe_task_set(tasks, "glyph-crop", exploration_bonus=0.05)
     assert describe_task_set(tasks, "glyph-crop").union is not None
     describe_task_set(tasks[:1], "glyph-crop", exploration_bonus=0.05)
