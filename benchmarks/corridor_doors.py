@@ -33,14 +33,13 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from actors.envs.exploration import seen_cells  # noqa: E402
+from actors.envs.exploration import goal_glyph, seen_cells  # noqa: E402
 from benchmarks.common import Progress, save_results  # noqa: E402
 
 # NetHack 3.6's map symbols (defsym.h order) after NLE's GLYPH_CMAP_OFF: 12 doorway (no door or broken),
 # 13/14 open door (vertical/horizontal wall), 15/16 closed door. The test checks them against NLE's own
 # screen descriptions.
 DOORWAY, OPEN_DOORS, CLOSED_DOORS = (12,), (13, 14), (15, 16)
-DOWN_STAIRS = 24  # S_dnstair, MiniHack's goal in the corridor tasks
 
 
 def door_glyphs() -> dict[str, np.ndarray]:
@@ -52,7 +51,7 @@ def door_glyphs() -> dict[str, np.ndarray]:
     out = {name: np.array([off + i for i in idx], dtype=np.int16)
            for name, idx in (("doorway", DOORWAY), ("open", OPEN_DOORS), ("closed", CLOSED_DOORS))}
     out["passage"] = np.concatenate((out["doorway"], out["open"]))
-    out["goal"] = np.array([off + DOWN_STAIRS], dtype=np.int16)
+    out["goal"] = np.array([goal_glyph()], dtype=np.int16)  # the bonus's own goal glyph
     return out
 
 
