@@ -13,7 +13,8 @@ from typing import Any, Callable, Mapping, Optional
 from protocol.errors import ProtocolError
 
 MODES = ("train", "eval")
-EXPLORATION_STOPS = ("never", "goal_seen")  # actors.envs.exploration.STOPS (protocol imports no actor code)
+EXPLORATION_STOPS = ("never", "goal_seen")  # env.exploration_stop; the bonus (actors.envs.exploration) and the schema's
+# Literal use these (a test pins the schema to them)
 
 
 @dataclass(frozen=True)

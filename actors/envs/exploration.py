@@ -31,9 +31,11 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from protocol.assignment import EXPLORATION_STOPS
+
 __all__ = ["STOPS", "NewCellsBonus", "goal_glyph", "seen_cells", "stone_glyph"]
 
-STOPS = ("never", "goal_seen")  # when an episode's bonus ends (``env.exploration_stop``)
+STOPS = EXPLORATION_STOPS  # when an episode's bonus ends (``env.exploration_stop``); the wire checks the same tuple
 DOWN_STAIRS = 24  # S_dnstair's index in NetHack's map symbols
 
 

@@ -334,3 +334,15 @@ def test_shipped_curriculum_loads_and_names_known_tasks(path: str) -> None:
     assert isinstance(cfg, RunConfig) and cfg.tasks
     check_tasks(cfg, path)
     assert parse_config(dump_config(cfg)) == cfg
+
+
+def test_exploration_stop_values_match_the_wire() -> None:
+    """The schema's Literal, the wire check and the bonus accept the same stop values."""
+    import typing
+
+    from actors.envs.exploration import STOPS
+    from curricula.schema import EnvConfig
+    from protocol.assignment import EXPLORATION_STOPS
+
+    hint = typing.get_type_hints(EnvConfig)["exploration_stop"]
+    assert typing.get_args(hint) == EXPLORATION_STOPS == STOPS
