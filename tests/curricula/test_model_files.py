@@ -26,3 +26,15 @@ def test_model_file_builds(path: str) -> None:
     assert "parameters:" in text
     count = int(text.split("parameters:")[1].split("(")[0].replace(",", "").strip())
     assert count > 0
+
+
+def test_model_info_names_an_unreadable_file(tmp_path) -> None:
+    """`dpnet model-info` on a missing file, a directory or broken YAML: a ValueError naming the path
+    (the CLI prints it), not a traceback."""
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("model: [\n")
+    for path, what in ((bad, "not valid YAML"), (tmp_path / "none.yaml", "no such file"),
+                       (tmp_path, "cannot read")):
+        with pytest.raises(ValueError) as err:
+            model_info_text(str(path))
+        assert str(path) in str(err.value) and what in str(err.value)
