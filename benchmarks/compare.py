@@ -40,6 +40,7 @@ import yaml
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from benchmarks.common import RESULTS, ROOT, bench_dir, machine, run_dpnet  # noqa: E402
+from protocol.assignment import EXPLORATION_STOPS  # noqa: E402
 
 QUICK = os.path.join(ROOT, "curricula", "minihack-10-quick.yaml")
 MODELS = os.path.join(ROOT, "curricula", "models")
@@ -198,7 +199,27 @@ def table(runs: list[dict[str, Any]], arms: list[str], random_policy: dict[str, 
                         "n": len(vals), "seeds": sorted(r["seed"] for r in runs if r["arm"] == arm)}
     rand = [v for v in random_policy.values() if v is not None]
     return {"rows": rows, "R_final": r_final, "random_R_final": float(np.mean(rand)) if rand else None,
-            "paper_R_final": {k: v[0] for k, v in TABLE_S3_R_FINAL.items()}}
+            "paper_R_final": {k: v[0] for k, v in TABLE_S3_R_FINAL.items()}, "paired": paired(runs, arms)}
+
+
+def paired(runs: list[dict[str, Any]], arms: list[str]) -> list[dict[str, Any]]:
+    """R_final differences between two arms on the seeds both have run (arm a minus arm b, for a listed
+    before b): per seed, their mean, its standard error (std ddof 1 over sqrt(n); None below 2 seeds) and
+    how many seeds a is ahead. The arms of one seed share the task order and the env seeds, so the
+    per-seed difference removes what a seed does to both."""
+    by = {(r["arm"], r["seed"]): r["results"].get("R_final") for r in runs}
+    out = []
+    for i, a in enumerate(arms):
+        for b in arms[i + 1:]:
+            seeds = sorted(s for (arm, s), v in by.items() if arm == a and v is not None
+                           and by.get((b, s)) is not None)
+            if not seeds:
+                continue
+            d = np.array([by[(a, s)] - by[(b, s)] for s in seeds], dtype=np.float64)
+            se = float(np.std(d, ddof=1) / np.sqrt(len(d))) if len(d) > 1 else None
+            out.append({"a": a, "b": b, "seeds": seeds, "diff": [float(x) for x in d], "mean": float(d.mean()),
+                        "se": se, "a_ahead": int(np.sum(d > 0))})
+    return out
 
 
 def markdown(tab: dict[str, Any], arms: list[str]) -> str:
@@ -220,7 +241,13 @@ def markdown(tab: dict[str, Any], arms: list[str]) -> str:
     lines.append(f"| **R_final** | {'-' if rr is None else f'{rr:+.3f}'} | " +
                  " | ".join(cell(tab["R_final"][a]) for a in arms) +
                  f" | {tab['paper_R_final'].get('EWC', '-')} | {tab['paper_R_final'].get('Ours', '-')} |")
-    return "\n".join(lines) + "\n\nCells: final reward mean ± std (ddof 0) over n seeds; (mean forgetting).\n"
+    text = "\n".join(lines) + "\n\nCells: final reward mean ± std (ddof 0) over n seeds; (mean forgetting).\n"
+    for c in tab.get("paired", []):
+        se = "" if c["se"] is None else f" ± {c['se']:.3f} (SE)"
+        text += (f"\nR_final, {c['a']} - {c['b']} on the same seeds {c['seeds']}: "
+                 + ", ".join(f"{d:+.3f}" for d in c["diff"])
+                 + f"; mean {c['mean']:+.3f}{se}; {c['a']} ahead on {c['a_ahead']} of {len(c['seeds'])}\n")
+    return text
 
 
 def draw(tab: dict[str, Any], arms: list[str], path: str) -> None:
@@ -272,7 +299,7 @@ def main() -> None:
                    help="loss.entropy_cost of every arm (default: the quick config's, Table S1's 0.01)")
     p.add_argument("--exploration-bonus", type=float, default=None,
                    help="env.exploration_bonus of every arm: training reward per newly seen map cell (default: none)")
-    p.add_argument("--exploration-stop", choices=("never", "goal_seen"), default=None,
+    p.add_argument("--exploration-stop", choices=EXPLORATION_STOPS, default=None,
                    help="env.exploration_stop of every arm (goal_seen: no bonus once the goal is on the map)")
     p.add_argument("--tag", default="", help="a variant's name in its result files (e.g. gates10)")
     args = p.parse_args()

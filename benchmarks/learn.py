@@ -32,6 +32,7 @@ import yaml
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from benchmarks.common import PEER_MODEL, bench_dir, run_dpnet, save_results  # noqa: E402
+from protocol.assignment import EXPLORATION_STOPS  # noqa: E402
 
 TARGETS = {
     "room": ("MiniHack-Room-Random-5x5-v0", "Room-Random-5x5", 0.95, 0.72),
@@ -120,7 +121,7 @@ def main() -> None:
     p.add_argument("--entropy-cost", type=float, default=0.01, help="loss.entropy_cost (default: the loss default)")
     p.add_argument("--exploration-bonus", type=float, default=0.0,
                    help="env.exploration_bonus: training reward per newly seen map cell (returns stay the task's)")
-    p.add_argument("--exploration-stop", default="never", choices=("never", "goal_seen"),
+    p.add_argument("--exploration-stop", default="never", choices=EXPLORATION_STOPS,
                    help="env.exploration_stop: goal_seen ends an episode's bonus once the goal is on the map")
     p.add_argument("--eval-every", type=int, default=0,
                    help="an evaluation round every N steps (curriculum.evaluation; 0: none): unbiased success")

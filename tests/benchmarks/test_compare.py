@@ -64,3 +64,29 @@ def test_overrides_reach_only_the_arms_they_are_for(configs: dict[str, dict]) ->
     cfg = copy.deepcopy(configs["ewc"])
     override(cfg)  # nothing given: the quick config's own settings stay
     assert cfg == configs["ewc"]
+
+
+def test_paired_differences_use_only_the_seeds_both_arms_ran() -> None:
+    """a - b per shared seed, its mean, SE (ddof 1) and wins; a seed one arm lacks (or an R_final of None)
+    is left out; a single shared seed has no SE."""
+    from benchmarks.compare import markdown, paired, table
+
+    def run(arm: str, seed: int, r: float | None) -> dict:
+        return {"arm": arm, "seed": seed, "results": {"R_final": r, "tasks": [{"task": "T", "final": r}]}}
+
+    runs = [run("dpnet", 1, 0.60), run("dpnet", 2, 0.70), run("dpnet", 3, 0.50), run("dpnet", 4, 0.9),
+            run("naive", 1, 0.55), run("naive", 2, 0.72), run("naive", 3, 0.40), run("naive", 4, None),
+            run("ewc", 1, 0.5)]
+    out = paired(runs, ["dpnet", "naive", "ewc"])
+    dn, de, ne = out
+    assert (dn["a"], dn["b"], dn["seeds"]) == ("dpnet", "naive", [1, 2, 3])
+    d = [0.60 - 0.55, 0.70 - 0.72, 0.50 - 0.40]
+    mean = sum(d) / 3
+    se = (sum((x - mean) ** 2 for x in d) / 2) ** 0.5 / 3 ** 0.5
+    assert dn["diff"] == pytest.approx(d) and dn["mean"] == pytest.approx(mean) and dn["se"] == pytest.approx(se)
+    assert dn["a_ahead"] == 2
+    assert de["seeds"] == [1] and de["se"] is None and de["diff"] == pytest.approx([0.1])
+    assert ne["seeds"] == [1] and ne["a_ahead"] == 1
+    md = markdown(table(runs, ["dpnet", "naive", "ewc"], {"T": 0.0}), ["dpnet", "naive", "ewc"])
+    assert "dpnet - naive on the same seeds [1, 2, 3]: +0.050, -0.020, +0.100" in md
+    assert "dpnet ahead on 2 of 3" in md
