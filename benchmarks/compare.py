@@ -173,7 +173,10 @@ def _read(path: str) -> Optional[Any]:
 
 def table(runs: list[dict[str, Any]], arms: list[str], random_policy: dict[str, float]) -> dict[str, Any]:
     """Per task and arm: final reward mean, std (ddof 0) and seed count; forgetting; R_final per arm."""
-    from curricula.results import TABLE_S3, TABLE_S3_R_FINAL
+    from curricula.results import TABLE_S3, TABLE_S3_R_FINAL, forgetting_after_training
+
+    after = {id(r): forgetting_after_training(r["results"].get("history") or [], r["results"].get("schedule") or {})
+             for r in runs}  # recomputed, so runs recorded before results.json had it count too
 
     tasks: list[str] = []
     for r in runs:
@@ -189,14 +192,22 @@ def table(runs: list[dict[str, Any]], arms: list[str], random_policy: dict[str, 
             vals = [t for r in runs if r["arm"] == arm for t in r["results"]["tasks"] if t["task"] == task]
             fin = [t["final"] for t in vals if t.get("final") is not None]
             fg = [t["forgetting"] for t in vals if t.get("forgetting") is not None]
+            fa = [v for r in runs if r["arm"] == arm and (v := after[id(r)].get(task)) is not None]
             row[arm] = {"mean": float(np.mean(fin)) if fin else None, "std": float(np.std(fin)) if fin else None,
-                        "n": len(fin), "forgetting": float(np.mean(fg)) if fg else None}
+                        "n": len(fin), "forgetting": float(np.mean(fg)) if fg else None,
+                        "forgetting_after": float(np.mean(fa)) if fa else None}
         rows.append(row)
     r_final = {}
     for arm in arms:
         vals = [r["results"]["R_final"] for r in runs if r["arm"] == arm and r["results"].get("R_final") is not None]
+        fg = [r["results"]["mean_forgetting"] for r in runs
+              if r["arm"] == arm and r["results"].get("mean_forgetting") is not None]
+        fa = [float(np.mean(list(v))) for r in runs
+              if r["arm"] == arm and (v := [x for x in after[id(r)].values() if x is not None])]
         r_final[arm] = {"mean": float(np.mean(vals)) if vals else None, "std": float(np.std(vals)) if vals else None,
-                        "n": len(vals), "seeds": sorted(r["seed"] for r in runs if r["arm"] == arm)}
+                        "n": len(vals), "seeds": sorted(r["seed"] for r in runs if r["arm"] == arm),
+                        "forgetting": float(np.mean(fg)) if fg else None,
+                        "forgetting_after": float(np.mean(fa)) if fa else None}
     rand = [v for v in random_policy.values() if v is not None]
     return {"rows": rows, "R_final": r_final, "random_R_final": float(np.mean(rand)) if rand else None,
             "paper_R_final": {k: v[0] for k, v in TABLE_S3_R_FINAL.items()}, "paired": paired(runs, arms)}
@@ -227,7 +238,10 @@ def markdown(tab: dict[str, Any], arms: list[str]) -> str:
     def cell(c: Optional[dict[str, Any]]) -> str:
         if not c or c.get("mean") is None:
             return "not run"
-        fg = f" ({c['forgetting']:.2f})" if c.get("forgetting") is not None else ""
+        fg = f" ({c['forgetting']:.2f}" if c.get("forgetting") is not None else ""
+        if fg and c.get("forgetting_after") is not None:
+            fg += f" / {c['forgetting_after']:+.2f}"
+        fg += ")" if fg else ""
         return f"{c['mean']:+.3f} ± {c['std']:.3f} (n={c['n']}){fg}"
 
     head = "| task | random | " + " | ".join(arms) + " | paper EWC | paper Ours |"
@@ -241,7 +255,8 @@ def markdown(tab: dict[str, Any], arms: list[str]) -> str:
     lines.append(f"| **R_final** | {'-' if rr is None else f'{rr:+.3f}'} | " +
                  " | ".join(cell(tab["R_final"][a]) for a in arms) +
                  f" | {tab['paper_R_final'].get('EWC', '-')} | {tab['paper_R_final'].get('Ours', '-')} |")
-    text = "\n".join(lines) + "\n\nCells: final reward mean ± std (ddof 0) over n seeds; (mean forgetting).\n"
+    text = "\n".join(lines) + ("\n\nCells: final reward mean ± std (ddof 0) over n seeds; (mean forgetting: the maximum's, / after "
+                                   "training, Continual World's, which noisy evaluations do not bias upwards).\n")
     for c in tab.get("paired", []):
         se = "" if c["se"] is None else f" ± {c['se']:.3f} (SE)"
         text += (f"\nR_final, {c['a']} - {c['b']} on the same seeds {c['seeds']}: "

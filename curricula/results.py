@@ -26,6 +26,12 @@ Definitions (R_i(e) is the mean evaluation return of task i in evaluation e, eva
   was lost. It is at least Continual World's ``p_i(t_i) - p_i(T)`` (Wolczyk et al. 2021), which uses the
   evaluation at t_i instead of the maximum. None when the task is never trained or never evaluated
   from t_i on.
+- forgetting after training ``F'_i = R_i(e_i') - R_i,final``, with e_i' the first evaluation at or after t_i:
+  Continual World's ``p_i(t_i) - p_i(T)`` itself. F_i's maximum over many evaluations is biased upwards when
+  each evaluation is noisy (a few episodes per task mid-run): a task whose true return never changed still
+  shows F_i > 0, about the spread of its evaluations. F'_i compares two single evaluations, so its noise
+  averages out over tasks and seeds; it is negative when the task got better after its first training
+  (its second visit). Reported beside F_i, not instead of it.
 - forward transfer ``FT_i = R_i(e_i) - R_i(e_0)``: e_i is the last evaluation at or before s_i, the step
   at which task i is first trained, and e_0 the evaluation at step 0 (the untrained policy). This is
   the forward transfer of GEM (Lopez-Paz and Ranzato 2017: ``R_{i-1,i} - b_i``, b_i the score of the
@@ -82,6 +88,9 @@ DEFINITIONS = {
     "R_final": "eq. 7: mean of the final rewards over the K tasks",
     "forgetting": "max over evaluations from the end of the task's first training on, minus the final "
                   "reward (Chaudhry et al. 2018); >= 0",
+    "forgetting_after": "return at the first evaluation from the end of the task's first training on, minus the "
+                        "final reward (Continual World's p_i(t_i) - p_i(T)); not biased upwards by noisy "
+                        "evaluations as the maximum is; negative when the task improved",
     "forward_transfer": "evaluation return just before the task is first trained minus the return at step 0, "
                         "the untrained policy (Lopez-Paz and Ranzato 2017); tasks trained from step 0 are 0 "
                         "and left out of the mean",
@@ -172,6 +181,16 @@ def forgetting(history: History, schedule: Schedule) -> dict[str, Optional[float
     return out
 
 
+def forgetting_after_training(history: History, schedule: Schedule) -> dict[str, Optional[float]]:
+    """Task label -> F'_i (module docstring): return at the first evaluation from the end of its first
+    training on, minus final; None where F_i is None."""
+    out: dict[str, Optional[float]] = {}
+    for task, ranges in schedule.items():
+        vals = [v for s, v in _values(history, task) if ranges and s >= int(ranges[0][1])]
+        out[task] = vals[0] - vals[-1] if vals else None
+    return out
+
+
 def forward_transfer(history: History, schedule: Schedule) -> dict[str, Optional[float]]:
     """Task label -> FT_i (module docstring): return just before its first training minus the step-0 return."""
     out: dict[str, Optional[float]] = {}
@@ -197,13 +216,15 @@ def compute_results(history: History, schedule: Schedule, tasks: Optional[Sequen
     labels = _labels(history, schedule, tasks)
     final = final_rewards(history, labels)
     forget = forgetting(history, {x: schedule.get(x, ()) for x in labels})
+    after = forgetting_after_training(history, {x: schedule.get(x, ()) for x in labels})
     ft = forward_transfer(history, {x: schedule.get(x, ()) for x in labels})
     rows, details = [], {x: final_details(history, x) for x in labels}
     for x in labels:
         d = details[x]
         row: dict[str, Any] = {"task": x, "final": final[x], "final_se": d["final_se"], "final_n": d["final_n"],
                                "final_other": d["final_other"], "final_other_se": d["final_other_se"],
-                               "final_other_n": d["final_other_n"], "forgetting": forget[x], "forward_transfer": ft[x]}
+                               "final_other_n": d["final_other_n"], "forgetting": forget[x], "forgetting_after": after[x],
+                               "forward_transfer": ft[x]}
         if random_policy is not None:
             row["random"] = random_policy.get(x)
         rows.append(row)
@@ -222,6 +243,7 @@ def compute_results(history: History, schedule: Schedule, tasks: Optional[Sequen
                        if ses and all(se is not None for se in ses) else None),
         "R_final_other": final_average_reward(other) if others else None,
         "mean_forgetting": _mean([forget[x] for x in labels]),
+        "mean_forgetting_after": _mean([after[x] for x in labels]),
         "mean_forward_transfer": _mean([ft[x] for x in labels if x not in first_at_zero]),
         "missing": [x for x in labels if final[x] is None],
         "evaluations": len(history),
@@ -256,7 +278,7 @@ def results_markdown(results: Mapping[str, Any], paper: Sequence[str] = ("Ours",
     mode, has_se = results.get("mode"), any(r.get("final_n") is not None for r in results["tasks"])
     head = ["Task", f"Final reward ({mode + ', ' if mode else ''}± s.e., n)" if has_se or mode else "Final reward"]
     head += [f"Final reward ({results.get('other_mode') or 'other mode'}, ± s.e.)"] if has_other else []
-    head += ["Forgetting", "Forward transfer"]
+    head += ["Forgetting (max)", "Forgetting (after training)", "Forward transfer"]
     head += ["Random policy"] if has_random else []
     head += [f"Paper: {m}" for m in paper]
     lines = [f"### {title}", ""] if title else []
@@ -269,13 +291,14 @@ def results_markdown(results: Mapping[str, Any], paper: Sequence[str] = ("Ours",
     for r in results["tasks"]:
         cells = [r["task"], _fmt_se(r["final"], r.get("final_se"), r.get("final_n"))]
         cells += [_fmt_se(r.get("final_other"), r.get("final_other_se"))] if has_other else []
-        cells += [_fmt(r["forgetting"]), _fmt(r["forward_transfer"])]
+        cells += [_fmt(r["forgetting"]), _fmt(r.get("forgetting_after")), _fmt(r["forward_transfer"])]
         cells += [_fmt(r.get("random"))] if has_random else []
         cells += [paper_cell(m, r["task"]) for m in paper]
         lines.append("| " + " | ".join(cells) + " |")
     last = ["**Final average reward (R_final, eq. 7)**", f"**{_fmt_se(results['R_final'], results.get('R_final_se'))}**"]
     last += [_fmt(results.get("R_final_other"))] if has_other else []
-    last += [_fmt(results["mean_forgetting"]), _fmt(results["mean_forward_transfer"])]
+    last += [_fmt(results["mean_forgetting"]), _fmt(results.get("mean_forgetting_after")),
+             _fmt(results["mean_forward_transfer"])]
     last += [_fmt(results.get("random_R_final"))] if has_random else []
     last += [paper_cell(m, None) for m in paper]
     lines.append("| " + " | ".join(last) + " |")
@@ -286,7 +309,8 @@ def results_markdown(results: Mapping[str, Any], paper: Sequence[str] = ("Ours",
                                                                "shown beside it." if has_other else "")]
     lines += ["", "Last row: R_final (eq. 7) in the reward columns, the mean over tasks for forgetting and forward "
                   "transfer (tasks trained from step 0 left out of the latter).",
-              "Forgetting: " + DEFINITIONS["forgetting"] + ". Forward transfer: " + DEFINITIONS["forward_transfer"] + "."]
+              "Forgetting (max): " + DEFINITIONS["forgetting"] + ". Forgetting (after training): "
+              + DEFINITIONS["forgetting_after"] + ". Forward transfer: " + DEFINITIONS["forward_transfer"] + "."]
     if paper:
         lines.append(f"Paper columns: {TABLE_S3_SOURCE} (mean ± std over the runs, not a standard error).")
     if results.get("missing"):

@@ -117,7 +117,8 @@ def evaluations_from_file(data: Any) -> list[Evaluation]:
 
 
 def results_from_file(data: Any) -> Optional[dict[str, Any]]:
-    """Normalise ``results.json`` to ``{"final": {task: r}, "R_final", "forgetting": {...}, "forward_transfer": {...},
+    """Normalise ``results.json`` to ``{"final": {task: r}, "R_final", "forgetting": {...}, "forgetting_after":
+    {...} (empty in results written before it existed), "forward_transfer": {...},
     "final_se": {task: se}, "R_final_se"}`` (the standard errors: empty / None when not recorded).
 
     Reads both the row form of :func:`curricula.results.write_results` (``"tasks": [{"task", "final",
@@ -126,16 +127,17 @@ def results_from_file(data: Any) -> Optional[dict[str, Any]]:
     if not isinstance(data, dict):
         return None
     if isinstance(data.get("final"), dict):
-        out = {k: data.get(k) for k in ("final", "R_final", "forgetting", "forward_transfer", "final_se")}
+        out = {k: data.get(k) for k in ("final", "R_final", "forgetting", "forgetting_after", "forward_transfer",
+                                        "final_se")}
     elif isinstance(data.get("tasks"), list):
         rows = [r for r in data["tasks"] if isinstance(r, dict) and "task" in r]
         out = {key: {str(r["task"]): r.get(key) for r in rows}
-               for key in ("final", "forgetting", "forward_transfer", "final_se")}
+               for key in ("final", "forgetting", "forgetting_after", "forward_transfer", "final_se")}
         out["R_final"] = data.get("R_final")
     else:
         return None
     out["final"] = {k: float(v) for k, v in (out["final"] or {}).items() if _finite(v) is not None}
-    for key in ("forgetting", "forward_transfer", "final_se"):
+    for key in ("forgetting", "forgetting_after", "forward_transfer", "final_se"):
         out[key] = {k: float(v) for k, v in (out.get(key) or {}).items() if _finite(v) is not None}
     out["R_final"] = _finite(out.get("R_final"))
     out["R_final_se"] = _finite(data.get("R_final_se"))

@@ -42,7 +42,7 @@ def final_table(runs: Sequence[RunData], order: Sequence[str]) -> dict[str, Any]
     Returns:
         ``{"runs": [label...], "sources": [...], "std_ddof", "std_convention", "rows": [{"task", "type",
         "values": [per run or None], "se": [per run: the final reward's standard error or None], "mean",
-        "std", "n", "forgetting": {...}, "forward_transfer": {...}}], "R_final": {"values", "se", "mean",
+        "std", "n", "forgetting": {...}, "forgetting_after": {...}, "forward_transfer": {...}}], "R_final": {"values", "se", "mean",
         "std", "n"}}``; runs without results contribute None.
     """
     rows = []
@@ -53,7 +53,7 @@ def final_table(runs: Sequence[RunData], order: Sequence[str]) -> dict[str, Any]
             vals.append(float(final[task]) if task in final and final[task] is not None else None)
         m, s, n = mean_std(vals)
         ses = [((run.results or {}).get("final_se") or {}).get(task) for run in runs]
-        for key in ("forgetting", "forward_transfer"):
+        for key in ("forgetting", "forgetting_after", "forward_transfer"):
             per = [((run.results or {}).get(key) or {}).get(task) for run in runs]
             em, es, en = mean_std(per)
             if en:
@@ -90,19 +90,20 @@ def final_table_markdown(table: Mapping[str, Any]) -> str:
     """Table S3 style Markdown: a row per task, a column per run, mean ± std, and R_final last."""
     runs = list(table["runs"])
     several = len(runs) > 1
-    has = {k: any(k in row for row in table["rows"]) for k in ("forgetting", "forward_transfer")}
+    keys = (("forgetting", "Forgetting (max)"), ("forgetting_after", "Forgetting (after training)"),
+            ("forward_transfer", "Forward transfer"))
+    has = {k: any(k in row for row in table["rows"]) for k, _ in keys}
     head = ["Task", "Type"] + (runs if several else ["Final reward"])
     if several:
         head.append(f"Mean ± std over seeds (n ≤ {len(runs)})")
-    head += [name for key, name in (("forgetting", "Forgetting"), ("forward_transfer", "Forward transfer"))
-             if has[key]]
+    head += [name for key, name in keys if has[key]]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for row in table["rows"]:
         cells = [row["task"], row["type"]]
         cells += [fmt(v) for v in row["values"]] if several else [_single(row["values"][0], (row.get("se") or [None])[0])]
         if several:
             cells.append(fmt(row["mean"], row["std"], row["n"], seeds=True))
-        for key in ("forgetting", "forward_transfer"):
+        for key, _ in keys:
             if has[key]:
                 e = row.get(key)
                 cells.append(fmt(e["mean"], e["std"], e["n"], seeds=several) if e else "—")

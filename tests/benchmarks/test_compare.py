@@ -90,3 +90,23 @@ def test_paired_differences_use_only_the_seeds_both_arms_ran() -> None:
     md = markdown(table(runs, ["dpnet", "naive", "ewc"], {"T": 0.0}), ["dpnet", "naive", "ewc"])
     assert "dpnet - naive on the same seeds [1, 2, 3]: +0.050, -0.020, +0.100" in md
     assert "dpnet ahead on 2 of 3" in md
+
+
+def test_the_table_recomputes_forgetting_after_training_from_each_runs_history() -> None:
+    """Runs recorded before results.json had ``forgetting_after`` still get it, from their history."""
+    from benchmarks.compare import markdown, table
+
+    def run(seed: int, returns: list[float]) -> dict:
+        history = [{"step": 100 * i, "tasks": {"T": v}} for i, v in enumerate(returns)]
+        return {"arm": "naive", "seed": seed, "results": {
+            "R_final": returns[-1], "mean_forgetting": max(returns[1:]) - returns[-1],
+            "tasks": [{"task": "T", "final": returns[-1], "forgetting": max(returns[1:]) - returns[-1]}],
+            "history": history, "schedule": {"T": [[0, 100]]}}}
+
+    tab = table([run(1, [0.0, 0.5, 0.9, 0.3]), run(2, [0.0, 0.2, 0.1, 0.4])], ["naive"], {"T": 0.0})
+    cell = tab["rows"][0]["naive"]
+    # seed 1: max 0.9 - 0.3 = 0.6, after 0.5 - 0.3 = 0.2; seed 2: max 0.4 - 0.4 = 0, after 0.2 - 0.4 = -0.2
+    assert cell["forgetting"] == pytest.approx(0.3) and cell["forgetting_after"] == pytest.approx(0.0)
+    assert tab["R_final"]["naive"]["forgetting"] == pytest.approx(0.3)
+    assert tab["R_final"]["naive"]["forgetting_after"] == pytest.approx(0.0)
+    assert "(0.30 / +0.00)" in markdown(tab, ["naive"])

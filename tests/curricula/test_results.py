@@ -7,7 +7,8 @@ from pathlib import Path
 import pytest
 
 from curricula.results import (TABLE_S3, TABLE_S3_R_FINAL, compute_results, final_average_reward, final_rewards,
-                               forgetting, forward_transfer, results_markdown, write_results)
+                               forgetting, forgetting_after_training, forward_transfer,
+                               results_markdown, write_results)
 
 # Three tasks trained in order A, B, C, twice (100 steps each), evaluated every 100 steps.
 SCHEDULE = {"A": [(0, 100), (300, 400)], "B": [(100, 200), (400, 500)], "C": [(200, 300), (500, 600)]}
@@ -43,6 +44,17 @@ def test_forgetting_is_best_after_first_training_minus_final() -> None:
     assert forgetting(HISTORY, {"A": [], "D": [(0, 10)]}) == {"A": None, "D": None}
 
 
+def test_forgetting_after_training_is_first_evaluation_after_first_training_minus_final() -> None:
+    f = forgetting_after_training(HISTORY, SCHEDULE)
+    # A: first evaluation from step 100 on: 0.8, final 0.7;  B: from 200: 0.4 - 0.5;  C: from 300: 0.9 - 1.0
+    assert f == pytest.approx({"A": 0.1, "B": -0.1, "C": -0.1})
+    assert forgetting_after_training(HISTORY, {"A": [], "D": [(0, 10)]}) == {"A": None, "D": None}
+    # a task whose return never changes but whose evaluations are noisy: the maximum sees the noise, F' not
+    noisy = [{"step": s, "tasks": {"A": v}} for s, v in ((100, 0.5), (200, 0.9), (300, 0.1), (400, 0.5))]
+    assert forgetting(noisy, {"A": [(0, 100)]})["A"] == pytest.approx(0.4)
+    assert forgetting_after_training(noisy, {"A": [(0, 100)]})["A"] == pytest.approx(0.0)
+
+
 def test_forgetting_counts_evaluations_before_the_first_training_end_out() -> None:
     history = [{"step": 0, "tasks": {"A": 5.0}}, {"step": 50, "tasks": {"A": 9.0}},
                {"step": 100, "tasks": {"A": 1.0}}, {"step": 200, "tasks": {"A": 0.5}}]
@@ -67,6 +79,7 @@ def test_compute_results_and_means() -> None:
     assert [r["task"] for r in res["tasks"]] == ["A", "B", "C"]
     assert res["R_final"] == pytest.approx(2.2 / 3)
     assert res["mean_forgetting"] == pytest.approx(0.1)
+    assert res["mean_forgetting_after"] == pytest.approx(-0.1 / 3)
     assert res["mean_forward_transfer"] == pytest.approx(0.25)  # A (trained from step 0) is left out
     assert res["tasks"][2]["random"] is None and res["random_R_final"] == pytest.approx(0.0)
     assert res["missing"] == [] and res["evaluations"] == 7
@@ -77,11 +90,11 @@ def test_markdown_has_a_row_per_task_and_the_r_final_row() -> None:
     md = results_markdown(compute_results(HISTORY, SCHEDULE, random_policy={"A": 0.1}), paper=(), title="run")
     lines = md.splitlines()
     assert lines[0] == "### run"
-    assert "| Task | Final reward | Forgetting | Forward transfer | Random policy |" in lines
-    assert "| A | 0.700 | 0.200 | 0.000 | 0.100 |" in lines
-    assert "| B | 0.500 | 0.100 | 0.300 | – |" in lines
-    assert "| C | 1.000 | 0.000 | 0.200 | – |" in lines
-    assert "| **Final average reward (R_final, eq. 7)** | **0.733** | 0.100 | 0.250 | 0.100 |" in lines
+    assert "| Task | Final reward | Forgetting (max) | Forgetting (after training) | Forward transfer | Random policy |" in lines
+    assert "| A | 0.700 | 0.200 | 0.100 | 0.000 | 0.100 |" in lines
+    assert "| B | 0.500 | 0.100 | -0.100 | 0.300 | – |" in lines
+    assert "| C | 1.000 | 0.000 | -0.100 | 0.200 | – |" in lines
+    assert "| **Final average reward (R_final, eq. 7)** | **0.733** | 0.100 | -0.033 | 0.250 | 0.100 |" in lines
     assert "Paper:" not in md
 
 
@@ -91,12 +104,13 @@ def test_markdown_with_the_paper_columns() -> None:
     schedule = {"Room-Random-5x5": [(0, 5)], "Mine": [(5, 10)]}
     md = results_markdown(compute_results(history, schedule))
     lines = md.splitlines()
-    assert lines[0] == "| Task | Final reward | Forgetting | Forward transfer | Paper: Ours | Paper: EWC |"
-    assert "| Room-Random-5x5 | 0.900 | 0.000 | 0.000 | 1.000 ± 0.000 | 0.897 ± 0.000 |" in lines
-    assert "| Mine | 0.200 | 0.000 | 0.000 | – | – |" in lines
+    assert lines[0] == ("| Task | Final reward | Forgetting (max) | Forgetting (after training) | Forward transfer "
+                        "| Paper: Ours | Paper: EWC |")
+    assert "| Room-Random-5x5 | 0.900 | 0.000 | 0.000 | 0.000 | 1.000 ± 0.000 | 0.897 ± 0.000 |" in lines
+    assert "| Mine | 0.200 | 0.000 | 0.000 | 0.000 | – | – |" in lines
     assert "Paper columns: paper Table S3 (Appendix H): final rewards of the individual MiniHack tasks" in md
-    assert "| **Final average reward (R_final, eq. 7)** | **0.550** | 0.000 | 0.000 | 0.578 ± 0.001 | 0.445 ± 0.001 |" \
-        in lines
+    assert ("| **Final average reward (R_final, eq. 7)** | **0.550** | 0.000 | 0.000 | 0.000 | 0.578 ± 0.001 | "
+            "0.445 ± 0.001 |") in lines
 
 
 def test_missing_tasks_are_named() -> None:

@@ -106,14 +106,17 @@ def test_report_rejects_a_missing_run_directory(tmp_path: Path) -> None:
 
 
 def test_results_and_evaluations_are_read_in_every_shape_the_learner_writes() -> None:
-    rows = {"tasks": [{"task": "A", "final": 0.5, "final_se": 0.02, "forgetting": 0.1, "forward_transfer": None},
+    rows = {"tasks": [{"task": "A", "final": 0.5, "final_se": 0.02, "forgetting": 0.1, "forgetting_after": -0.05,
+                       "forward_transfer": None},
                       {"task": "B", "final": None, "forgetting": None, "forward_transfer": 0.2}], "R_final": 0.5,
             "R_final_se": 0.02}
     assert results_from_file(rows) == {"final": {"A": 0.5}, "R_final": 0.5, "forgetting": {"A": 0.1},
-                                       "forward_transfer": {"B": 0.2}, "final_se": {"A": 0.02}, "R_final_se": 0.02}
+                                       "forgetting_after": {"A": -0.05}, "forward_transfer": {"B": 0.2},
+                                       "final_se": {"A": 0.02}, "R_final_se": 0.02}
     mapping = {"final": {"A": 0.25, "B": 0.75}, "forgetting": {"A": 0.0}}
     assert results_from_file(mapping) == {"final": {"A": 0.25, "B": 0.75}, "R_final": 0.5, "forgetting": {"A": 0.0},
-                                          "forward_transfer": {}, "final_se": {}, "R_final_se": None}
+                                          "forgetting_after": {}, "forward_transfer": {}, "final_se": {},
+                                          "R_final_se": None}
     assert results_from_file({"unrelated": 1}) is None and results_from_file([1]) is None
     learner = [{"step": 10, "round": 0, "tasks": {"A": {"return": 0.5, "success": 1.0, "episodes": 4},
                                                   "B": {"return": None, "success": None, "episodes": 0}},
