@@ -182,7 +182,7 @@ def parse_model_config(value: Union[Mapping[str, Any], ModelConfig], path: str =
     if not isinstance(value, Mapping) or "arch" not in value:
         raise ModelConfigError(f"{path}: expected a mapping with an 'arch' key")
     arch = value["arch"]
-    if arch not in ARCHS:
+    if not isinstance(arch, str) or arch not in ARCHS:
         raise ModelConfigError(f"{path}.arch: unknown architecture {arch!r}; expected one of {available_archs()}")
     normalize = value.get("normalize_obs", False)
     if not isinstance(normalize, bool):

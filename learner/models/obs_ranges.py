@@ -21,6 +21,9 @@ ObsRanges = Optional[tuple[tuple[int, int], ...]]
 """Validated ``actor_obs`` / ``critic_obs``: ``((start, end), ...)``, or None for every value."""
 
 OBS_KEYS = ("actor_obs", "critic_obs")
+MAX_OBS_VALUES = 10_000_000
+"""No range may end past this: far above any observation here (the quadruped's is 936), and it keeps a
+mistyped bound from building an index of 10^30 positions at config load."""
 
 
 def _bad(key: str, value: Any, in_dim: Optional[int]) -> ModelConfigError:
@@ -52,9 +55,11 @@ def parse_obs_ranges(value: Any, key: str, in_dim: Optional[int] = None) -> ObsR
                 or any(isinstance(x, bool) or not isinstance(x, int) for x in rng) or not 0 <= rng[0] < rng[1]
                 or (in_dim is not None and rng[1] > in_dim)):
             raise _bad(key, value, in_dim)
+        if rng[1] > MAX_OBS_VALUES:
+            raise ModelConfigError(f"{key}: range {list(rng)} ends past {MAX_OBS_VALUES:,} observation values")
         out.append((int(rng[0]), int(rng[1])))
-    index = obs_index(tuple(out))
-    if len(set(index)) != len(index):
+    spans = sorted(out)
+    if any(b[0] < a[1] for a, b in zip(spans, spans[1:])):  # overlapping ranges
         raise _bad(key, value, in_dim)
     return tuple(out)
 
