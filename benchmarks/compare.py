@@ -240,7 +240,7 @@ def markdown(tab: dict[str, Any], arms: list[str]) -> str:
             return "not run"
         fg = f" ({c['forgetting']:.2f}" if c.get("forgetting") is not None else ""
         if fg and c.get("forgetting_after") is not None:
-            fg += f" / {c['forgetting_after']:+.2f}"
+            fg += f" / {round(c['forgetting_after'], 2) + 0.0:+.2f}"  # + 0.0: no "-0.00"
         fg += ")" if fg else ""
         return f"{c['mean']:+.3f} ± {c['std']:.3f} (n={c['n']}){fg}"
 
