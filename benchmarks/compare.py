@@ -14,7 +14,9 @@ counts are within 10% of each other (checked before anything runs):
 - ``joint``: the plain network on all ten tasks at once (one stage, actors rotating round-robin over the
   tasks), no regulariser: the multi-task upper reference;
 - ``dpnet``: DPNet (branches, gates) with progressive training: atomic-to-compositional order, EWC;
-- ``dpnet-noreg``: the same DPNet and order without EWC: what the architecture does apart from the penalty.
+- ``dpnet-noreg``: the same DPNet and order without EWC: what the architecture does apart from the penalty;
+- ``dpnet-joint``: the DPNet on all ten tasks at once, as ``joint``: what its gates do against the
+  conflicts of multi-task training (the paper's title), with no curriculum in the way.
 
 A run whose results file exists under ``benchmarks/results/compare/`` is skipped, so a table that does
 not fit one session is completed by running the same command again. The table (per task: final reward
@@ -47,7 +49,8 @@ MODELS = os.path.join(ROOT, "curricula", "models")
 PLAIN_MODEL = os.path.join(MODELS, "ablations", "minihack-quick-glyph-map-lstm-plain.yaml")
 DPNET_MODEL = os.path.join(MODELS, "minihack-quick-glyph-map-lstm.yaml")
 OUT_DIR = os.path.join(RESULTS, "compare")
-ARMS = ("naive", "ewc", "ewc-cora", "joint", "dpnet", "dpnet-noreg")
+ARMS = ("naive", "ewc", "ewc-cora", "joint", "dpnet", "dpnet-noreg", "dpnet-joint")
+JOINT_ARMS = ("joint", "dpnet-joint")
 
 
 def load_model_block(path: str) -> dict[str, Any]:
@@ -76,14 +79,14 @@ def arm_config(base: dict[str, Any], arm: str, plain: dict[str, Any], dpnet: dic
     ev.update({"every_steps": int(eval_every), "final_episodes": int(final_episodes)})
     cur["evaluation"] = ev
     reg = dict(cur.get("regularizer") or {})
-    if arm in ("naive", "joint", "dpnet-noreg"):
+    if arm in ("naive", "dpnet-noreg", *JOINT_ARMS):
         cur["regularizer"] = {"kind": "none"}
     elif arm == "ewc-cora":
         cur["regularizer"] = {**reg, "kind": "ewc", "min_task_steps": int(steps_per_task),
                               "min_task_steps_scope": "total"}
     else:  # ewc, dpnet: the penalty from the second task on
         cur["regularizer"] = {**reg, "kind": "ewc", "min_task_steps": 0}
-    if arm == "joint":
+    if arm in JOINT_ARMS:
         total = steps_per_task * len(cfg["tasks"]) * cycles
         labels = [t["id"].removeprefix("MiniHack-").removesuffix("-v0") for t in cfg["tasks"]]
         for key in ("order", "steps_per_task", "cycles", "type_order", "interleave"):

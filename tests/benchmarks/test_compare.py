@@ -30,15 +30,18 @@ def test_every_arm_is_a_valid_config_with_the_same_budget(configs: dict[str, dic
 
 
 @pytest.mark.parametrize("arm, arch, reg", [("naive", "cnn", "none"), ("ewc", "cnn", "ewc"), ("joint", "cnn", "none"),
-                                            ("dpnet", "dpnet-cnn", "ewc"), ("dpnet-noreg", "dpnet-cnn", "none")])
+                                            ("dpnet", "dpnet-cnn", "ewc"), ("dpnet-noreg", "dpnet-cnn", "none"),
+                                            ("dpnet-joint", "dpnet-cnn", "none")])
 def test_each_arm_trains_its_network_with_its_regulariser(configs: dict[str, dict], arm: str, arch: str,
                                                           reg: str) -> None:
     cfg = configs[arm]
     assert cfg["model"]["arch"] == arch and cfg["curriculum"]["regularizer"]["kind"] == reg
     if reg == "ewc":
         assert cfg["curriculum"]["regularizer"]["min_task_steps"] == 0  # the penalty from the second task on
-    assert ("stages" in cfg["curriculum"]) == (arm == "joint")
-    if arm != "joint":
+    assert ("stages" in cfg["curriculum"]) == (arm in ("joint", "dpnet-joint"))
+    if "stages" in cfg["curriculum"]:
+        assert cfg["curriculum"]["stages"] == configs["joint"]["curriculum"]["stages"]  # the same joint stage
+    else:
         assert cfg["curriculum"]["order"] == "atomic-to-compositional"
 
 
