@@ -13,8 +13,8 @@ from typing import Any, Callable, Mapping, Optional
 from protocol.errors import ProtocolError
 
 MODES = ("train", "eval")
-EXPLORATION_STOPS = ("never", "goal_seen")  # env.exploration_stop; the bonus (actors.envs.exploration) and the schema's
-# Literal use these (a test pins the schema to them)
+EXPLORATION_STOPS = ("never", "goal_seen")  # env.exploration_stop; actors.envs.exploration.STOPS and the schema's
+# Literal repeat it (the layering keeps them apart) and a test pins the three together
 
 
 @dataclass(frozen=True)

@@ -31,11 +31,10 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from protocol.assignment import EXPLORATION_STOPS
-
 __all__ = ["STOPS", "NewCellsBonus", "goal_glyph", "seen_cells", "stone_glyph"]
 
-STOPS = EXPLORATION_STOPS  # when an episode's bonus ends (``env.exploration_stop``); the wire checks the same tuple
+STOPS = ("never", "goal_seen")  # when an episode's bonus ends (``env.exploration_stop``); actors.envs imports only
+# itself, so protocol's EXPLORATION_STOPS and the schema's Literal repeat it, and a test pins the three together
 DOWN_STAIRS = 24  # S_dnstair's index in NetHack's map symbols
 
 
