@@ -3,8 +3,6 @@ from __future__ import annotations
 
 from typing import Optional
 
-import yaml
-
 
 def model_info_text(path: str, task: Optional[str] = None, extra_args: Optional[list[str]] = None) -> str:
     """Parameter count, FLOPs per forward pass and per-layer structure of the model ``path`` describes.
@@ -15,15 +13,9 @@ def model_info_text(path: str, task: Optional[str] = None, extra_args: Optional[
     from learner.models import ModelConfigError, parse_model_config
     from learner.models.info import describe, model_info_main
 
-    try:
-        with open(path, encoding="utf-8") as f:
-            doc = yaml.safe_load(f) or {}
-    except FileNotFoundError:
-        raise ValueError(f"{path}: no such file") from None
-    except OSError as exc:
-        raise ValueError(f"{path}: cannot read: {exc.strerror or exc}") from None
-    except yaml.YAMLError as exc:
-        raise ValueError(f"{path}: not valid YAML: {exc}".replace("\n", " ")) from None
+    from curricula.source import load_yaml, read_config_text
+
+    doc = load_yaml(read_config_text(path), path) or {}  # ConfigError (a ValueError) naming the path
     if not isinstance(doc, dict) or "tasks" not in doc:
         if isinstance(doc, dict) and "model" in doc:
             try:  # the shape-free checks first, so an error names the file

@@ -33,8 +33,8 @@ def test_model_info_names_an_unreadable_file(tmp_path) -> None:
     (the CLI prints it), not a traceback."""
     bad = tmp_path / "bad.yaml"
     bad.write_text("model: [\n")
-    for path, what in ((bad, "not valid YAML"), (tmp_path / "none.yaml", "no such file"),
-                       (tmp_path, "cannot read")):
+    for path, what in ((bad, "not valid YAML at line 2"), (tmp_path / "none.yaml", "no such file"),
+                       (tmp_path, "not a regular file")):
         with pytest.raises(ValueError) as err:
             model_info_text(str(path))
         assert str(path) in str(err.value) and what in str(err.value)
