@@ -241,10 +241,10 @@ def markdown(tab: dict[str, Any], arms: list[str]) -> str:
     def cell(c: Optional[dict[str, Any]]) -> str:
         if not c or c.get("mean") is None:
             return "not run"
-        fg = f" ({c['forgetting']:.2f}" if c.get("forgetting") is not None else ""
-        if fg and c.get("forgetting_after") is not None:
-            fg += f" / {round(c['forgetting_after'], 2) + 0.0:+.2f}"  # + 0.0: no "-0.00"
-        fg += ")" if fg else ""
+        fg, after = "", c.get("forgetting_after")
+        if c.get("forgetting") is not None:
+            fg = f" ({c['forgetting']:.2f}" + ("" if after is None else f" / {round(after, 2) + 0.0:+.2f}") + ")"
+            # + 0.0: a rounded -0.0 prints as +0.00
         return f"{c['mean']:+.3f} ± {c['std']:.3f} (n={c['n']}){fg}"
 
     head = "| task | random | " + " | ".join(arms) + " | paper EWC | paper Ours |"

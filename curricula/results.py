@@ -168,15 +168,19 @@ def final_average_reward(final: Mapping[str, Optional[float]]) -> Optional[float
     return sum(vals) / len(vals) if vals else None
 
 
+def _since_first_training(history: History, task: str, ranges: Sequence[Sequence[int]]) -> list[float]:
+    """``task``'s returns from the end of its first training range on, in step order (none if untrained)."""
+    if not ranges:
+        return []
+    t_end = int(ranges[0][1])
+    return [v for s, v in _values(history, task) if s >= t_end]
+
+
 def forgetting(history: History, schedule: Schedule) -> dict[str, Optional[float]]:
     """Task label -> F_i (module docstring): best return from the end of its first training on, minus final."""
     out: dict[str, Optional[float]] = {}
     for task, ranges in schedule.items():
-        if not ranges:
-            out[task] = None
-            continue
-        t_end = int(ranges[0][1])
-        vals = [v for s, v in _values(history, task) if s >= t_end]
+        vals = _since_first_training(history, task, ranges)
         out[task] = max(vals) - vals[-1] if vals else None
     return out
 
@@ -186,7 +190,7 @@ def forgetting_after_training(history: History, schedule: Schedule) -> dict[str,
     training on, minus final; None where F_i is None."""
     out: dict[str, Optional[float]] = {}
     for task, ranges in schedule.items():
-        vals = [v for s, v in _values(history, task) if ranges and s >= int(ranges[0][1])]
+        vals = _since_first_training(history, task, ranges)
         out[task] = vals[0] - vals[-1] if vals else None
     return out
 
@@ -215,9 +219,9 @@ def compute_results(history: History, schedule: Schedule, tasks: Optional[Sequen
     """All results as plain data (what ``results.json`` holds, less the inputs)."""
     labels = _labels(history, schedule, tasks)
     final = final_rewards(history, labels)
-    forget = forgetting(history, {x: schedule.get(x, ()) for x in labels})
-    after = forgetting_after_training(history, {x: schedule.get(x, ()) for x in labels})
-    ft = forward_transfer(history, {x: schedule.get(x, ()) for x in labels})
+    sched = {x: schedule.get(x, ()) for x in labels}
+    forget, after, ft = (forgetting(history, sched), forgetting_after_training(history, sched),
+                         forward_transfer(history, sched))
     rows, details = [], {x: final_details(history, x) for x in labels}
     for x in labels:
         d = details[x]
