@@ -37,11 +37,13 @@ def _final_return(run_dir: str, label: str) -> Optional[float]:
 def probe(path: str, steps: int, out: Optional[str], runs_root: str, actors: Optional[int]) -> str:
     """Train the tasks without a direct reward one by one; write the completed curriculum; return its path."""
     from curricula.loader import check_tasks, load_config, parse_config
+    from curricula.source import load_yaml, read_config_text
 
-    with open(path, encoding="utf-8") as f:
-        doc = yaml.safe_load(f)
+    text = read_config_text(path)
+    doc = load_yaml(text, path)
     if not isinstance(doc, dict):
-        raise ValueError(f"{path}: expected a curriculum mapping")
+        parse_config(text, path)  # the schema's own error for a file that is not a mapping
+        raise ValueError(f"{path}: <top level>: expected a curriculum mapping")
     # a reward-based order needs every direct reward, which is what we are here to measure: validate
     # the rest of the file with the order set aside
     check = copy.deepcopy(doc)

@@ -140,14 +140,22 @@ def _load_spectra(run_dir: str) -> list[dict[str, Any]]:
     return out
 
 
+#: The files of a run directory :func:`load_run` reads; one of them makes a directory a run's. A run
+#: writes ``config.yaml`` when it starts; a copied result may hold only the others.
+RUN_FILES = ("config.yaml", "metrics.jsonl", "summary.json", "results.json", "evaluations.json")
+
+
 def load_run(run_dir: str) -> RunData:
     """Read everything the run directory holds (see the module docstring).
 
     Raises:
-        FileNotFoundError: if ``run_dir`` is not a directory.
+        FileNotFoundError: if ``run_dir`` is not a directory, or holds none of the files a run writes
+            (:data:`RUN_FILES`): a report of such a directory would be an empty table.
     """
     if not os.path.isdir(run_dir):
         raise FileNotFoundError(f"{run_dir}: no such run directory")
+    if not any(os.path.isfile(os.path.join(run_dir, name)) for name in RUN_FILES):
+        raise FileNotFoundError(f"{run_dir}: not a run directory (it has none of {', '.join(RUN_FILES)})")
     tasks, schedule, total = load_tasks_and_schedule(run_dir)
     summary = _read_json(os.path.join(run_dir, "summary.json"))
     metrics = os.path.join(run_dir, "metrics.jsonl")

@@ -34,3 +34,18 @@ curriculum: {order: atomic-to-compositional, steps_per_task: 100}
     assert "Room-Dark-5x5: direct reward +0.500 (given)" in out.stdout
     assert "atomic-to-compositional order:" in out.stdout
     assert not (tmp_path / "runs" / "probe-Room-Dark-5x5").exists()  # nothing trained for a given reward
+
+
+@pytest.mark.parametrize("text, expected", [
+    ("name: x\ntasks: [a\n", "not valid YAML at line 3"),
+    ("- 1\n- 2\n", "expected a mapping at the top level"),
+])
+def test_probe_names_the_file_on_bad_yaml(tmp_path: Path, text: str, expected: str) -> None:
+    """Broken YAML is a one-line `dpnet: error: FILE: ...`, as for run and check, not a traceback."""
+    cfg = tmp_path / "bad.yaml"
+    cfg.write_text(text)
+    out = subprocess.run([sys.executable, "-m", "deploy.cli", "probe", str(cfg), "--runs-root", str(tmp_path)],
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode != 0
+    assert out.stderr.strip().splitlines() == [out.stderr.strip().splitlines()[-1]], out.stderr
+    assert out.stderr.startswith(f"dpnet: error: {cfg}: <top level>: {expected}"), out.stderr

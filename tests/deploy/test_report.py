@@ -131,3 +131,15 @@ def test_results_and_evaluations_are_read_in_every_shape_the_learner_writes() ->
             {"task": "broken"}]
     assert schedule_from_file({"schedule": rows}) == [Segment("walk", "walking", 0, 10, 0, ("Flat",)),
                                                       Segment("parkour", "walking+parkour", 10, 30, 0, ("Flat", "Gap"))]
+
+
+def test_report_rejects_a_directory_that_holds_no_run(tmp_path: Path) -> None:
+    """An empty or unrelated directory is an error naming it, not an empty report written into it."""
+    other = tmp_path / "not-a-run"
+    other.mkdir()
+    (other / "notes.txt").write_text("hello")
+    proc = subprocess.run([sys.executable, "-m", "deploy.report", str(other)],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2, proc.stdout + proc.stderr
+    assert f"{other}: not a run directory" in proc.stderr and "config.yaml" in proc.stderr
+    assert not (other / "report").exists()
