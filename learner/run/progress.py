@@ -65,12 +65,29 @@ def report(run: Any, sinks: MetricsSink, sps: float, protocol: Mapping[str, int]
     }
     sinks.write(run.env_steps, values)
     sinks.flush()
-    task = run.current_task
-    ret = ep.get(f"train/{task}/return")
-    n = ep.get(f"train/{task}/episodes", 0)
-    ret_txt = f"{ret:+.3f} (last {min(int(n), run.episodes.window)} of {int(n)} eps)" if ret is not None else "n/a"
+    seg = run.controller.segment_at(run.env_steps)
     progress_log.info(
-        "steps %s/%s (%4.1f%%) | %5.0f SPS | upd %d | lag %.1f | %s return %s | actors %d | ETA %s",
+        "steps %s/%s (%4.1f%%) | %5.0f SPS | upd %d | lag %.1f | %s | actors %d | ETA %s",
         f"{run.env_steps:,}", f"{total:,}", 100 * run.env_steps / total, sps, run.updates,
-        values["perf/policy_lag_mean"], task, ret_txt, alive, fmt_duration(eta))
+        values["perf/policy_lag_mean"], return_text(seg.name, list(seg.labels), ep, run.episodes.window), alive,
+        fmt_duration(eta))
     return values
+
+
+def return_text(segment: str, labels: Sequence[str], ep: Mapping[str, Any], window: int) -> str:
+    """The progress line's return field for the segment trained now.
+
+    One task: ``Room-Random-5x5 return +0.840 (last 100 of 389 eps)``. Several trained together (a joint or
+    locomotion stage): the mean over those tasks of their running returns, ``joint (10 tasks) mean return
+    +0.512 (7 of 10 tasks with episodes)``; the first task alone would show a figure that stops moving while the
+    actors play the others. ``ep`` holds the ``train/<task>/return`` and ``/episodes`` statistics.
+    """
+    if len(labels) == 1:
+        task = labels[0]
+        ret, n = ep.get(f"train/{task}/return"), int(ep.get(f"train/{task}/episodes", 0))
+        return f"{task} return " + (f"{ret:+.3f} (last {min(n, window)} of {n} eps)" if ret is not None else "n/a")
+    rets = [float(ep[f"train/{x}/return"]) for x in labels if ep.get(f"train/{x}/return") is not None]
+    head = f"{segment} ({len(labels)} tasks) mean return "
+    if not rets:
+        return head + "n/a"
+    return head + f"{float(np.mean(rets)):+.3f} ({len(rets)} of {len(labels)} tasks with episodes)"
