@@ -230,6 +230,7 @@ class Controller:
         if state.get("format_version") != STATE_FORMAT_VERSION:
             raise ValueError(f"controller state format_version {state.get('format_version')!r} "
                              f"is not {STATE_FORMAT_VERSION}")
-        if [list(x) for x in state["schedule"]] != self.schedule.fingerprint():
-            raise ValueError("controller state was saved for a different curriculum schedule")
+        diff = self.schedule.mismatch(state.get("schedule"))
+        if diff is not None:
+            raise ValueError(f"controller state was saved for a different curriculum schedule ({diff})")
         self.rounds.load_state_dict(state)

@@ -295,3 +295,26 @@ class Schedule:
     def fingerprint(self) -> list[list[Any]]:
         """``[name, start, end]`` per segment: tells whether saved state belongs to this schedule."""
         return [[s.name, s.start, s.end] for s in self.segments]
+
+    def mismatch(self, saved: Any) -> Optional[str]:
+        """How the fingerprint ``saved`` (from a checkpoint) differs from this schedule; None if it does not.
+
+        Names the first segment that differs, e.g. ``segment 1: Corridor-R2 steps 80,000-160,000 in the
+        checkpoint, Corridor-R2 steps 80,000-240,000 in the config``, or the segment counts.
+        """
+        mine = self.fingerprint()
+        try:
+            theirs = [[str(x[0]), int(x[1]), int(x[2])] for x in saved]
+        except (TypeError, ValueError, IndexError):
+            return f"the checkpoint's schedule is not a list of [name, start, end] segments: {saved!r:.200}"
+        if theirs == mine:
+            return None
+
+        def seg(x: list) -> str:
+            return f"{x[0]} steps {x[1]:,}-{x[2]:,}"
+
+        for i, (a, b) in enumerate(zip(theirs, mine)):
+            if a != b:
+                return f"segment {i}: {seg(a)} in the checkpoint, {seg(b)} in the config"
+        return (f"{len(theirs)} segments ({theirs[-1][2] if theirs else 0:,} steps) in the checkpoint, "
+                f"{len(mine)} ({self.total_steps:,} steps) in the config")

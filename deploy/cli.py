@@ -19,7 +19,7 @@ import logging
 import os
 import signal
 import sys
-from typing import Optional, Sequence
+from typing import Any, Optional, Sequence
 
 DEFAULT_CONFIG = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "curricula",
                               "minihack-room-quick.yaml")
@@ -68,15 +68,15 @@ def cmd_run(args: argparse.Namespace) -> int:
 
         return cmd_run_ray(args)
     if args.resume:
-        from learner.run.checkpoints import CheckpointError, latest_checkpoint  # imports torch
-
         run_dir = args.resume
         resolved = os.path.join(run_dir, "config.yaml")
         try:
             cfg = _load_checked(resolved)
-            latest_checkpoint(run_dir)  # fail here, clearly, rather than in the learner
-        except (ConfigError, CheckpointError) as exc:
+        except ConfigError as exc:
             return _fail(str(exc))
+        refusal = resume_refusal(run_dir, cfg)
+        if refusal:
+            return _fail(refusal)
     else:
         try:
             cfg = _load_checked(args.config)
@@ -109,8 +109,66 @@ def cmd_run(args: argparse.Namespace) -> int:
                      learner_threads=cfg.learner.threads, actor_threads=cfg.actors.threads, envs=args.envs,
                      resume=bool(args.resume), keys=keys, preload=env_families(t.id for t in cfg.tasks))
     code = sup.run()
-    log.info("done: %s", run_dir)
+    log_end(run_dir, code)
     return code
+
+
+def log_end(run_dir: str, code: int) -> None:
+    """The supervisor's last line: ``done`` for a run that ended well, else the exit code and where to look."""
+    if code == 0:
+        log.info("done: %s", run_dir)
+    else:
+        log.error("failed (exit %d): %s; the cause is in %s", code, run_dir, os.path.join(run_dir, "logs", "learner.log"))
+
+
+def resume_refusal(run_dir: str, cfg: Any) -> str:
+    """Why ``run_dir`` cannot resume with ``cfg`` (its config.yaml, loaded); "" if it can.
+
+    No readable checkpoint, or one saved for another curriculum schedule (e.g. a budget edited in
+    config.yaml): the learner would refuse both only after the processes started; this says so first,
+    naming the segment that differs.
+    """
+    from curricula.schedule import Schedule
+    from learner.run.checkpoints import CheckpointError, latest_checkpoint  # imports torch
+
+    config_path = os.path.join(run_dir, "config.yaml")
+    try:
+        checkpoint, state = latest_checkpoint(run_dir)
+    except CheckpointError as exc:
+        return str(exc)
+    if not isinstance(state, dict):
+        return ""
+    schedule = Schedule(cfg)
+    saved = (state.get("controller") or {}).get("schedule")
+    diff = schedule.mismatch(saved) if saved is not None else None
+    if diff is not None:
+        return (f"{config_path}: its curriculum schedule is not the one {checkpoint} was saved with ({diff}). "
+                f"A resumed run trains the schedule it started with: restore the curriculum of config.yaml, "
+                f"or train the new schedule as a new run")
+    keys = model_mismatch(schedule, state)
+    if keys:
+        return (f"{config_path}: model.{keys[0]} differs from the network {checkpoint} holds"
+                f"{' (also ' + ', '.join('model.' + k for k in keys[1:]) + ')' if keys[1:] else ''}. A resumed run "
+                f"goes on with the checkpoint's network: restore the model block of config.yaml, or train the "
+                f"new model as a new run")
+    return ""
+
+
+def model_mismatch(schedule: Any, state: dict) -> list[str]:
+    """The keys in which the checkpoint's model block differs from the one ``schedule`` has in force at the
+    checkpoint's step (or the step before, for a checkpoint taken just before a growth boundary); [] if none."""
+    from learner.models import ModelConfigError, parse_model_config
+
+    step = int(state.get("env_steps", 0) or 0)
+    try:
+        saved = parse_model_config(state["model_config"]).to_mapping()
+    except (KeyError, TypeError, ModelConfigError):
+        return []  # the learner names a checkpoint without a usable model block
+    options = [schedule.model_config(s).to_mapping() for s in sorted({step, max(0, step - 1)})]
+    if any(saved == o for o in options):
+        return []
+    want = options[-1]
+    return sorted(k for k in set(saved) | set(want) if saved.get(k) != want.get(k))
 
 
 def cmd_learner(args: argparse.Namespace) -> int:

@@ -241,7 +241,9 @@ def run_on_ray(args: argparse.Namespace, cfg, config_text: Optional[str], run_di
         ray.get(controller.wait_exited.remote(10.0))
         learner.write_json.remote("ray.json", {**record, **ray.get(controller.refresh.remote()), "learner_exit": code})
         _drain(ray, learner, cursor)
-        log.info("done: %s", run_dir)
+        from deploy.cli import log_end
+
+        log_end(run_dir, int(code))
         return int(code)
     except KeyboardInterrupt:
         log.warning("interrupted again: tearing down now")
@@ -258,7 +260,7 @@ def cmd_run_ray(args: argparse.Namespace) -> int:
 
     from curricula.loader import dump_config
     from curricula.validate import ConfigError
-    from deploy.cli import _fail, _load_checked
+    from deploy.cli import _fail, _load_checked, resume_refusal
     from deploy.logs import setup_logging
 
     setup_logging("ray-driver", None)
@@ -270,6 +272,9 @@ def cmd_run_ray(args: argparse.Namespace) -> int:
             text, run_dir = dump_config(cfg), args.run_dir
     except (ConfigError, OSError) as exc:
         return _fail(str(exc))
+    refusal = resume_refusal(run_dir, cfg) if args.resume else ""
+    if refusal:
+        return _fail(refusal)
     if args.address:
         log.warning("--address is ignored with --backend ray: the learner binds its node's IP on a free port")
     return run_on_ray(args, cfg, text, run_dir, secrets.token_hex(3))
