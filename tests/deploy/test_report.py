@@ -143,3 +143,21 @@ def test_report_rejects_a_directory_that_holds_no_run(tmp_path: Path) -> None:
     assert proc.returncode == 2, proc.stdout + proc.stderr
     assert f"{other}: not a run directory" in proc.stderr and "config.yaml" in proc.stderr
     assert not (other / "report").exists()
+
+
+def test_task_order_lists_a_stages_tasks_not_the_stage() -> None:
+    """A joint stage's schedule rows name the stage; the reward table's rows are its tasks."""
+    from deploy.report_data import RunData, TaskInfo, task_order
+    from deploy.report_formats import schedule_from_file
+
+    rows = [{"task": t, "type": "room", "start_step": 0, "end_step": 800, "cycle": 0, "segment": "joint",
+             "share": 0.5} for t in ("A", "B")]
+    rows.append({"task": "C", "type": "corridor", "start_step": 800, "end_step": 900, "cycle": 0})
+    schedule = schedule_from_file({"schedule": rows})
+    assert [(s.task, s.tasks) for s in schedule] == [("joint", ("A", "B")), ("C", ("C",))]
+    copied = RunData("r1", "r1", [], None, None, [])  # a copied result: no config.yaml, the schedule only
+    copied.schedule = schedule
+    assert task_order([copied]) == ["A", "B", "C"]
+    configured = RunData("r2", "r2", [TaskInfo("B", "room", "x"), TaskInfo("D", "room", "y")], None, None, [])
+    configured.schedule = schedule
+    assert task_order([configured, copied]) == ["B", "D", "A", "C"]
