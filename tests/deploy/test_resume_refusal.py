@@ -83,3 +83,21 @@ curriculum: {order: explicit, steps_per_task: 100, cycles: 2}
                                          "steps 100-200 in the config")
     assert "not a list of [name, start, end]" in schedule.mismatch([["a", "b"]])
     assert "not a list of [name, start, end]" in schedule.mismatch(7)
+
+
+def test_a_checkpoint_the_learner_refuses_ends_the_run_as_failed(real_run_dir: Path, tmp_path: Path) -> None:
+    """Weights that do not fit the network get past the supervisor's checks; the learner refuses them, and the
+    supervisor's last line says the run failed (it said 'done') and where the cause is."""
+    import torch
+
+    run = _copy_with(real_run_dir, tmp_path, lambda doc: None)
+    path = run / "checkpoints" / "latest.pt"
+    state = torch.load(path, weights_only=True)
+    name = next(k for k, v in state["model"].items() if v.dim() == 2)
+    state["model"][name] = torch.zeros(state["model"][name].shape[0] + 1, state["model"][name].shape[1])
+    torch.save(state, path)
+    out = _resume(run)
+    assert out.returncode != 0, out.stdout + out.stderr
+    assert "the checkpoint's weights do not fit the model" in out.stderr
+    assert out.stderr.rstrip().endswith(f"failed (exit {out.returncode}): {run}; the cause is in "
+                                        f"{run}/logs/learner.log"), out.stderr[-500:]
