@@ -285,6 +285,12 @@ def cmd_submit(args: argparse.Namespace) -> int:
     return 0
 
 
+def _position(cur: dict) -> str:
+    """``task LABEL`` (a sequential curriculum) or ``stage NAME`` (a staged one, whose tasks train together)."""
+    stage = cur.get("curriculum/stage")
+    return f"stage {stage}" if stage is not None else f"task {cur.get('curriculum/task')}"
+
+
 def cmd_status(args: argparse.Namespace) -> int:
     """`dpnet status`: the learner's queue, current run and actors."""
     from protocol.messages import Kind
@@ -298,7 +304,7 @@ def cmd_status(args: argparse.Namespace) -> int:
     cur = meta.get("current")
     if cur:
         print(f"running  {cur['run_id']}  {cur['name']}: {cur['env_steps']:,}/{cur['total_steps']:,} steps "
-              f"({100 * cur['curriculum/progress']:.1f}%), task {cur['curriculum/task']}, {cur['sps']:.0f} SPS")
+              f"({100 * cur['curriculum/progress']:.1f}%), {_position(cur)}, {cur['sps']:.0f} SPS")
     else:
         print("running  (nothing)")
     for q in meta.get("queued", []):

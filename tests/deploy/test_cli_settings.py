@@ -74,3 +74,11 @@ def test_heartbeat_s_is_no_run_setting() -> None:
     with pytest.raises(ConfigError) as info:
         parse_config(CONFIG.replace("threads: 3", "threads: 3, heartbeat_s: 0.5"), "s.yaml")
     assert str(info.value).startswith("s.yaml: actors.heartbeat_s: unknown key")
+
+
+def test_status_names_the_stage_of_a_staged_run() -> None:
+    """A joint or locomotion stage trains its tasks together: status names the stage, not its first task."""
+    from deploy.cli import _position
+
+    assert _position({"curriculum/task": "Room-Random-5x5"}) == "task Room-Random-5x5"
+    assert _position({"curriculum/task": "Room-Random-5x5", "curriculum/stage": "joint"}) == "stage joint"
