@@ -19,7 +19,7 @@ import logging
 import os
 import signal
 import sys
-from typing import Any, Optional, Sequence
+from typing import Optional, Sequence
 
 DEFAULT_CONFIG = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "curricula",
                               "minihack-room-quick.yaml")
@@ -74,6 +74,8 @@ def cmd_run(args: argparse.Namespace) -> int:
             cfg = _load_checked(resolved)
         except ConfigError as exc:
             return _fail(str(exc))
+        from deploy.resume_check import resume_refusal
+
         refusal = resume_refusal(run_dir, cfg)
         if refusal:
             return _fail(refusal)
@@ -119,56 +121,6 @@ def log_end(run_dir: str, code: int) -> None:
         log.info("done: %s", run_dir)
     else:
         log.error("failed (exit %d): %s; the cause is in %s", code, run_dir, os.path.join(run_dir, "logs", "learner.log"))
-
-
-def resume_refusal(run_dir: str, cfg: Any) -> str:
-    """Why ``run_dir`` cannot resume with ``cfg`` (its config.yaml, loaded); "" if it can.
-
-    No readable checkpoint, or one saved for another curriculum schedule (e.g. a budget edited in
-    config.yaml): the learner would refuse both only after the processes started; this says so first,
-    naming the segment that differs.
-    """
-    from curricula.schedule import Schedule
-    from learner.run.checkpoints import CheckpointError, latest_checkpoint  # imports torch
-
-    config_path = os.path.join(run_dir, "config.yaml")
-    try:
-        checkpoint, state = latest_checkpoint(run_dir)
-    except CheckpointError as exc:
-        return str(exc)
-    if not isinstance(state, dict):
-        return ""
-    schedule = Schedule(cfg)
-    saved = (state.get("controller") or {}).get("schedule")
-    diff = schedule.mismatch(saved) if saved is not None else None
-    if diff is not None:
-        return (f"{config_path}: its curriculum schedule is not the one {checkpoint} was saved with ({diff}). "
-                f"A resumed run trains the schedule it started with: restore the curriculum of config.yaml, "
-                f"or train the new schedule as a new run")
-    keys = model_mismatch(schedule, state)
-    if keys:
-        return (f"{config_path}: model.{keys[0]} differs from the network {checkpoint} holds"
-                f"{' (also ' + ', '.join('model.' + k for k in keys[1:]) + ')' if keys[1:] else ''}. A resumed run "
-                f"goes on with the checkpoint's network: restore the model block of config.yaml, or train the "
-                f"new model as a new run")
-    return ""
-
-
-def model_mismatch(schedule: Any, state: dict) -> list[str]:
-    """The keys in which the checkpoint's model block differs from the one ``schedule`` has in force at the
-    checkpoint's step (or the step before, for a checkpoint taken just before a growth boundary); [] if none."""
-    from learner.models import ModelConfigError, parse_model_config
-
-    step = int(state.get("env_steps", 0) or 0)
-    try:
-        saved = parse_model_config(state["model_config"]).to_mapping()
-    except (KeyError, TypeError, ModelConfigError):
-        return []  # the learner names a checkpoint without a usable model block
-    options = [schedule.model_config(s).to_mapping() for s in sorted({step, max(0, step - 1)})]
-    if any(saved == o for o in options):
-        return []
-    want = options[-1]
-    return sorted(k for k in set(saved) | set(want) if saved.get(k) != want.get(k))
 
 
 def cmd_learner(args: argparse.Namespace) -> int:
@@ -243,88 +195,6 @@ def cmd_actor(args: argparse.Namespace) -> int:
     except (ValueError, TransportError) as exc:  # a bad address, or unusable --keys (AuthError)
         return _fail(str(exc))
     return actor.run()
-
-
-def _client_request(args: argparse.Namespace, kind, meta: dict) -> Optional[dict]:
-    from protocol.control import request
-    from protocol.endpoints import derive_endpoints
-    from protocol.errors import ProtocolError, TransportError
-    from protocol.messages import Kind, Message
-
-    from protocol.auth import Security, load_client_keys
-
-    try:
-        security = Security.client(load_client_keys(args.keys, "admin")) if args.keys else None
-        reply = request(derive_endpoints(args.learner).control, Message(kind, meta=meta), timeout_s=args.timeout,
-                        security=security)
-    except (TransportError, ProtocolError, ValueError) as exc:
-        _fail(str(exc))
-        return None
-    if reply.kind == Kind.ERROR:
-        _fail(str(reply.meta.get("error")))
-        return None
-    return reply.meta
-
-
-def cmd_submit(args: argparse.Namespace) -> int:
-    """`dpnet submit`: validate here, send, print the run id."""
-    from curricula.validate import ConfigError
-    from protocol.messages import Kind
-
-    from curricula.source import read_config_text
-
-    try:
-        text = read_config_text(args.config)  # the text checked is the text sent
-        _load_checked(args.config)
-    except ConfigError as exc:
-        return _fail(str(exc))
-    meta = _client_request(args, Kind.SUBMIT, {"config": text, "source": os.path.basename(args.config)})
-    if meta is None:
-        return 1
-    print(meta["run_id"])
-    return 0
-
-
-def _position(cur: dict) -> str:
-    """``task LABEL`` (a sequential curriculum) or ``stage NAME`` (a staged one, whose tasks train together)."""
-    stage = cur.get("curriculum/stage")
-    return f"stage {stage}" if stage is not None else f"task {cur.get('curriculum/task')}"
-
-
-def cmd_status(args: argparse.Namespace) -> int:
-    """`dpnet status`: the learner's queue, current run and actors."""
-    from protocol.messages import Kind
-
-    meta = _client_request(args, Kind.STATUS, {})
-    if meta is None:
-        return 1
-    if args.json:
-        print(json.dumps(meta, indent=1))
-        return 0
-    cur = meta.get("current")
-    if cur:
-        print(f"running  {cur['run_id']}  {cur['name']}: {cur['env_steps']:,}/{cur['total_steps']:,} steps "
-              f"({100 * cur['curriculum/progress']:.1f}%), {_position(cur)}, {cur['sps']:.0f} SPS")
-    else:
-        print("running  (nothing)")
-    for q in meta.get("queued", []):
-        print(f"queued   {q['run_id']}  {q['name']}")
-    for f in meta.get("finished", []):
-        print(f"{f['state']:<8} {f['run_id']}  {f['name']}")
-    actors = meta.get("actors", [])
-    print(f"actors   {sum(a['alive'] for a in actors)} alive of {len(actors)} known")
-    return 0
-
-
-def cmd_cancel(args: argparse.Namespace) -> int:
-    """`dpnet cancel RUN_ID`."""
-    from protocol.messages import Kind
-
-    meta = _client_request(args, Kind.CANCEL, {"run_id": args.run_id})
-    if meta is None:
-        return 1
-    print(f"cancelled {meta['cancelled']} ({meta['state']})")
-    return 0
 
 
 def cmd_model_info(args: argparse.Namespace) -> int:
@@ -403,6 +273,8 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--await-file", default=None, metavar="PATH",
                    help="connect only once PATH exists (dpnet run: the learner's endpoints.json, written once it is bound)")
     a.set_defaults(fn=cmd_actor)
+
+    from deploy.client_commands import cmd_cancel, cmd_status, cmd_submit
 
     for name, fn, helptext in (("submit", cmd_submit, "queue a curriculum on a running learner"),
                                ("status", cmd_status, "show a learner's queue, run and actors"),

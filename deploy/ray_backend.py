@@ -260,7 +260,8 @@ def cmd_run_ray(args: argparse.Namespace) -> int:
 
     from curricula.loader import dump_config
     from curricula.validate import ConfigError
-    from deploy.cli import _fail, _load_checked, resume_refusal
+    from deploy.cli import _fail, _load_checked
+    from deploy.resume_check import resume_refusal
     from deploy.logs import setup_logging
 
     setup_logging("ray-driver", None)

@@ -78,7 +78,7 @@ def test_heartbeat_s_is_no_run_setting() -> None:
 
 def test_status_names_the_stage_of_a_staged_run() -> None:
     """A joint or locomotion stage trains its tasks together: status names the stage, not its first task."""
-    from deploy.cli import _position
+    from deploy.client_commands import _position
 
     assert _position({"curriculum/task": "Room-Random-5x5"}) == "task Room-Random-5x5"
     assert _position({"curriculum/task": "Room-Random-5x5", "curriculum/stage": "joint"}) == "stage joint"
