@@ -62,8 +62,7 @@ def progress_line(state: WatchState) -> str:
     p = state.progress
     steps = f"step {state.step:,}" + (f"/{budget:,}" if budget else "") + (f" ({100 * p:.1f}%)" if p is not None else "")
     losses = " ".join(f"{k} {state.value('loss/' + k):.4g}" for k in LOSS_KEYS if state.value("loss/" + k) is not None)
-    cur = state.latest.get("curriculum/task")
-    train = state.tasks[cur].train_return if cur in state.tasks else None
+    current = current_tasks(state)
     fields = [
         steps, curriculum_text(state), f"ETA {fmt_duration(state.eta_s)}",
         f"{fmt_num(state.value('perf/sps'), ',.0f')} SPS (avg {fmt_num(state.value('perf/avg_sps'), ',.0f')})",
@@ -72,9 +71,24 @@ def progress_line(state: WatchState) -> str:
         f"{fmt_num(state.value('actors/restarts'), '.0f')} restarts",
         f"loss {losses or '—'}",
     ]
-    if cur is not None:
-        fields.append(f"train {cur} {fmt_num(train, '+.3f')}")
+    trains = [state.tasks[t].train_return for t in current if t in state.tasks]
+    if len(current) == 1:
+        fields.append(f"train {current[0]} {fmt_num(trains[0] if trains else None, '+.3f')}")
+    elif current:
+        known = [x for x in trains if x is not None]
+        mean = sum(known) / len(known) if known else None
+        fields.append(f"train {state.latest.get('curriculum/stage')} mean {fmt_num(mean, '+.3f')} "
+                      f"({len(known)} of {len(current)} tasks)")
     return " | ".join(fields)
+
+
+def current_tasks(state: WatchState) -> list[str]:
+    """The tasks trained now: the current stage's (trained together) in a staged curriculum, else the one task."""
+    idx, stage = state.value("curriculum/task_index"), state.latest.get("curriculum/stage")
+    if stage is not None and idx is not None and 0 <= idx < state.stages and state.schedule[int(idx)].tasks:
+        return list(state.schedule[int(idx)].tasks)
+    cur = state.latest.get("curriculum/task")
+    return [cur] if isinstance(cur, str) else []
 
 
 def eval_line(ev: Evaluation, state: WatchState) -> str:
@@ -151,14 +165,14 @@ def dashboard(state: WatchState) -> RenderableType:
                        ("change", "right"), ("best", "right"), ("success", "right"), ("eval step", "right"),
                        *((("EDD", "right"),) if show_edd else ())):
         tasks.add_column(name, justify=just)
-    current = state.latest.get("curriculum/task")
+    current = set(current_tasks(state))
     for r in state.task_order():
         last = r.evals[-1] if r.evals else None
         cells = [fmt_num(r.train_return, "+.3f"), fmt_num(r.last_eval, "+.3f"), _delta_text(r.delta),
                  fmt_num(r.best, "+.3f"), fmt_num(last[2] if last else None, ".2f"), f"{last[0]:,}" if last else "—"]
         if show_edd:
             cells.append(fmt_num(r.edd, ".2f"))
-        tasks.add_row(Text(r.label, style="bold" if r.label == current else ""), r.type, *cells)
+        tasks.add_row(Text(r.label, style="bold" if r.label in current else ""), r.type, *cells)
     tasks.add_row(Text("average", style="red"), "", "", Text(fmt_num(state.avg_eval(), "+.3f"), style="red"))
     title = f"dpnet watch · {state.name or 'run'}" + (f" ({state.run_id})" if state.run_id else "")
     status = f"{state.source} · {state.state_text}" + (f" · {state.learner_error}" if state.learner_error else "")

@@ -258,9 +258,11 @@ def test_a_staged_curriculum_shows_its_stage_and_parallel_tasks(tmp_path: Path) 
     (tmp_path / "metrics.jsonl").write_text(json.dumps(
         {"step": 2000, "time": 1.0, "perf/avg_sps": 100.0, "curriculum/task": "Flat", "curriculum/task_index": 1,
          "curriculum/stage": "parkour", "curriculum/stage_index": 1, "curriculum/progress": 0.5,
-         "curriculum/task_progress": 1 / 3}) + "\n")
+         "curriculum/task_progress": 1 / 3, "train/Flat/return": 0.5, "train/Gap/return": -0.1}) + "\n")
     out = io.StringIO()
     assert watch(str(tmp_path), out=out) == 0
     line = out.getvalue().splitlines()[1]
     assert line.startswith("step 2,000/4,000 (50.0%) | stage 2/2 parkour (compositional) · tasks Flat, Gap | "
                            "ETA 0m20s"), line
+    # the stage's tasks train together: the line gives their mean, not the first task's return
+    assert line.endswith(" | train parkour mean +0.200 (2 of 2 tasks)"), line
