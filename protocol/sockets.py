@@ -105,7 +105,7 @@ def make_socket(ctx: zmq.Context, kind: int, endpoint: str, bind: bool, hwm: Opt
     except zmq.ZMQError as exc:
         sock.close(0)
         verb = "bind" if bind else "connect"
-        raise TransportError(f"cannot {verb} {endpoint}: {exc} (is another learner using this address?)") from exc
+        raise TransportError(f"cannot {verb} {endpoint}: {exc}{_hint(exc.errno, bind)}") from exc
     return sock
 
 
@@ -159,3 +159,14 @@ def send_with_timeout(sock: zmq.Socket, msg: Message, timeout_ms: int) -> bool:
         except zmq.Again:
             return False
     return False
+
+
+def _hint(errno_: int, bind: bool) -> str:
+    """What a failed bind most likely means: a port in use, or an address that is not this host's."""
+    import errno
+
+    if errno_ == errno.EADDRINUSE:
+        return " (is another learner using this address?)"
+    if bind and errno_ in (errno.ENODEV, errno.EADDRNOTAVAIL, errno.EINVAL):
+        return " (a learner binds an address of this host: an interface IP, a host name that resolves to one, or 0.0.0.0)"
+    return ""

@@ -181,10 +181,20 @@ def test_make_socket_turns_an_address_in_use_into_transport_error(ctx: zmq.Conte
     endpoint = derive_endpoints(free_tcp_base()).control
     first = make_socket(ctx, zmq.ROUTER, endpoint, bind=True)
     try:
-        with pytest.raises(TransportError, match=f"cannot bind {endpoint}"):
+        with pytest.raises(TransportError, match=f"cannot bind {endpoint}") as err:
             make_socket(ctx, zmq.ROUTER, endpoint, bind=True)
+        assert str(err.value).endswith("(is another learner using this address?)")
     finally:
         first.close(0)
+
+
+@pytest.mark.parametrize("endpoint", ["tcp://nohost.invalid:5000", "tcp://192.0.2.1:5000"])  # 192.0.2.0/24: TEST-NET
+def test_binding_an_address_that_is_not_this_hosts_says_so(ctx: zmq.Context, endpoint: str) -> None:
+    """Not "is another learner using this address?": nothing can be, the address is not one of this host's."""
+    with pytest.raises(TransportError, match=f"cannot bind {endpoint}") as err:
+        make_socket(ctx, zmq.ROUTER, endpoint, bind=True)
+    assert str(err.value).endswith("(a learner binds an address of this host: an interface IP, a host name that "
+                                   "resolves to one, or 0.0.0.0)"), str(err.value)
 
 
 # -- endpoints -------------------------------------------------------------------------------------
