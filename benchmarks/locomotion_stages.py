@@ -30,7 +30,10 @@ def stage_summary(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
     (first and last step), ``wall_s``, ``sps``, ``lag_mean``, ``lag_max``, ``lr_median`` and ``levels``.
     A stage's time and steps run from the last record of the stage before it (its first record's window
     began there). Only the periodic training records count (those with ``perf/updates``; evaluation
-    rounds' records are skipped); a run without named stages is one stage, ``run``."""
+    rounds' records are skipped); a run without named stages is one stage, ``run``. ``sps`` is None where
+    the records span no steps: the first stage's window begins at its own first record, so a run whose
+    only records come after its budget was spent (a tiny run, still logging while its final round runs)
+    has no rate to give, rather than a rate of 0."""
     out: list[dict[str, Any]] = []
     prev: dict[str, Any] | None = None
     groups: list[tuple[str, list[dict[str, Any]], dict[str, Any] | None]] = []
@@ -49,7 +52,7 @@ def stage_summary(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
         lag_max = [r["perf/policy_lag_max"] for r in recs if "perf/policy_lag_max" in r]
         lrs = [r["loss/lr"] for r in recs if "loss/lr" in r]
         out.append({"stage": name, "steps": [int(start["step"]), int(recs[-1]["step"])], "wall_s": round(wall, 1),
-                    "sps": round(steps / wall, 1) if wall > 0 else None,
+                    "sps": round(steps / wall, 1) if wall > 0 and steps > 0 else None,
                     "lag_mean": round(float(np.mean(lags)), 3) if lags else None,
                     "lag_max": float(max(lag_max)) if lag_max else None,
                     "lr_median": float(np.median(lrs)) if lrs else None,

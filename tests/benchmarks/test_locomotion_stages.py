@@ -45,6 +45,10 @@ def test_a_stage_met_twice_is_two_entries_and_no_records_give_none() -> None:
     unnamed = stage_summary([_rec(10, 1.0, None, 0, 1e-3), _rec(30, 2.0, None, 0, 1e-3)])
     assert [(s["stage"], s["sps"]) for s in unnamed] == [("run", 20.0)]
     assert stage_summary([]) == []
+    # records after the budget was spent span no steps: no rate, rather than 0 (the first stage's window
+    # begins at its first record)
+    done = stage_summary([_rec(2000, 1.0, None, 0, 1e-3), _rec(2000, 2.0, None, 0, 1e-3)])
+    assert [(s["steps"], s["sps"]) for s in done] == [([2000, 2000], None)]
 
 
 @pytest.mark.timeout(300)
