@@ -105,13 +105,14 @@ def test_an_actor_with_a_lead_of_one_collects_while_the_learner_trains(tmp_path:
     assert all(r["protocol/dropped_lag"] == 0 for r in records)
 
 
-@pytest.mark.parametrize("wait", [0.2, 120.0])
-def test_a_batch_larger_than_one_unroll_does_not_stall_the_waiting_actor(tmp_path: Path, wait: float) -> None:
+@pytest.mark.parametrize("wait, steps", [(0.2, 1600), (120.0, 800)])
+def test_a_batch_larger_than_one_unroll_does_not_stall_the_waiting_actor(tmp_path: Path, wait: float,
+                                                                          steps: int) -> None:
     # one actor, two of its unrolls per batch: after the first, no new parameters can come. The wait ends
-    # at param_wait_s (0.2 s) or, with a wait far longer than this test may take (25 unrolls x 120 s), when
-    # the idle learner re-publishes the same weights
-    summary, records, _ = _run(tmp_path, f"wait{wait:g}", wait=wait, batch=16, steps=1600)
-    assert summary["state"] == "finished" and summary["env_steps"] >= 1600
+    # at param_wait_s (0.2 s) or, with a wait far longer than this test may take (12 unrolls x 120 s), when
+    # the idle learner re-publishes the same weights (about once a second: hence the shorter run)
+    summary, records, _ = _run(tmp_path, f"wait{wait:g}", wait=wait, batch=16, steps=steps)
+    assert summary["state"] == "finished" and summary["env_steps"] >= steps
     # the second unroll of each batch was made with the same parameters as the first
     assert records and max(r["perf/policy_lag_max"] for r in records) <= 1.0
 
