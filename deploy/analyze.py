@@ -199,17 +199,19 @@ def cmd_analyze(args: argparse.Namespace) -> int:
 
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     """Register ``dpnet analyze`` on ``subparsers``."""
+    from deploy.subcommand import int_in, positive_float
+
     p = subparsers.add_parser("analyze", help="action frequency spectrum and EDD of a checkpoint on a task")
     p.add_argument("checkpoint", help="a checkpoint (RUN_DIR/checkpoints/latest.pt) or a run directory")
     p.add_argument("--task", required=True, help="task name (as in metrics) or env id")
     p.add_argument("--config", default=None, help="the run's config (default: RUN_DIR/config.yaml)")
     p.add_argument("--out", default=None, help="output directory (default: RUN_DIR/analysis/TASK)")
-    p.add_argument("--envs", type=int, default=16, help="N, parallel sequences (default %(default)s)")
-    p.add_argument("--steps", type=int, default=100, help="T, steps per sequence (default %(default)s)")
-    p.add_argument("--n", type=int, default=100, help="rFFT transform length (default %(default)s, as the paper)")
+    p.add_argument("--envs", type=int_in(1, 4096), default=16, help="N, parallel sequences (default %(default)s)")
+    p.add_argument("--steps", type=int_in(1), default=100, help="T, steps per sequence (default %(default)s)")
+    p.add_argument("--n", type=int_in(1), default=100, help="rFFT transform length (default %(default)s, as the paper)")
     p.add_argument("--act", choices=("sample", "greedy"), default="sample", help="how actions are chosen")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--control-hz", type=float, default=None, help="control rate for a frequency axis in Hz")
+    p.add_argument("--control-hz", type=positive_float, default=None, help="control rate for a frequency axis in Hz")
     p.set_defaults(fn=cmd_analyze)
     return p
 

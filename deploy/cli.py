@@ -224,13 +224,16 @@ def cmd_keys_generate(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every subcommand."""
+    from curricula.limits import MAX_COUNT, MAX_ENVS_PER_ACTOR
+    from deploy.subcommand import int_in, positive_float
+
     p = argparse.ArgumentParser(prog="dpnet", description="Distributed actor-learner RL with DPNet and progressive training")
     sub = p.add_subparsers(dest="command", required=True)
 
     r = sub.add_parser("run", help="train a config on this machine (learner + actors on loopback)")
     r.add_argument("config", nargs="?", default=DEFAULT_CONFIG, help="run/curriculum YAML (default: %(default)s)")
-    r.add_argument("--actors", type=int, default=None, help="actor processes (default: actors.count)")
-    r.add_argument("--envs", type=int, default=None, help="environments per actor (default: actors.envs_per_actor)")
+    r.add_argument("--actors", type=int_in(0, MAX_COUNT), default=None, help="actor processes (default: actors.count)")
+    r.add_argument("--envs", type=int_in(1, MAX_ENVS_PER_ACTOR), default=None, help="environments per actor (default: actors.envs_per_actor)")
     r.add_argument("--runs-root", default="runs", help="where run directories are made")
     r.add_argument("--run-dir", default=None, help="use this run directory")
     r.add_argument("--resume", default=None, metavar="RUN_DIR", help="continue the run in RUN_DIR from its checkpoint")
@@ -263,7 +266,7 @@ def build_parser() -> argparse.ArgumentParser:
     a = sub.add_parser("actor", help="run one actor process")
     a.add_argument("--connect", required=True, help="the learner's address, tcp://HOST:PORT or ipc://PATH")
     a.add_argument("--name", default=None, help="stable actor name (default: host-pid)")
-    a.add_argument("--envs", type=int, default=None, help="override the run's environments per actor")
+    a.add_argument("--envs", type=int_in(1, MAX_ENVS_PER_ACTOR), default=None, help="override the run's environments per actor")
     a.add_argument("--threads", type=int, default=1, help="torch threads (keep 1)")
     a.add_argument("--keys", default=None, metavar="DIR", help="CURVE: actor.key_secret and learner.key are in DIR")
     a.add_argument("--log-file", default=None)
@@ -287,7 +290,7 @@ def build_parser() -> argparse.ArgumentParser:
         if name == "status":
             s.add_argument("--json", action="store_true")
         s.add_argument("--learner", required=True, help="the learner's address")
-        s.add_argument("--timeout", type=float, default=10.0)
+        s.add_argument("--timeout", type=positive_float, default=10.0)
         s.add_argument("--keys", default=None, metavar="DIR", help="CURVE: admin.key_secret and learner.key are in DIR")
         s.set_defaults(fn=fn)
 

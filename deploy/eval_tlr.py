@@ -207,12 +207,14 @@ def main(args: argparse.Namespace) -> int:
 
 def add_parser(sub: Any) -> None:
     """Register ``eval-tlr``."""
+    from deploy.subcommand import int_in
+
     p = sub.add_parser("eval-tlr", help="terrain level reached of a quadruped checkpoint")
     p.add_argument("checkpoint", help="checkpoint file (RUN/checkpoints/latest.pt) or run directory")
     p.add_argument("--terrain", default="all", help=f"one of {', '.join(TERRAINS)}, a comma list, or all")
-    p.add_argument("--agents", type=int, default=250)
+    p.add_argument("--agents", type=int_in(1, 100_000), default=250)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--max-steps", type=int, default=None, help="policy steps per episode (default: the time limit)")
+    p.add_argument("--max-steps", type=int_in(1), default=None, help="policy steps per episode (default: the time limit)")
     p.add_argument("--speed", type=float, default=1.0,
                    help="forward command on the walking terrains, m/s (default 1.0, the paper's TLR setting; a "
                         "policy is only comparable at the speed it was evaluated at, which tlr.json records)")
@@ -220,8 +222,8 @@ def add_parser(sub: Any) -> None:
                    help="forward speed of every robot on the parkour terrains, m/s (default: the top of the "
                         "training range, 0.8; training draws U(0.3, 0.8), too slow at its low end to cross a "
                         "course in 20 s)")
-    p.add_argument("--threads", type=int, default=1, help="torch threads per process")
-    p.add_argument("--workers", type=int, default=None,
+    p.add_argument("--threads", type=int_in(1, 256), default=1, help="torch threads per process")
+    p.add_argument("--workers", type=int_in(1, 256), default=None,
                    help="processes, one terrain at a time each (default: min(2, CPUs); results do not depend on it)")
     p.add_argument("--full", action="store_true",
                    help="roll every level out to the end instead of stopping once it is decided (same TLR, "

@@ -99,10 +99,13 @@ def main(args: argparse.Namespace) -> int:
 
 def add_parser(sub: Any) -> None:
     """Register ``probe``."""
+    from curricula.limits import MAX_COUNT
+    from deploy.subcommand import int_in
+
     p = sub.add_parser("probe", help="measure the direct-training reward of each task of a curriculum")
     p.add_argument("config", help="curriculum YAML")
-    p.add_argument("--steps", type=int, default=200_000, help="environment steps per task (default: %(default)s)")
+    p.add_argument("--steps", type=int_in(1), default=200_000, help="environment steps per task (default: %(default)s)")
     p.add_argument("--out", default=None, help="where to write the completed curriculum (default: NAME.probed.yaml)")
     p.add_argument("--runs-root", default="runs", help="where the probe runs go")
-    p.add_argument("--actors", type=int, default=None)
+    p.add_argument("--actors", type=int_in(0, MAX_COUNT), default=None)
     p.set_defaults(fn=main)

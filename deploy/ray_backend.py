@@ -341,13 +341,16 @@ def cmd_actors(args: argparse.Namespace) -> int:
 
 def add_parser(sub) -> argparse.ArgumentParser:
     """``dpnet actors {scale N, list}``."""
+    from curricula.limits import MAX_COUNT
+    from deploy.subcommand import int_in
+
     p = sub.add_parser("actors", help="change or list the actors of a run on Ray (dpnet run --backend ray)")
     asub = p.add_subparsers(dest="actors_command", required=True)
     for name, helptext in (("scale", "run N actors (start or stop actors of the running run)"),
                            ("list", "where each actor runs, its pids and restarts")):
         s = asub.add_parser(name, help=helptext)
         if name == "scale":
-            s.add_argument("n", type=int, metavar="N")
+            s.add_argument("n", type=int_in(0, MAX_COUNT), metavar="N")
         s.add_argument("--ray-address", default="auto", help="the Ray cluster (default: %(default)s)")
         s.add_argument("--run", default=None, metavar="ID", help="the run id (dpnet-run-ID; default: the only run)")
         s.add_argument("--learner", default=None, metavar="ADDR", help="or: the run whose learner is at ADDR")

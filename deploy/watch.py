@@ -288,15 +288,17 @@ def cmd_watch(args: argparse.Namespace) -> int:
 
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     """Register ``dpnet watch`` on ``subparsers``."""
+    from deploy.subcommand import int_in, positive_float
+
     p = subparsers.add_parser("watch", help="live dashboard of a learner (ADDR) or replay of a run directory")
     p.add_argument("target", metavar="ADDR|RUN_DIR", help="tcp://HOST:PORT / ipc://PATH of a learner, or a run directory")
     p.add_argument("--plain", action="store_true", help="print plain lines even on a terminal")
     p.add_argument("--follow", action="store_true", help="RUN_DIR: keep reading new records until the run ends")
-    p.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S seconds")
-    p.add_argument("--max-records", type=int, default=None, metavar="N", help="stop after N metric records")
-    p.add_argument("--status-every", type=float, default=5.0, metavar="S",
+    p.add_argument("--duration", type=positive_float, default=None, metavar="S", help="stop after S seconds")
+    p.add_argument("--max-records", type=int_in(1), default=None, metavar="N", help="stop after N metric records")
+    p.add_argument("--status-every", type=positive_float, default=5.0, metavar="S",
                    help="ADDR: ask the learner for STATUS every S seconds (0: never; default %(default)s)")
-    p.add_argument("--refresh", type=float, default=4.0, metavar="HZ", help="dashboard redraws per second")
+    p.add_argument("--refresh", type=positive_float, default=4.0, metavar="HZ", help="dashboard redraws per second")
     p.add_argument("--keys", default=None, metavar="DIR",
                    help="ADDR: CURVE keys (admin.key_secret and learner.key in DIR) of a learner started with --keys")
     p.set_defaults(fn=cmd_watch)

@@ -82,3 +82,30 @@ def test_status_names_the_stage_of_a_staged_run() -> None:
 
     assert _position({"curriculum/task": "Room-Random-5x5"}) == "task Room-Random-5x5"
     assert _position({"curriculum/task": "Room-Random-5x5", "curriculum/stage": "joint"}) == "stage joint"
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["run", "c.yaml", "--actors", "-1"], "argument --actors: expected an integer in [0, 10000], got -1"),
+    (["run", "c.yaml", "--envs", "0"], "argument --envs: expected an integer in [1, 4096], got 0"),
+    (["actor", "--connect", "tcp://127.0.0.1:5555", "--envs", "5000"], "argument --envs: expected an integer in"),
+    (["status", "--learner", "tcp://h:1", "--timeout", "-3"], "argument --timeout: expected a finite number > 0, got -3"),
+    (["analyze", "RUN", "--task", "T", "--steps", "0"], "argument --steps: expected an integer >= 1, got 0"),
+    (["analyze", "RUN", "--task", "T", "--control-hz", "inf"], "argument --control-hz: expected a finite number > 0"),
+    (["eval-tlr", "RUN", "--agents", "0"], "argument --agents: expected an integer in [1, 100000], got 0"),
+    (["probe", "c.yaml", "--steps", "x"], "argument --steps: expected an integer, got 'x'"),
+    (["actors", "scale", "-3"], "argument N: expected an integer in [0, 10000], got -3"),
+    (["watch", "RUN", "--refresh", "nan"], "argument --refresh: expected a finite number > 0, got nan"),
+])
+def test_counts_and_durations_out_of_range_are_usage_errors(argv: list[str], message: str,
+                                                           capsys: pytest.CaptureFixture[str]) -> None:
+    """`--actors -1` started a run that waited for actors that never came; `analyze --steps 0` was a numpy error."""
+    with pytest.raises(SystemExit) as exit_:
+        build_parser().parse_args(argv)
+    assert exit_.value.code == 2 and message in capsys.readouterr().err
+
+
+def test_counts_in_range_parse() -> None:
+    args = build_parser().parse_args(["run", "c.yaml", "--actors", "0", "--envs", "4096"])
+    assert (args.actors, args.envs) == (0, 4096)
+    args = build_parser().parse_args(["analyze", "RUN", "--task", "T", "--steps", "1", "--control-hz", "50"])
+    assert (args.steps, args.control_hz) == (1, 50.0)
