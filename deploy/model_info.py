@@ -27,6 +27,7 @@ def model_info_text(path: str, task: Optional[str] = None, extra_args: Optional[
     from curricula.loader import load_config
     from learner.run.state import task_specs
 
+    task = _task_after_config(path, task, extra_args or [])
     cfg = load_config(path)
     specs = task_specs(cfg)
     if task is not None:
@@ -35,3 +36,25 @@ def model_info_text(path: str, task: Optional[str] = None, extra_args: Optional[
             raise ValueError(f"{path}: no task {task!r}; tasks are {[t.label for t in task_specs(cfg)]}")
     info = describe_task_set(specs, cfg.env.observation)
     return describe(cfg.model, info.obs_space, info.action_space)
+
+
+def _task_after_config(path: str, task: Optional[str], extra: list[str]) -> Optional[str]:
+    """``--task`` written after a run config's path (``dpnet model-info RUN.yaml --task T``), which the
+    parser leaves among the model-block flags; any other flag there is an error, since a run config's
+    spaces come from its tasks."""
+    import argparse
+
+    if not extra:
+        return task
+    parser = argparse.ArgumentParser(add_help=False, exit_on_error=False)
+    parser.add_argument("--task", default=None)
+    try:
+        known, rest = parser.parse_known_args(extra)
+    except argparse.ArgumentError as exc:
+        raise ValueError(f"{path}: {exc}") from None
+    if rest:
+        raise ValueError(f"{path} is a run config, whose spaces come from its tasks: {' '.join(rest)} applies "
+                         f"to a model block file only")
+    if known.task is not None and task is not None and known.task != task:
+        raise ValueError(f"{path}: --task given twice ({task!r} and {known.task!r})")
+    return known.task if known.task is not None else task

@@ -25,3 +25,21 @@ def test_a_bad_block_file_names_the_file_and_key(tmp_path: Path) -> None:
     with pytest.raises(ModelConfigError) as info:
         model_info_text(str(path))
     assert str(info.value).startswith(f"{path}: model.spn: unknown key (did you mean 'span'?)")
+
+
+def test_task_after_a_run_configs_path_is_read_and_model_block_flags_refused() -> None:
+    """`dpnet model-info RUN.yaml --task T`: argparse leaves the flag among the model-block flags; it was
+    ignored (every task described, an unknown one accepted)."""
+    from deploy.cli import build_parser
+
+    path = str(REPO / "curricula" / "minihack-10-quick.yaml")
+    args = build_parser().parse_args(["model-info", path, "--task", "Nope"])
+    assert args.task is None and args.extra == ["--task", "Nope"]  # where argparse puts it
+    with pytest.raises(ValueError, match=r"no task 'Nope'; tasks are \['Room-Random-5x5'"):
+        model_info_text(path, args.task, args.extra)
+    one = model_info_text(path, None, ["--task", "Room-Random-5x5"])
+    assert one == model_info_text(path, "Room-Random-5x5") != model_info_text(path)  # 8 actions, not the 11 of all ten
+    with pytest.raises(ValueError, match="is a run config, whose spaces come from its tasks: --discrete 8"):
+        model_info_text(path, None, ["--discrete", "8"])
+    with pytest.raises(ValueError, match="given twice"):
+        model_info_text(path, "Corridor-R2", ["--task", "Room-Random-5x5"])
