@@ -64,7 +64,7 @@ class RunData:
             if t.label == label:
                 return t.type
         for s in self.schedule:
-            if label in (s.tasks or (s.task,)):
+            if label in s.labels:
                 return s.type
         return "default"
 
@@ -198,7 +198,7 @@ def task_order(runs: list[RunData]) -> list[str]:
     """Task labels across ``runs``: config order first, then any others seen in results or evaluations."""
     order: list[str] = []
     for run in runs:
-        names = [t.label for t in run.tasks] + [x for s in run.schedule for x in (s.tasks or (s.task,))]
+        names = [t.label for t in run.tasks] + [x for s in run.schedule for x in s.labels]
         names += list((run.results or {}).get("final", {}))
         names += [t for ev in run.evaluations for t in ev.tasks]
         for n in names:

@@ -26,6 +26,11 @@ class Segment:
     cycle: int
     tasks: tuple[str, ...] = ()
 
+    @property
+    def labels(self) -> tuple[str, ...]:
+        """The tasks trained in this stretch: ``tasks``, or the one ``task`` where none are listed."""
+        return self.tasks or (self.task,)
+
 
 @dataclass
 class Evaluation:

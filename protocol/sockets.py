@@ -8,6 +8,7 @@
 """
 from __future__ import annotations
 
+import errno
 from typing import TYPE_CHECKING, Optional
 
 import zmq
@@ -163,8 +164,6 @@ def send_with_timeout(sock: zmq.Socket, msg: Message, timeout_ms: int) -> bool:
 
 def _hint(errno_: int, bind: bool) -> str:
     """What a failed bind most likely means: a port in use, or an address that is not this host's."""
-    import errno
-
     if errno_ == errno.EADDRINUSE:
         return " (is another learner using this address?)"
     if bind and errno_ in (errno.ENODEV, errno.EADDRNOTAVAIL, errno.EINVAL):
