@@ -34,12 +34,19 @@ def int_in(lo: int, hi: Optional[int] = None) -> Callable[[str], int]:
     return integer
 
 
-def positive_float(text: str) -> float:
-    """An argparse ``type``: a finite number > 0 (seconds, rates)."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not (0 < value < float("inf")):
-        raise argparse.ArgumentTypeError(f"expected a finite number > 0, got {text}")
-    return value
+def float_from(lo: float = 0.0, *, inclusive: bool = False) -> Callable[[str], float]:
+    """An argparse ``type``: a finite number above ``lo`` (at least ``lo`` when ``inclusive``)."""
+    def number(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+        if not ((value >= lo if inclusive else value > lo) and value < float("inf")):
+            raise argparse.ArgumentTypeError(f"expected a finite number {'>=' if inclusive else '>'} {lo:g}, got {text}")
+        return value
+
+    return number
+
+
+#: seconds, rates: a finite number > 0
+positive_float = float_from(0.0)

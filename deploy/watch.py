@@ -288,7 +288,7 @@ def cmd_watch(args: argparse.Namespace) -> int:
 
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     """Register ``dpnet watch`` on ``subparsers``."""
-    from deploy.subcommand import int_in, positive_float
+    from deploy.subcommand import float_from, int_in, positive_float
 
     p = subparsers.add_parser("watch", help="live dashboard of a learner (ADDR) or replay of a run directory")
     p.add_argument("target", metavar="ADDR|RUN_DIR", help="tcp://HOST:PORT / ipc://PATH of a learner, or a run directory")
@@ -296,7 +296,7 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--follow", action="store_true", help="RUN_DIR: keep reading new records until the run ends")
     p.add_argument("--duration", type=positive_float, default=None, metavar="S", help="stop after S seconds")
     p.add_argument("--max-records", type=int_in(1), default=None, metavar="N", help="stop after N metric records")
-    p.add_argument("--status-every", type=positive_float, default=5.0, metavar="S",
+    p.add_argument("--status-every", type=float_from(0.0, inclusive=True), default=5.0, metavar="S",
                    help="ADDR: ask the learner for STATUS every S seconds (0: never; default %(default)s)")
     p.add_argument("--refresh", type=positive_float, default=4.0, metavar="HZ", help="dashboard redraws per second")
     p.add_argument("--keys", default=None, metavar="DIR",

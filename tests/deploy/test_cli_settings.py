@@ -109,3 +109,10 @@ def test_counts_in_range_parse() -> None:
     assert (args.actors, args.envs) == (0, 4096)
     args = build_parser().parse_args(["analyze", "RUN", "--task", "T", "--steps", "1", "--control-hz", "50"])
     assert (args.steps, args.control_hz) == (1, 50.0)
+    assert build_parser().parse_args(["watch", "RUN", "--status-every", "0"]).status_every == 0.0  # 0: never
+
+
+def test_a_negative_status_interval_is_a_usage_error(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["watch", "RUN", "--status-every", "-1"])
+    assert "argument --status-every: expected a finite number >= 0, got -1" in capsys.readouterr().err
