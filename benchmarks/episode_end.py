@@ -6,7 +6,9 @@ every episode end that NetHack itself did not end) and around ``reset``; per epi
 Then the share of the reset that is NLE reloading the game's library: NLE's reset (``nle_reset`` in its
 ``nledl.c``) ends the game, ``dlclose``s its private copy of ``libnethack.so`` and ``dlopen``s it again
 (to get fresh NetHack globals) before NetHack's own start-up; :func:`library_reload_us` times the
-``dlopen`` + ``dlclose`` pair alone on such a copy. Prints a table and writes
+``dlopen`` + ``dlclose`` pair alone on such a copy, and the third row resets with the library kept loaded
+(:mod:`actors.envs.nethack_image`), which shows the whole cost of the reload: the pair, the page faults of
+a fresh image and the lazy binding of its functions. Prints a table and writes
 ``benchmarks/results/episode_end.json``.
 
     python benchmarks/episode_end.py [--task MiniHack-Room-Random-5x5-v0] [--steps 20000]
@@ -30,12 +32,18 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from benchmarks.common import save_results  # noqa: E402
 
 
-def measure(task: str, steps: int, options: Optional[tuple[str, ...]], seed: int = 0) -> dict[str, Any]:
-    """Episodes, and mean quit / reset CPU microseconds per episode, over ``steps`` random steps."""
+def measure(task: str, steps: int, options: Optional[tuple[str, ...]], seed: int = 0,
+            keep: bool = False) -> dict[str, Any]:
+    """Episodes, and mean quit / reset CPU microseconds per episode, over ``steps`` random steps; ``keep``
+    resets with NetHack's library kept loaded (:mod:`actors.envs.nethack_image`) instead of NLE's reload."""
+    from contextlib import nullcontext
+
     from actors.envs.minihack_tasks import construct_env
+    from actors.envs.nethack_image import KeptImage
 
     env = construct_env(task, {} if options is None else {"options": options}, ("glyphs_crop",))
     raw = env.unwrapped
+    image = KeptImage(raw.nethack.dlpath) if keep else None
     spent = {"quit": 0, "reset": 0}
     original_quit = raw._quit_game
 
@@ -55,13 +63,16 @@ def measure(task: str, steps: int, options: Optional[tuple[str, ...]], seed: int
         _, _, term, trunc, _ = raw.step(int(rng.integers(raw.action_space.n)))
         if term or trunc:
             t0 = time.thread_time_ns()
-            raw.reset()
+            with image.resetting() if image is not None else nullcontext():
+                raw.reset()
             spent["reset"] += time.thread_time_ns() - t0
             episodes += 1
         if (i + 1) % 5000 == 0:
             rate = (i + 1) / max(1e-9, time.monotonic() - t_start)
             print(f"  {i + 1:,}/{steps:,} steps ({rate:,.0f}/s), {episodes} episodes", flush=True)
     env.close()
+    if image is not None:
+        image.release()
     n = max(1, episodes)
     return {"episodes": episodes, "quit_us": spent["quit"] / n / 1e3, "reset_us": spent["reset"] / n / 1e3}
 
@@ -110,15 +121,18 @@ def main() -> int:
     probe.close()
     assert QUIET_DISCLOSE in ours
     rows = {}
-    for name, opts in (("minihack options", minihack_options), ("dpnet (quiet disclosure)", ours)):
+    variants = (("minihack options", minihack_options, False), ("dpnet (quiet disclosure)", ours, False),
+                ("dpnet, library kept", ours, True))
+    for name, opts, keep in variants:
         print(f"{name}:", flush=True)
-        rows[name] = measure(args.task, args.steps, opts)
+        rows[name] = measure(args.task, args.steps, opts, keep=keep)
     print(f"\n{'options':<28}{'episodes':>10}{'quit us/episode':>18}{'reset us/episode':>18}")
     for name, r in rows.items():
         print(f"{name:<28}{r['episodes']:>10}{r['quit_us']:>18.0f}{r['reset_us']:>18.0f}")
     reload = library_reload_us()
     print(f"of each reset, NLE's reload of libnethack.so: dlopen {reload['dlopen_us']:.0f} us + dlclose "
-          f"{reload['dlclose_us']:.0f} us (median of {reload['repeats']}); the rest is NetHack's own start-up")
+          f"{reload['dlclose_us']:.0f} us (median of {reload['repeats']}) alone; the kept row shows what the reload "
+          "costs with its page faults and lazy binding")
     with open("/proc/loadavg", encoding="utf-8") as f:
         load = f.read().split()[:3]
     path = save_results("episode_end", {"task": args.task, "steps": args.steps, "rows": rows,

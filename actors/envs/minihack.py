@@ -19,6 +19,9 @@ Facts about MiniHack 1.0.2 / NLE 1.3.0 that shape this module (all checked by th
   steps, rewards, flags and observations; NLE's part of a step about 15 us instead of 72 on
   Room-Random-5x5); ``fast=False`` or any other task keeps MiniHack's own ``step``/``reset``. The
   choice is made once, at construction.
+- Resets: unless ``fast=False``, NLE's reset keeps the env's copy of libnethack loaded and restores
+  NetHack's globals instead of unloading and reloading the library every episode
+  (:mod:`actors.envs.nethack_image`; the same episodes, about half of a reset's CPU saved).
 """
 
 from __future__ import annotations
@@ -26,6 +29,7 @@ from __future__ import annotations
 import operator
 import time
 from collections.abc import Mapping
+from contextlib import nullcontext
 from typing import Any
 
 import gymnasium as gym
@@ -33,6 +37,7 @@ import numpy as np
 
 from actors.envs.action_union import ActionUnion
 from actors.envs.minihack_fast import DirectNLE, direct_path
+from actors.envs.nethack_image import KeptImage, keep_reason
 from actors.envs.minihack_tasks import (
     MINIHACK_PREFIX,
     PAPER_TASKS,
@@ -87,6 +92,8 @@ class MiniHackEnv:
 
     ``fast_path`` says whether steps go through :class:`~actors.envs.minihack_fast.DirectNLE` (the
     default where it applies) or MiniHack's own ``step``; ``slow_reason`` says why not, if not.
+    ``keep_reason`` is None when resets keep NetHack's library loaded (:mod:`actors.envs.nethack_image`),
+    else why they reload it.
     """
 
     def __init__(
@@ -101,6 +108,7 @@ class MiniHackEnv:
         """Build the env; see :func:`make_minihack`."""
         self._closed = True  # so close()/__del__ are safe if construction fails
         self._direct: DirectNLE | None = None
+        self._image: KeptImage | None = None
         self.env_id = env_id
         if isinstance(observation, ObservationPreset):
             self.preset = observation
@@ -142,6 +150,9 @@ class MiniHackEnv:
             except BaseException:
                 self.close()
                 raise
+        self.keep_reason: str | None = keep_reason() if fast else "fast=False"
+        if self.keep_reason is None:
+            self._image = KeptImage(nle_env.nethack.dlpath)
         self.actions: tuple[int, ...] = actions_of(nle_env)
         remember_task_actions(env_id, env_kwargs, self.actions)
         self.num_actions: int = len(self.actions)
@@ -192,7 +203,8 @@ class MiniHackEnv:
         if self._seed_stream is not None:
             core, disp = _next_nle_seeds(self._seed_stream)
             self._env.unwrapped.seed(core, disp, reseed=False)
-        raw = self._direct.reset() if self._direct is not None else self._env.reset()[0]
+        with self._image.resetting() if self._image is not None else nullcontext():
+            raw = self._direct.reset() if self._direct is not None else self._env.reset()[0]
         self._steps = 0
         self._needs_reset = False
         c1 = time.thread_time()
@@ -241,6 +253,8 @@ class MiniHackEnv:
         self._closed = True
         self._needs_reset = True
         self._env.close()
+        if self._image is not None:
+            self._image.release()
 
     def __enter__(self) -> MiniHackEnv:
         """Context-manager entry: returns the env itself."""

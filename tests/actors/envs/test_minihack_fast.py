@@ -1,7 +1,8 @@
 """The direct NLE path (actors/envs/minihack_fast.py) against MiniHack's own step, value for value.
 
 Each pair is one env on the direct path and one built with ``fast=False`` (MiniHack's ``step``/``reset``,
-the path every env took before), same seed, same random actions, a short time limit so episodes end by
+the path every env took before, with NLE's own reset, which reloads NetHack: the direct path keeps it
+loaded, :mod:`actors.envs.nethack_image`), same seed, same random actions, a short time limit so episodes end by
 truncation as well as by goal and death, and auto-reset as the lockstep envs do it. Observations must be
 ``np.array_equal`` (same dtype and shape too), rewards equal to the bit (sign of zero included), flags and
 info dicts equal.
@@ -34,6 +35,7 @@ def run_pair(env_id: str, preset: str | ObservationPreset, kwargs: dict, *, seed
     with fast, ref:
         assert fast.fast_path and fast.slow_reason is None, fast.slow_reason
         assert not ref.fast_path and ref.slow_reason == "fast=False"
+        assert fast.keep_reason is None and ref.keep_reason == "fast=False"  # kept image against NLE's reload
         obs, ref_obs = fast.reset(), ref.reset()
         episode = 0
         for t in range(steps):
@@ -53,6 +55,7 @@ def run_pair(env_id: str, preset: str | ObservationPreset, kwargs: dict, *, seed
                 obs, ref_obs = fast.reset(), ref.reset()
                 episode += 1
         assert fast.cpu_seconds["env_step"] > 0 and fast.cpu_seconds["obs"] > 0
+        assert fast._image is not None and fast._image.restores == episode  # every later reset restored
         assert set(fast.cpu_seconds) == {"env_step", "env_reset", "obs"}
 
 
