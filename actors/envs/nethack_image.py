@@ -86,6 +86,19 @@ def _sections(path: str) -> tuple[bytes, list[_Section]]:
     return data, [_Section(name(r[0]), r[1], r[3], r[4], r[5], r[6]) for r in raw]
 
 
+def _relro(path: str) -> tuple[int, int]:
+    """[start, end) of the object's ``PT_GNU_RELRO`` segment, read-only once relocated; (0, 0) if none."""
+    with open(path, "rb") as f:
+        data = f.read()
+    phoff = struct.unpack_from("<Q", data, 0x20)[0]
+    phentsize, phnum = struct.unpack_from("<HH", data, 0x36)
+    for i in range(phnum):
+        kind, _, _, vaddr, _, _, memsz, _ = struct.unpack_from("<IIQQQQQQ", data, phoff + i * phentsize)
+        if kind == 0x6474E552:  # PT_GNU_RELRO
+            return vaddr, vaddr + memsz
+    return 0, 0
+
+
 def _symbol_name(data: bytes, dynsym: _Section, dynstr: _Section, index: int) -> tuple[str, int]:
     """Name and value of entry ``index`` of a dynamic symbol table."""
     st_name = struct.unpack_from("<I", data, dynsym.offset + 24 * index)[0]
@@ -138,6 +151,9 @@ def _globals_range(path: str) -> tuple[int, int]:
     between = [s.name for s in sections if s.size and start < s.addr < end and s.name not in (".data", ".bss")]
     if between:
         raise ValueError(f"{path}: sections {between} lie between .data and .bss")
+    relro_start, relro_end = _relro(path)
+    if start < relro_end and relro_start < end:
+        raise ValueError(f"{path}: .data/.bss overlap its read-only-after-relocation segment")
     return start, end - start
 
 
@@ -270,6 +286,9 @@ def _static_reason() -> Optional[str]:
         return f"cannot read NLE's libraries: {exc}"
     if set(slots) != {"dlopen", "dlclose"}:
         return f"_pynethack does not call dlopen and dlclose through its PLT (found {sorted(slots)})"
+    start, end = _relro(_pynethack.__file__)
+    if any(start <= offset < end for offset in slots.values()):
+        return "_pynethack is linked with full RELRO: its GOT is read-only"
     return None
 
 

@@ -60,6 +60,28 @@ def test_interleaved_kept_envs_equal_reloading_ones(nle_tmp: Path) -> None:
             e.close()
 
 
+@pytest.mark.parametrize("env_id", ["MiniHack-Memento-Short-F2-v0", "MiniHack-KeyRoom-S5-v0"])
+def test_kept_image_off_the_direct_path(env_id: str, nle_tmp: Path) -> None:
+    """A task on MiniHack's own step (a reward manager; a key to pick up) keeps its image and its episodes."""
+    kept = make_minihack(env_id, "glyph-crop", seed=5, max_episode_steps=15)
+    ref = make_minihack(env_id, "glyph-crop", seed=5, max_episode_steps=15, fast=False)
+    rng = np.random.default_rng(5)
+    with kept, ref:
+        assert kept.keep_reason is None
+        obs, ref_obs = kept.reset(), ref.reset()
+        episodes = 0
+        for t in range(150):
+            assert np.array_equal(obs, ref_obs), f"{env_id}: step {t}"
+            a = int(rng.integers(kept.num_actions))
+            obs, rew, term, trunc, info = kept.step(a)
+            ref_obs, rrew, rterm, rtrunc, rinfo = ref.step(a)
+            assert (rew, term, trunc, info) == (rrew, rterm, rtrunc, rinfo), f"{env_id}: step {t}"
+            if term or trunc:
+                obs, ref_obs = kept.reset(), ref.reset()
+                episodes += 1
+        assert episodes >= 5 and kept._image.restores == episodes
+
+
 @pytest.mark.parametrize("limit", [3, 200], ids=["abandoned-games", "finished-games"])
 def test_memory_does_not_grow_with_resets(limit: int, nle_tmp: Path) -> None:
     """Thousands of kept resets leave the resident set where a few hundred left it.
@@ -136,6 +158,8 @@ def test_elf_reading() -> None:
     layout = nethack_image._layout(DLPATH)
     assert layout.data_size > 100_000  # NetHack's globals: hundreds of KB
     assert layout.data_offset < layout.window_port < layout.data_offset + layout.data_size
+    start, end = nethack_image._relro(_pynethack.__file__)
+    assert end > start and all(not start <= offset < end for offset in slots.values())  # writable GOT slots
     assert nethack_image.keep_reason() is None
     with pytest.raises(ValueError, match="not a little-endian x86-64 ELF64"):
         nethack_image._sections(__file__)
