@@ -144,15 +144,15 @@ class MiniHackEnv:
             raise RuntimeError(f"{env_id}: NLE env lacks _max_episode_steps (API change?)") from exc
         self.max_episode_steps: int = limit
         self.slow_reason: str | None = direct_path(nle_env, self.preset) if fast else "fast=False"
-        if self.slow_reason is None:
-            try:
-                self._direct = DirectNLE(nle_env, self.preset)
-            except BaseException:
-                self.close()
-                raise
         self.keep_reason: str | None = keep_reason() if fast else "fast=False"
         if self.keep_reason is None:
             self._image = KeptImage(nle_env.nethack.dlpath)
+        if self.slow_reason is None:
+            try:
+                self._direct = DirectNLE(nle_env, self.preset, quit_games=self._image is None)
+            except BaseException:
+                self.close()
+                raise
         self.actions: tuple[int, ...] = actions_of(nle_env)
         remember_task_actions(env_id, env_kwargs, self.actions)
         self.num_actions: int = len(self.actions)

@@ -121,8 +121,11 @@ class DirectNLE:
     :func:`direct_path` returned None). ``reset``/``step`` return the raw observation dict of the
     preset's keys: live NLE buffers and a crop view, valid until the next call."""
 
-    def __init__(self, nle_env: Any, preset: ObservationPreset) -> None:
-        """Cut NLE's C buffers down to the six it needs (before the first reset) and precompute the crop."""
+    def __init__(self, nle_env: Any, preset: ObservationPreset, quit_games: bool = True) -> None:
+        """Cut NLE's C buffers down to the six it needs (before the first reset) and precompute the crop.
+
+        ``quit_games=False`` ends a won (or NLE-aborted) game without NetHack's quit: see :meth:`_game_over`.
+        Only for an env whose resets keep NetHack's library (:mod:`actors.envs.nethack_image`)."""
         from nle import nethack as nh_consts
 
         self._nle = nle_env
@@ -150,6 +153,10 @@ class DirectNLE:
         self._frozen_steps = int(nle_env._frozen_steps)
         self._steps = 0
         self._raw: dict[str, np.ndarray] = {k: buffers[k] for k in preset.observation_keys if k in buffers}
+        self._quit_games = quit_games
+        self._message: np.ndarray = buffers["message"]
+        self._screen_descriptions: np.ndarray = buffers["screen_descriptions"]
+        self._no_glyph = int(nh_consts.GLYPH_CMAP_OFF)  # cmap_to_glyph(S_stone), NLE's blank-map glyph
 
     @property
     def max_episode_steps(self) -> int:
@@ -220,9 +227,28 @@ class DirectNLE:
             reward = self._reward_lose
         reward = float(reward + self._time_penalty(old_time, blstats.item(self._time)))
         if status and not done:
-            self._nle._quit_game(self._obs, done)  # the observation below is the quit game's, as NLE's
+            if self._quit_games:
+                self._nle._quit_game(self._obs, done)  # the observation below is the quit game's, as NLE's
+            else:
+                self._game_over()
             done = True
         return self._observation(), reward, bool(done), truncated, status
+
+    def _game_over(self) -> None:
+        """Write the frame NetHack shows once a quit game is over, without quitting it.
+
+        NLE quits a game that the task ended (``_quit_game``: ``M-q``, ``y`` and NetHack's end of game,
+        about as much CPU as the next reset). Over, the game's observation is NLE's blank one (its
+        ``fill_obs`` once the windows are gone): every map glyph ``cmap_to_glyph(S_stone)``, blstats,
+        message and screen descriptions zero; that frame is what this writes. The game itself is left
+        running and ended by the next reset, which frees it (``nle_end``: NetHack's ``freedynamicdata``),
+        as NLE does with every game cut by a time limit. ``program_state`` and ``internal`` keep the last
+        live frame's values (no observation preset reads them). Episodes are the same value for value:
+        ``tests/actors/envs/test_minihack_fast.py``."""
+        self._glyphs.fill(self._no_glyph)
+        self._blstats.fill(0)
+        self._message.fill(0)
+        self._screen_descriptions.fill(0)
 
     def _time_penalty(self, old_time: int, new_time: int) -> float:
         """``NetHackScore._get_time_penalty`` on the two steps' game times."""
