@@ -45,13 +45,13 @@ def test_the_screen_config_is_valid_and_weights_only_the_parkour_tasks(tmp_path:
 def test_variants_continue_from_the_boundary_checkpoint_and_are_not_rerun(tmp_path: Path) -> None:
     out = tmp_path / "screen"
     argv = [sys.executable, "benchmarks/parkour_reward.py", "--tiny", "--walk-steps", "1500", "--parkour-steps",
-            "6200", "--walk-minibatches", "1", "--summary-steps", "3000", "--agents", "10", "--eval-max-steps",
+            "3600", "--walk-minibatches", "1", "--summary-steps", "1800", "--agents", "10", "--eval-max-steps",
             "20", "--out", str(out)]
     root = Path(__file__).resolve().parents[2]
     proc = subprocess.run(argv, cwd=root, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, timeout=360)
     assert proc.returncode == 0, proc.stdout[-4000:]
     boundary = json.loads((out / "boundary.json").read_text())
-    assert 1500 <= boundary["checkpoint_step"] < 1500 + 6200
+    assert 1500 <= boundary["checkpoint_step"] < 1500 + 3600
     assert boundary["parkour_weights"] is None and set(boundary["tlr"]) >= {"flat", "gap", "tilted_ramp"}
     walk = json.loads((out / "walk-mb1.json").read_text())
     assert walk["checkpoint_step"] >= 1500 and "Flat" in walk["training"]
@@ -59,9 +59,9 @@ def test_variants_continue_from_the_boundary_checkpoint_and_are_not_rerun(tmp_pa
     runs = out / "runs"
     for name in VARIANTS:
         rec = json.loads((out / f"{name}.json").read_text())
-        assert rec["checkpoint_step"] >= 1500 + 6200  # trained through the parkour stage
+        assert rec["checkpoint_step"] >= 1500 + 3600  # trained through the parkour stage
         assert rec["parkour_weights"] == VARIANTS[name]
-        # the summary covers the tasks that played episodes in its last 3,000 steps: parkour ones only
+        # the summary covers the tasks that played episodes in its last 1,800 steps: parkour ones only
         assert rec["parkour_speed"] == 0.8 and rec["training"] and set(rec["training"]) <= set(PARKOUR_TASKS)
         cfg = yaml.safe_load((runs / name / "config.yaml").read_text())
         for task in cfg["tasks"]:
