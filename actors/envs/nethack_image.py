@@ -38,10 +38,10 @@ import struct
 import sys
 import threading
 import warnings
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import lru_cache, partial
 from typing import Optional
 
 __all__ = ["KeptImage", "install", "keep_reason"]
@@ -205,6 +205,7 @@ class _Image:
     snapshot: bytes = b""
     open: bool = False
     restores: int = 0
+    free_window_port: Optional[Callable[[], None]] = None
 
 
 class _Hooks:
@@ -239,6 +240,8 @@ class _Hooks:
             base = ctypes.c_void_p.from_address(handle).value or 0  # struct link_map's l_addr
             image.handle, image.base, image.open = handle, base, True
             image.snapshot = ctypes.string_at(base + self.data_offset, self.data_size)
+            dtor = _DESTRUCTOR(base + self.layout.window_port_dtor)
+            image.free_window_port = partial(dtor, base + self.layout.window_port)
             self.by_handle[handle] = path
         return handle
 
@@ -249,12 +252,13 @@ class _Hooks:
             return self.real_dlclose(handle)
         if image.keeping and image.open:
             # What dlclose's static destructors would free and the restore would otherwise leak: the window
-            # port of a game that was abandoned, not ended (NetHack frees it itself when a game ends).
-            _DESTRUCTOR(image.base + self.layout.window_port_dtor)(image.base + self.layout.window_port)
+            # port's per-game state (its unique_ptr's destructor; a no-op if the pointer is already null).
+            assert image.free_window_port is not None
+            image.free_window_port()
             image.open = False
             return 0
         self.by_handle.pop(handle, None)
-        image.handle, image.open, image.snapshot = None, False, b""
+        image.handle, image.open, image.snapshot, image.free_window_port = None, False, b"", None
         return self.real_dlclose(handle)
 
 
