@@ -2,7 +2,8 @@
 
 :class:`ObservationInput` turns a Box observation into float features: integer glyph ids ``[H, W]``
 (MiniHack, values 0..5976) are embedded to ``[E, H, W]``; uint8 pixels are divided by 255; float
-observations pass through. A CNN trunk names its architecture (``cnn_arch``): then the shape must be
+observations pass through. Image features come out in channels-last memory format (NCHW shape, NHWC
+strides), which the CPU convolutions of every trunk run fastest on. A CNN trunk names its architecture (``cnn_arch``): then the shape must be
 ``[H, W]`` glyph ids or a ``[C, H, W]`` map, so a wrong environment fails at build time with a config
 error that names the arch.
 """
@@ -16,6 +17,10 @@ from torch import nn
 from learner.models.errors import ModelConfigError
 from learner.models.settings import NUM_GLYPHS  # noqa: F401  (torch-free; re-exported, its old home)
 
+
+IMAGE_MEMORY_FORMAT: torch.memory_format = torch.channels_last
+"""Memory format of image features: channels-last, which CPU convolutions run fastest on
+(``benchmarks/learner_formats.py`` measures it against ``torch.contiguous_format``, plain NCHW)."""
 
 
 class ObservationInput(nn.Module):
@@ -43,9 +48,11 @@ class ObservationInput(nn.Module):
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         """The float features (for images: the feature map F_0, NCHW)."""
         if self.kind == "glyphs":
-            return self.embed(obs.long()).movedim(-1, -3).contiguous()  # NCHW: convs run ~25% faster
+            # the [N, H, W, E] embedding seen as NCHW already has channels-last strides: no copy
+            return self.embed(obs.long()).movedim(-1, -3).contiguous(memory_format=IMAGE_MEMORY_FORMAT)
         if self.kind == "pixels":
-            return obs.float() / 255.0
+            x = obs.float() / 255.0
+            return x.contiguous(memory_format=IMAGE_MEMORY_FORMAT) if x.dim() == 4 else x
         return obs.float()
 
 

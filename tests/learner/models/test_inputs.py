@@ -48,3 +48,34 @@ def test_head_for() -> None:
     assert head_for(gym.spaces.Box(-1, 1, (12,), np.float32)) == ("gaussian", 12)
     with pytest.raises(ModelConfigError, match="unsupported action space"):
         head_for(gym.spaces.Box(-1, 1, (2, 2), np.float32))
+
+
+@pytest.mark.parametrize("build, arch", [(build_cnn, "cnn"), (build_dpnet_cnn, "dpnet-cnn")])
+@pytest.mark.parametrize("space", [gym.spaces.Box(0, 255, (3, 20, 20), np.uint8),
+                                   gym.spaces.Box(0, 5976, (9, 9), np.int16)], ids=["pixels", "glyphs"])
+def test_channels_last_features_give_the_nchw_outputs(build, arch, space, monkeypatch) -> None:
+    """Image features are channels-last by default (NCHW shape, NHWC strides); the model's outputs and gradients
+    are those of plain NCHW features, to float rounding."""
+    import learner.models.inputs as inputs
+
+    torch.manual_seed(0)
+    model = build({"channels": [8, 8], "hidden": [16]} if arch == "cnn" else {}, space, gym.spaces.Discrete(4))
+    high = 255 if space.dtype == np.uint8 else 5976
+    obs = torch.randint(0, high, (6, *space.shape)).to(torch.uint8 if space.dtype == np.uint8 else torch.int16)
+    adapter = ObservationInput(space, embedding_dim=4)
+    assert adapter(obs).is_contiguous(memory_format=torch.channels_last)
+
+    def run() -> tuple[torch.Tensor, list[torch.Tensor]]:
+        model.zero_grad()
+        out = model(obs)
+        (out.policy.square().sum() + out.value.square().sum()).backward()
+        return out.policy.detach().clone(), [p.grad.clone() for p in model.parameters() if p.grad is not None]
+
+    logits_cl, grads_cl = run()
+    monkeypatch.setattr(inputs, "IMAGE_MEMORY_FORMAT", torch.contiguous_format)
+    assert adapter(obs).is_contiguous()
+    logits, grads = run()
+    torch.testing.assert_close(logits_cl, logits, rtol=1e-5, atol=1e-6)
+    assert len(grads) == len(grads_cl)
+    for a, b in zip(grads_cl, grads):
+        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5)
