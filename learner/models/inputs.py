@@ -49,11 +49,26 @@ class ObservationInput(nn.Module):
         """The float features (for images: the feature map F_0, NCHW)."""
         if self.kind == "glyphs":
             # the [N, H, W, E] embedding seen as NCHW already has channels-last strides: no copy
-            return self.embed(obs.long()).movedim(-1, -3).contiguous(memory_format=IMAGE_MEMORY_FORMAT)
+            return _in_image_format(self.embed(obs.long()).movedim(-1, -3))
         if self.kind == "pixels":
-            x = obs.float() / 255.0
-            return x.contiguous(memory_format=IMAGE_MEMORY_FORMAT) if x.dim() == 4 else x
+            return _in_image_format(obs.float() / 255.0)
         return obs.float()
+
+
+def _in_image_format(x: torch.Tensor) -> torch.Tensor:
+    """A batch of feature maps ``[N, C, H, W]`` in :data:`IMAGE_MEMORY_FORMAT`.
+
+    Inside ``torch.func.vmap`` (EWC's per-state Fisher) a memory format other than NCHW cannot be asked
+    for ("NYI: querying is_contiguous inside of vmap"); there, and for a tensor that is not 4-d, ``x`` is
+    returned as it is: the values are the same in every format."""
+    if IMAGE_MEMORY_FORMAT is torch.contiguous_format:
+        return x.contiguous()
+    if x.dim() != 4:
+        return x
+    try:
+        return x.contiguous(memory_format=IMAGE_MEMORY_FORMAT)
+    except RuntimeError:  # under vmap
+        return x
 
 
 def head_for(action_space: gym.Space) -> tuple[str, int]:

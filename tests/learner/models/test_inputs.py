@@ -79,3 +79,26 @@ def test_channels_last_features_give_the_nchw_outputs(build, arch, space, monkey
     assert len(grads) == len(grads_cl)
     for a, b in zip(grads_cl, grads):
         torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5)
+
+
+@pytest.mark.parametrize("space", [gym.spaces.Box(0, 255, (3, 20, 20), np.uint8),
+                                   gym.spaces.Box(0, 5976, (9, 9), np.int16)], ids=["pixels", "glyphs"])
+def test_the_vectorised_fisher_runs_on_channels_last_cnns(space) -> None:
+    """EWC's per-state Fisher (``torch.func.vmap``) through a CNN trunk equals the looped reference: vmap
+    cannot ask for channels-last, and the adapter leaves the format alone there."""
+    from learner.algo.fisher import diagonal_fisher
+
+    torch.manual_seed(1)
+    model = build_cnn({"channels": [4, 4], "hidden": [8]}, space, gym.spaces.Discrete(3))
+    params = {k: v.detach() for k, v in model.named_parameters()}
+    high = 255 if space.dtype == np.uint8 else 5976
+    obs = torch.randint(0, high, (5, *space.shape)).to(torch.uint8 if space.dtype == np.uint8 else torch.int16)
+
+    def model_fn(p, x):
+        return torch.func.functional_call(model, p, (x,)).policy
+
+    fast = diagonal_fisher(model_fn, params, [obs], vectorise=True, chunk_size=2)
+    slow = diagonal_fisher(model_fn, params, [obs], vectorise=False)
+    assert fast.keys() == slow.keys()
+    for k in fast:
+        torch.testing.assert_close(fast[k], slow[k], rtol=1e-4, atol=1e-7)
