@@ -267,33 +267,43 @@ _install_error: Optional[str] = None
 _install_lock = threading.Lock()
 
 
+@dataclass(frozen=True)
+class _Probe:
+    """What :func:`install` needs, read once from the platform and NLE's files: a reason not to hook, or
+    the library's layout and the offsets of ``_pynethack``'s two GOT slots."""
+
+    reason: Optional[str]
+    layout: Optional[_Layout] = None
+    slots: Optional[dict[str, int]] = None
+
+
 @lru_cache(maxsize=1)
-def _static_reason() -> Optional[str]:
-    """Why the hook cannot be used here, from the platform and NLE's files alone; None if it can."""
+def _probe() -> _Probe:
+    """The :class:`_Probe` of this process (cached: the ELF files are read once)."""
     if os.environ.get(ENV_SWITCH, "1").strip() == "0":
-        return f"{ENV_SWITCH}=0"
+        return _Probe(f"{ENV_SWITCH}=0")
     if not sys.platform.startswith("linux") or struct.calcsize("P") != 8:
-        return f"only on 64-bit Linux (this is {sys.platform})"
+        return _Probe(f"only on 64-bit Linux (this is {sys.platform})")
     try:
         import nle
         from nle import _pynethack
         from nle.nethack.nethack import DLPATH
     except ImportError as exc:
-        return f"NLE is not importable ({exc})"
+        return _Probe(f"NLE is not importable ({exc})")
     version = getattr(nle, "__version__", "")
     if not version.startswith(_TESTED_NLE):
-        return f"tested with NLE {'/'.join(v + 'x' for v in _TESTED_NLE)}, this is NLE {version or '?'}"
+        return _Probe(f"tested with NLE {'/'.join(v + 'x' for v in _TESTED_NLE)}, this is NLE {version or '?'}")
     try:
         slots = _plt_slots(_pynethack.__file__, {"dlopen", "dlclose"})
-        _layout(DLPATH)
+        layout = _layout(DLPATH)
     except (OSError, ValueError, IndexError, struct.error) as exc:
-        return f"cannot read NLE's libraries: {exc}"
+        return _Probe(f"cannot read NLE's libraries: {exc}")
     if set(slots) != {"dlopen", "dlclose"}:
-        return f"_pynethack does not call dlopen and dlclose through its PLT (found {sorted(slots)})"
+        return _Probe(f"_pynethack does not call dlopen and dlclose through its PLT (found {sorted(slots)})")
     start, end = _relro(_pynethack.__file__)
     if any(start <= offset < end for offset in slots.values()):
-        return "_pynethack is linked with full RELRO: its GOT is read-only"
-    return None
+        return _Probe("_pynethack is linked with full RELRO: its GOT is read-only")
+    return _Probe(None, layout, slots)
 
 
 def install() -> Optional[str]:
@@ -302,18 +312,17 @@ def install() -> Optional[str]:
     with _install_lock:
         if _hooks is not None or _install_error is not None:
             return _install_error
-        reason = _static_reason()
-        if reason is not None:
-            return reason
+        probe = _probe()
+        if probe.reason is not None:
+            return probe.reason
+        assert probe.layout is not None and probe.slots is not None
         from nle import _pynethack
-        from nle.nethack.nethack import DLPATH
 
         try:
-            hooks = _Hooks(_layout(DLPATH))
+            hooks = _Hooks(probe.layout)
             base = _image_base(_pynethack.__file__)
-            slots = _plt_slots(_pynethack.__file__, {"dlopen", "dlclose"})
             for symbol, function in (("dlopen", hooks.dlopen), ("dlclose", hooks.dlclose)):
-                slot = ctypes.c_void_p.from_address(base + slots[symbol])
+                slot = ctypes.c_void_p.from_address(base + probe.slots[symbol])
                 slot.value = ctypes.cast(function, ctypes.c_void_p).value
         except (OSError, ValueError) as exc:
             _install_error = f"could not hook _pynethack: {exc}"
