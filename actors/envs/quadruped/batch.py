@@ -51,6 +51,8 @@ class RobotState:
     trunk_contact: np.ndarray
     collisions: np.ndarray
     foot_contact: np.ndarray
+    foot_force: np.ndarray  # [E, 4, 3] net contact force on each foot, world frame (last substep; the
+    # sensor gives the force the foot exerts, so its sign is flipped)
     world_vel: np.ndarray
 
 
@@ -99,6 +101,7 @@ class QuadrupedBatch:
         legs = [f"{leg}_{part}" for leg in LEGS for part in ("thigh", "calf")]
         self._contact_leg = np.array([idx.contact_sensor[name] for name in legs])
         self._contact_foot = np.array([idx.contact_sensor[f"foot_{leg}"] for leg in LEGS])
+        self._foot_force = self._contact_foot[:, None] + np.arange(1, 4)  # fx, fy, fz after "found"
         self._contact_trunk = idx.contact_sensor["trunk"]
         self._tile_tables()
         self.rewards = RewardComputer(cfg.weights_for(self.parkour), num_envs, self.dt, cfg.tracking_sigma,
@@ -197,7 +200,8 @@ class QuadrupedBatch:
             dof_pos=qpos[:, idx.qpos_joints], dof_vel=qvel[:, idx.qvel_joints],
             torques=sd[:, idx.torque_sensor], trunk_contact=sd[:, self._contact_trunk] > 0,
             collisions=np.sum(sd[:, self._contact_leg] > 0, axis=-1),
-            foot_contact=sd[:, self._contact_foot] > 0, world_vel=qvel[:, :2].copy(),
+            foot_contact=sd[:, self._contact_foot] > 0, foot_force=-sd[:, self._foot_force],
+            world_vel=qvel[:, :2].copy(),
         )
 
     def _scans(self, pos: np.ndarray, yaw: np.ndarray) -> np.ndarray:
@@ -292,6 +296,7 @@ class QuadrupedBatch:
             dof_vel=s.dof_vel, last_dof_vel=self._last_dof_vel, torques=s.torques,
             last_torques=self._last_torques,
             actions=a, last_actions=self._last_actions, collisions=s.collisions, foot_contact=s.foot_contact,
+            foot_force=s.foot_force,
             world_vel_xy=s.world_vel, goal_dir=goal_dir, goal_heading=self._goal_heading, yaw=s.yaw,
         )
         reward, terms = self.rewards.compute(inputs, self.smoothness.reward(a))

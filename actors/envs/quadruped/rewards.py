@@ -12,7 +12,9 @@ with weight 0 are skipped. ``info["reward_terms"]`` reports every active term al
 
 Walking weights: legged_gym's ``LeggedRobotCfg`` plus its A1 rough-terrain overrides (torques -2e-4,
 dof_pos_limits -10, soft limit 0.9), tracking sigma 0.25. Parkour weights: Extreme Parkour's
-``LeggedRobotCfg.rewards.scales`` (its feet_stumble and feet_edge terms are not implemented here).
+``LeggedRobotCfg.rewards.scales``, with its ``feet_stumble`` (a foot whose horizontal contact force is more
+than 4x its vertical one: struck against a riser or an obstacle's side); its ``feet_edge`` term is not
+implemented here. legged_gym has ``feet_stumble`` too, at weight 0, so the walking weights leave it out.
 """
 
 from __future__ import annotations
@@ -32,8 +34,10 @@ WALK_REWARD_WEIGHTS: dict[str, float] = {
 PARKOUR_REWARD_WEIGHTS: dict[str, float] = {
     "tracking_goal_vel": 1.5, "tracking_yaw": 0.5, "lin_vel_z": -1.0, "ang_vel_xy": -0.05,
     "orientation": -1.0, "dof_acc": -2.5e-7, "collision": -10.0, "action_rate": -0.1,
-    "delta_torques": -1e-7, "torques": -1e-5, "hip_pos": -0.5, "dof_error": -0.04,
+    "delta_torques": -1e-7, "torques": -1e-5, "hip_pos": -0.5, "dof_error": -0.04, "feet_stumble": -1.0,
 }
+#: A foot stumbles when its horizontal contact force exceeds this multiple of its vertical one (legged_gym).
+STUMBLE_RATIO: float = 4.0
 HIP_JOINTS: np.ndarray = np.array([0, 3, 6, 9])
 
 
@@ -56,6 +60,7 @@ class RewardInputs:
     last_actions: np.ndarray  # [E, 12]
     collisions: np.ndarray  # [E] number of penalised bodies in contact
     foot_contact: np.ndarray  # [E, 4] bool
+    foot_force: np.ndarray  # [E, 4, 3] net contact force per foot, world frame
     world_vel_xy: np.ndarray  # [E, 2]
     goal_dir: np.ndarray  # [E, 2] unit vector to the next waypoint (parkour; zeros for walking)
     goal_heading: np.ndarray  # [E] heading of the next waypoint (parkour)
@@ -136,6 +141,12 @@ class RewardComputer:
         self.feet_air_time *= ~filtered
         return rew
 
+    def _feet_stumble(self, x: RewardInputs) -> np.ndarray:
+        """1 when any foot's horizontal contact force exceeds ``STUMBLE_RATIO`` x its vertical one
+        (legged_gym / Extreme Parkour ``_reward_feet_stumble``); a foot without contact has zero force."""
+        horizontal = np.linalg.norm(x.foot_force[..., :2], axis=-1)
+        return np.any(horizontal > STUMBLE_RATIO * np.abs(x.foot_force[..., 2]), axis=-1).astype(np.float64)
+
     def _dof_pos_limits(self, x: RewardInputs) -> np.ndarray:
         """How far joints are beyond their soft limits (legged_gym)."""
         lo, hi = x.soft_dof_limits[:, 0], x.soft_dof_limits[:, 1]
@@ -153,6 +164,7 @@ _TERMS = {
     "tracking_goal_vel": RewardComputer._tracking_goal_vel,
     "tracking_yaw": RewardComputer._tracking_yaw,
     "feet_air_time": RewardComputer._feet_air_time,
+    "feet_stumble": RewardComputer._feet_stumble,
     "dof_pos_limits": RewardComputer._dof_pos_limits,
     "lin_vel_z": lambda self, x: x.lin_vel[:, 2] ** 2,
     "ang_vel_xy": lambda self, x: _square_sum(x.ang_vel[:, :2]),

@@ -42,8 +42,9 @@ Physics settings (honest contacts, fast steps):
 - visual meshes are removed unless ``keep_visual=True`` (they only slow compilation).
 
 Sensors added for the reward and termination terms (read from ``MjData.sensordata``): one contact sensor per
-penalised body (trunk, 4 thighs, 4 calves) and per foot geom ("found" = number of contacts with the terrain),
-and twelve actuator-force sensors.
+penalised body (trunk, 4 thighs, 4 calves) ("found" = number of contacts with the terrain), one per foot
+geom giving "found" and the net contact force in the world frame (4 values: found, fx, fy, fz; for
+Extreme Parkour's ``feet_stumble``), and twelve actuator-force sensors.
 """
 
 from __future__ import annotations
@@ -216,7 +217,7 @@ def build_robot_spec(cfg: RobotConfig) -> mujoco.MjSpec:
     for body in CONTACT_BODIES:
         _add_contact_sensor(spec, f"contact_{body}", mujoco.mjtObj.mjOBJ_BODY, body)
     for leg in LEGS:
-        _add_contact_sensor(spec, f"contact_foot_{leg}", mujoco.mjtObj.mjOBJ_GEOM, leg)
+        _add_contact_sensor(spec, f"contact_foot_{leg}", mujoco.mjtObj.mjOBJ_GEOM, leg, net_force=True)
     for name in JOINT_NAMES:
         sensor = spec.add_sensor(name=f"torque_{name}", type=mujoco.mjtSensor.mjSENS_ACTUATORFRC)
         sensor.objtype = mujoco.mjtObj.mjOBJ_ACTUATOR
@@ -224,12 +225,23 @@ def build_robot_spec(cfg: RobotConfig) -> mujoco.MjSpec:
     return spec
 
 
-def _add_contact_sensor(spec: mujoco.MjSpec, name: str, objtype: mujoco.mjtObj, objname: str) -> None:
-    """Contact sensor returning the number of contacts of one body or geom ("found", one value)."""
+#: MuJoCo contact-sensor settings (``intprm`` = [data bits, reduce, num]): data bit 1 "found", bit 2 "force";
+#: reduce 1 "mindist", 3 "netforce" (all matching contacts as one, its force in the world frame).
+_CONTACT_FOUND, _CONTACT_FORCE, _REDUCE_MINDIST, _REDUCE_NETFORCE = 1, 2, 1, 3
+
+
+def _add_contact_sensor(
+    spec: mujoco.MjSpec, name: str, objtype: mujoco.mjtObj, objname: str, net_force: bool = False,
+) -> None:
+    """Contact sensor of one body or geom: the number of its contacts ("found", one value), and with
+    ``net_force`` also the net contact force in the world frame (found, fx, fy, fz)."""
     sensor = spec.add_sensor(name=name, type=mujoco.mjtSensor.mjSENS_CONTACT)
     sensor.objtype = objtype
     sensor.objname = objname
-    sensor.intprm = [1, 1, 1]  # data = "found", reduce = "mindist", num = 1
+    if net_force:
+        sensor.intprm = [_CONTACT_FOUND | _CONTACT_FORCE, _REDUCE_NETFORCE, 1]
+    else:
+        sensor.intprm = [_CONTACT_FOUND, _REDUCE_MINDIST, 1]
 
 
 def torque_limits_from_spec(spec: mujoco.MjSpec) -> np.ndarray:

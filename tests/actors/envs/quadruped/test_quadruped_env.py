@@ -364,3 +364,61 @@ def test_privileged_block_holds_scaled_base_and_joint_velocities() -> None:
     np.testing.assert_array_equal(after[[0, 2], OBS_SIZE:], before[[0, 2]])
     env = make_quadruped("dpnet/Go1-Flat-v0", env_kwargs={"privileged_obs": True})
     assert env.reset().shape == (936,) and env.observation_space.shape == (936,)
+
+
+def test_foot_force_is_the_net_contact_force_on_each_foot() -> None:
+    """The foot sensors' net force (world frame) equals the sum over the foot's contacts of
+    ``mj_contactForce`` rotated out of each contact frame, with random actions on stairs."""
+    from actors.envs.quadruped.robot import LEGS
+
+    batch = QuadrupedBatch("stairs", 6, 8.0, seed=0)
+    rng = np.random.default_rng(0)
+    for _ in range(40):
+        batch.step(rng.normal(0.0, 0.8, (6, 12)))
+    model, idx = batch.scene.model, batch.scene.index
+    data = mujoco.MjData(model)
+    forces = batch._read_state().foot_force
+    touching = 0
+    for e in range(6):
+        data.qpos[:], data.qvel[:], data.ctrl[:] = batch.physics.qpos[e], batch.physics.qvel[e], 0.0
+        mujoco.mj_forward(model, data)
+        sensed = -data.sensordata[batch._foot_force]
+        for k, geom in enumerate(idx.foot_geoms[:len(LEGS)]):
+            expected = np.zeros(3)
+            for i in range(data.ncon):
+                contact = data.contact[i]
+                if geom not in (contact.geom1, contact.geom2):
+                    continue
+                local = np.zeros(6)
+                mujoco.mj_contactForce(model, data, i, local)
+                world = contact.frame.reshape(3, 3).T @ local[:3]  # the force on geom2
+                expected += world if contact.geom2 == geom else -world
+            touching += bool(np.any(expected))
+            np.testing.assert_allclose(sensed[k], expected, atol=1e-6)
+    assert touching >= 12  # most feet are on the ground
+    assert forces.shape == (6, 4, 3) and forces[..., 2].sum() > 0.0  # the ground pushes the feet up
+
+
+def test_feet_stumble_flags_a_foot_pushed_sideways() -> None:
+    """``feet_stumble`` is 1 when some foot's |F_xy| > 4 |F_z| (strictly), against a loop reference."""
+    from actors.envs.quadruped.rewards import STUMBLE_RATIO, RewardComputer, RewardInputs
+
+    forces = np.zeros((6, 4, 3))
+    forces[1, :, 2] = 30.0  # standing: vertical only
+    forces[2, 0] = [40.0, 30.0, 10.0]  # |F_xy| 50 > 40: a riser strike
+    forces[3, 2] = [40.0, 0.0, 10.0]  # exactly 4x: not a stumble
+    forces[4, 3] = [0.0, -30.0, 10.0]  # 3x: not a stumble
+    forces[5, 1] = [0.0, 5.0, 0.0]  # sideways with no vertical force at all
+    e = len(forces)
+    zeros3, zeros12 = np.zeros((e, 3)), np.zeros((e, 12))
+    x = RewardInputs(
+        lin_vel=zeros3, ang_vel=zeros3, projected_gravity=zeros3, commands=zeros3, dof_pos=zeros12,
+        default_dof_pos=np.zeros(12), soft_dof_limits=np.zeros((12, 2)), dof_vel=zeros12, last_dof_vel=zeros12,
+        torques=zeros12, last_torques=zeros12, actions=zeros12, last_actions=zeros12, collisions=np.zeros(e),
+        foot_contact=forces[..., 2] > 0, foot_force=forces, world_vel_xy=np.zeros((e, 2)),
+        goal_dir=np.zeros((e, 2)), goal_heading=np.zeros(e), yaw=np.zeros(e))
+    computer = RewardComputer({"feet_stumble": -1.0}, e, dt=0.02, only_positive_rewards=False)
+    _, terms = computer.compute(x, np.zeros(e))
+    reference = [float(any(np.hypot(f[0], f[1]) > STUMBLE_RATIO * abs(f[2]) for f in robot)) for robot in forces]
+    assert reference == [0.0, 0.0, 1.0, 0.0, 0.0, 1.0]
+    np.testing.assert_allclose(terms["feet_stumble"], -0.02 * np.array(reference))
