@@ -55,10 +55,11 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 import yaml  # noqa: E402
 
-from benchmarks.common import (ROOT, RESULTS, Progress, bench_dir, interrupt_on_sigterm, parent_pid, pid_alive,  # noqa: E402
-                               read_json, read_metrics, run_main, save_results, scaled_config, start_group,
-                               stop_group)
+from benchmarks.common import (ROOT, RESULTS, Progress, bench_dir, interrupt_on_sigterm, paper_ewc,  # noqa: E402
+                               parent_pid, pid_alive, read_json, read_metrics, run_main, save_results,
+                               scaled_config, start_group, stop_group)
 
+QUICK = os.path.join(ROOT, "curricula", "minihack-10-quick.yaml")
 FATES = ("batched", "discarded", "dropped_lag", "dropped_task", "rejected", "leftover")
 DPNET = [sys.executable, "-m", "deploy.cli"]
 
@@ -542,7 +543,9 @@ def baseline(args: argparse.Namespace, cfg: dict[str, Any], key: str) -> dict[st
 def parse_args() -> argparse.Namespace:
     """Command-line options."""
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--config", default=os.path.join(ROOT, "curricula", "minihack-10-quick.yaml"))
+    p.add_argument("--config", default=None,
+                   help="the run config (default: curricula/minihack-10-quick.yaml with Table S1's EWC from "
+                        "minihack-10-paper.yaml, so that kills can land in the Fisher snapshots at task boundaries)")
     p.add_argument("--minutes", type=float, default=10.0, help="wall-time budget of the disturbed run")
     p.add_argument("--steps", type=int, default=None, help="scale the curriculum's total budget to N env steps")
     p.add_argument("--checkpoint-every", type=float, default=None,
@@ -571,6 +574,9 @@ def main() -> int:
     args = parse_args()
     interrupt_on_sigterm()
     overrides = {"learner.checkpoint_every_s": args.checkpoint_every} if args.checkpoint_every else {}
+    if args.config is None:
+        args.config = QUICK
+        overrides["curriculum.regularizer"] = paper_ewc()
     cfg = scaled_config(args.config, args.steps, overrides)
     key = f"chaos-baseline-{cfg.get('name', 'run')}-{args.steps or 'full'}"
     if args.checkpoint_every:

@@ -14,6 +14,18 @@ import yaml
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 RESULTS = os.path.join(ROOT, "benchmarks", "results")
+PAPER_MINIHACK = os.path.join(ROOT, "curricula", "minihack-10-paper.yaml")
+
+
+def paper_ewc() -> dict[str, Any]:
+    """Table S1's EWC settings, ``curriculum.regularizer`` of ``curricula/minihack-10-paper.yaml`` (lambda 100,
+    100 Fisher samples, no normalisation, the penalty from the second task on): the regulariser of the MiniHack
+    benchmarks' EWC arms, which the quick config (trained without EWC, its measured best) no longer holds."""
+    with open(PAPER_MINIHACK, encoding="utf-8") as f:
+        reg = yaml.safe_load(f)["curriculum"]["regularizer"]
+    if reg.get("kind") != "ewc":
+        raise ValueError(f"{PAPER_MINIHACK}: curriculum.regularizer is {reg.get('kind')!r}, not Table S1's EWC")
+    return dict(reg)
 
 
 def bench_dir() -> str:

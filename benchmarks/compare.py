@@ -7,7 +7,8 @@ counts are within 10% of each other (checked before anything runs):
 
 - ``naive``: the plain network, the tasks one after another in the atomic-to-compositional order, two
   cycles, no regulariser (fine-tuning);
-- ``ewc``: the same, with EWC (Table S1's lambda, Fisher samples; the penalty on from the second task,
+- ``ewc``: the same, with EWC (Table S1's lambda and Fisher samples as ``curricula/minihack-10-paper.yaml``
+  ships them, whatever the quick config's regulariser; the penalty on from the second task,
   the reading of Appendix D's "in each epoch, EWC was incorporated" that docs/FIDELITY.md defends);
 - ``ewc-cora``: the same EWC with CORA's rule (the penalty only once the current task has trained one
   visit's worth of steps over the run, i.e. off in the first cycle): the other reading, measured;
@@ -41,7 +42,7 @@ import yaml
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from benchmarks.common import RESULTS, ROOT, bench_dir, machine, run_dpnet  # noqa: E402
+from benchmarks.common import RESULTS, ROOT, bench_dir, machine, paper_ewc, run_dpnet  # noqa: E402
 from protocol.assignment import EXPLORATION_STOPS  # noqa: E402
 
 QUICK = os.path.join(ROOT, "curricula", "minihack-10-quick.yaml")
@@ -78,7 +79,7 @@ def arm_config(base: dict[str, Any], arm: str, plain: dict[str, Any], dpnet: dic
     ev = dict(cur.get("evaluation") or {})
     ev.update({"every_steps": int(eval_every), "final_episodes": int(final_episodes)})
     cur["evaluation"] = ev
-    reg = dict(cur.get("regularizer") or {})
+    reg = paper_ewc()
     if arm in ("naive", "dpnet-noreg", *JOINT_ARMS):
         cur["regularizer"] = {"kind": "none"}
     elif arm == "ewc-cora":
@@ -310,9 +311,9 @@ def main() -> None:
     p.add_argument("--gate-lr-scale", type=float, default=None, help="optimizer.gate_lr_scale (DPNet's gates)")
     p.add_argument("--gate-eps", type=float, default=None, help="optimizer.gate_eps (DPNet's gates)")
     p.add_argument("--fisher-estimator", choices=("expected", "sampled"), default=None,
-                   help="curriculum.regularizer.fisher_estimator of the EWC arms (default: the quick config's)")
+                   help="curriculum.regularizer.fisher_estimator of the EWC arms (default: the paper config's)")
     p.add_argument("--ewc-lambda", type=float, default=None,
-                   help="curriculum.regularizer.lambda_ of the EWC arms (default: the quick config's, Table S1's 100)")
+                   help="curriculum.regularizer.lambda_ of the EWC arms (default: the paper config's, Table S1's 100)")
     p.add_argument("--entropy-cost", type=float, default=None,
                    help="loss.entropy_cost of every arm (default: the quick config's, Table S1's 0.01)")
     p.add_argument("--exploration-bonus", type=float, default=None,

@@ -2,8 +2,8 @@
 
 Runs `curricula/minihack-10-quick.yaml` (atomic-to-compositional order, 2 cycles) as
 (a) naive fine-tuning: the plain 213k glyph CNN, no regulariser;
-(b) EWC only: the same CNN with the curriculum's EWC;
-(c) DPNet with progressive training: the compact DPNet-CNN with EWC (MiniHack uses no smoothness
+(b) EWC only: the same CNN with Table S1's EWC (``curricula/minihack-10-paper.yaml``'s regulariser);
+(c) DPNet with progressive training: the compact DPNet-CNN with the same EWC (MiniHack uses no smoothness
     reward, alpha_a = 0, as the paper says);
 and reports the final reward per task, forgetting and R_final beside the paper's Table S3 / Table 4
 and a uniformly random legal policy measured here with the same rewards.
@@ -24,7 +24,7 @@ import yaml
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from benchmarks.common import ROOT, bench_dir, run_dpnet, save_results  # noqa: E402
+from benchmarks.common import ROOT, bench_dir, paper_ewc, run_dpnet, save_results  # noqa: E402
 
 QUICK = os.path.join(ROOT, "curricula", "minihack-10-quick.yaml")
 
@@ -56,12 +56,12 @@ def random_policy_returns(cfg: dict, episodes: int, seed: int = 0) -> dict[str, 
 
 
 def variant(cfg: dict, name: str) -> dict:
-    """The curriculum changed for one of the three ways."""
+    """The curriculum changed for one of the three ways: naive (plain CNN, no regulariser), ewc (plain CNN) and
+    dpnet (the quick config's DPNet), both with Table S1's EWC (``paper_ewc``; the quick config has none)."""
     c = copy.deepcopy(cfg)
     if name in ("naive", "ewc"):
         c["model"] = {"arch": "cnn"}
-    if name == "naive":
-        c["curriculum"]["regularizer"] = {"kind": "none"}
+    c["curriculum"]["regularizer"] = {"kind": "none"} if name == "naive" else paper_ewc()
     c["name"] = f"sequence-{name}"
     return c
 
@@ -84,8 +84,6 @@ def main() -> None:
     cur["cycles"] = args.cycles
     cur["evaluation"] = {**cur.get("evaluation", {}), "every_steps": args.steps_per_task,
                          "episodes": args.eval_episodes, "actors": 1}
-    if cur.get("regularizer", {}).get("min_task_steps"):
-        cur["regularizer"]["min_task_steps"] = args.steps_per_task  # Table S1's rule at this budget
     print(f"random policy, {args.random_episodes} episodes per task", flush=True)
     rand = random_policy_returns(base, args.random_episodes)
     out = {"settings": {**vars(args), "curriculum": cur}, "random_policy": rand, "runs": []}

@@ -1,6 +1,7 @@
 # The quick form of minihack-10-paper.yaml for a 2-core CPU: the same ten tasks, types, direct rewards and
-# atomic-to-compositional order, CORA's rewards, EWC with Table S1's settings and the same two cycles, but the
-# 9x9 glyph crop, a compact DPNet-CNN and 1/20 of the budget (5e4 steps per task).
+# atomic-to-compositional order, CORA's rewards and the same two cycles, but the 9x9 glyph crop, a compact
+# DPNet-CNN, 1/20 of the budget (5e4 steps per task) and no EWC: the quick comparison's best continual
+# setting (below).
 #
 # Budget arithmetic: 10 tasks x 2 cycles x 5e4 steps = 1e6 training steps; at the ~1500-2000 env steps/s the
 # peers' glyph CNN reaches on 2 cores (2 actors x 16 envs) that is 8-11 minutes (the compact DPNet-CNN
@@ -9,14 +10,16 @@
 # take at most one episode time limit of the 16 envs, so evaluation costs at most a few minutes more.
 # Well under an hour in total.
 #
-# EWC minimum task steps 0, as in the paper file: the penalty applies from the second task of cycle 1 on
-# (Appendix D: EWC "in each epoch"; CORA's rule, min_task_steps 5e4 with scope total, is off for all of cycle
-# 1 and is measured by benchmarks/compare.py's ewc-cora arm); set min_task_steps: 50_000 for CORA's rule.
-#
-# Measured at the quick scale (BENCHMARKS.md, "What EWC costs", three seeds at 80,000 steps per visit): this
-# file's method, DPNet + EWC, ends at R_final 0.556; the same DPNet without EWC (regularizer: {kind: none})
-# at 0.586, higher on every seed, and level with naive fine-tuning (0.596). This file keeps the paper's
-# progressive training; drop the regularizer for the best quick result.
+# Why no EWC (BENCHMARKS.md section 4, "What EWC costs", three seeds at 80,000 steps per visit, paired by
+# seed): the same DPNet and order with Table S1's EWC (lambda 100, the penalty from the second task on) ended
+# at R_final 0.556, without it at 0.586, higher on every seed (+0.027 to +0.032); the plain network loses the
+# same to EWC (naive 0.596, EWC 0.550). At this budget the sequence is limited by how well the hard tasks are
+# learnt, not by forgetting, so the penalty costs plasticity and buys nothing. No continual arm is above
+# naive fine-tuning by more than the seed spread (five seeds with the stopped exploration bonus: DPNet
+# without EWC 0.616, naive 0.608, paired +0.007 +- 0.019). For the paper's full progressive training put back its
+# regulariser, as minihack-10-paper.yaml has it:
+#   regularizer: {kind: ewc, lambda_: 100, fisher_samples: 100, normalize_fisher: false, min_task_steps: 0}
+# (benchmarks/compare.py's dpnet arm; min_task_steps: 50_000 with scope total is CORA's rule, its ewc-cora arm).
 name: minihack-10-quick
 seed: 1
 tasks:  # Appendix D ids; type and direct reward of Table S2
@@ -80,12 +83,6 @@ curriculum:
   order: atomic-to-compositional   # ids 1, 6, 7, 4, 3, 2, 5, 10, 9, 8
   steps_per_task: 50_000
   cycles: 2
-  regularizer:
-    kind: ewc
-    lambda_: 100
-    fisher_samples: 100
-    normalize_fisher: false
-    min_task_steps: 0
-    min_task_steps_scope: total
+  regularizer: {kind: none}  # see the header: EWC costs R_final at this budget
   smoothness: {weight: 0.0}
   evaluation: {every_steps: 50_000, episodes: 5, actors: 1, greedy: false}

@@ -45,6 +45,21 @@ def test_each_arm_trains_its_network_with_its_regulariser(configs: dict[str, dic
         assert cfg["curriculum"]["order"] == "atomic-to-compositional"
 
 
+def test_the_ewc_arms_take_table_s1s_ewc_from_the_paper_file(configs: dict[str, dict]) -> None:
+    """The quick config trains without a regulariser (its measured best); the EWC arms still get Table S1's
+    EWC, read from curricula/minihack-10-paper.yaml, and CORA's rule only in ewc-cora."""
+    from benchmarks.common import paper_ewc
+
+    with open(QUICK, encoding="utf-8") as f:
+        assert yaml.safe_load(f)["curriculum"]["regularizer"] == {"kind": "none"}
+    table_s1 = paper_ewc()
+    assert (table_s1["lambda_"], table_s1["fisher_samples"], table_s1["normalize_fisher"]) == (100, 100, False)
+    for arm in ("ewc", "dpnet"):
+        assert configs[arm]["curriculum"]["regularizer"] == {**table_s1, "min_task_steps": 0}
+    cora = configs["ewc-cora"]["curriculum"]["regularizer"]
+    assert cora == {**table_s1, "min_task_steps": 1000, "min_task_steps_scope": "total"}
+
+
 def test_result_files_keep_budgets_and_tags_apart() -> None:
     assert result_path("dpnet-noreg", 2, 80000, "crop").endswith("dpnet-noreg-crop-spt80000-seed2.json")
     assert result_path("naive", 1, 20000) != result_path("naive", 1, 40000)
