@@ -44,9 +44,12 @@ from actors.envs.quadruped.rewards import PARKOUR_REWARD_WEIGHTS  # noqa: E402
 from benchmarks.locomotion_compare import ROOT, TERRAINS, run_state, train  # noqa: E402
 
 PARKOUR_TASKS = ("Gap", "Climb", "Hurdle", "TiltedRamp")
+#: Extreme Parkour's weights as the screen ran them (actors/envs/quadruped/rewards.py), before its feet_stumble
+#: term was implemented: the term is left out so that a rerun repeats the recorded screen.
+SCREENED_WEIGHTS: dict[str, float] = {k: v for k, v in PARKOUR_REWARD_WEIGHTS.items() if k != "feet_stumble"}
 VARIANTS: dict[str, dict[str, float]] = {
-    "ep": dict(PARKOUR_REWARD_WEIGHTS),  # Extreme Parkour's (actors/envs/quadruped/rewards.py)
-    "walk-penalties": {**PARKOUR_REWARD_WEIGHTS, "collision": -1.0, "action_rate": -0.01},
+    "ep": dict(SCREENED_WEIGHTS),
+    "walk-penalties": {**SCREENED_WEIGHTS, "collision": -1.0, "action_rate": -0.01},
 }
 
 

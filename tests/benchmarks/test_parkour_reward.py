@@ -32,7 +32,9 @@ def test_the_screen_config_is_valid_and_weights_only_the_parkour_tasks(tmp_path:
         else:
             assert weights is None
     changed = {k for k, v in VARIANTS["walk-penalties"].items() if PARKOUR_REWARD_WEIGHTS[k] != v}
-    assert changed == {"collision", "action_rate"} and VARIANTS["ep"] == PARKOUR_REWARD_WEIGHTS
+    assert changed == {"collision", "action_rate"}
+    # Extreme Parkour's weights as screened: all of them but feet_stumble, implemented after the screen
+    assert VARIANTS["ep"] == {k: v for k, v in PARKOUR_REWARD_WEIGHTS.items() if k != "feet_stumble"}
     assert run.learner.minibatches == 4  # pinned: the screen ran with it, whatever the pretrain arm has now
 
     walk = screen_config(3000, 2000, VARIANTS["ep"], minibatches=1, walk_only=True)
