@@ -16,7 +16,9 @@ run directory where ``dpnet report`` finds them. Each record keeps the wall time
 ``eval-tlr`` and of the analysis, and per curriculum stage its SPS, policy lag, median lr and terrain
 levels (``benchmarks/locomotion_stages.py``).
 
-``--scale`` multiplies every step budget (stages, rotation, evaluation) for a quick try of the driver, e.g.
+``--stumble W`` adds Extreme Parkour's ``feet_stumble`` term at weight W to every task's reward (walking tasks:
+legged_gym's walking weights plus it; the parkour tasks: the arm's listed weights plus it); give such runs an
+``--out`` of their own. ``--scale`` multiplies every step budget (stages, rotation, evaluation) for a quick try of the driver, e.g.
 ``python benchmarks/locomotion_compare.py --scale 0.005 --seeds 1 2 --agents 30 --episode-steps 100
 --eval-episodes 1 --eval-max-steps 100 --out /tmp/lc``.
 """
@@ -38,6 +40,7 @@ import yaml
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
+from actors.envs.quadruped.rewards import PARKOUR_REWARD_WEIGHTS, WALK_REWARD_WEIGHTS  # noqa: E402
 from benchmarks.common import read_metrics  # noqa: E402
 from benchmarks.locomotion_stages import stage_summary  # noqa: E402
 
@@ -49,12 +52,18 @@ DPNET_ARMS = ("progressive", "dpnet-parallel")
 
 
 def scaled_config(arm: str, seed: int, scale: float, episode_steps: int | None = None,
-                  eval_episodes: int | None = None) -> dict[str, Any]:
-    """The arm's config with ``seed``, every step budget times ``scale`` and, for tiny tries, shorter
-    episodes (``env.max_episode_steps``) and evaluation rounds."""
+                  eval_episodes: int | None = None, stumble: float | None = None) -> dict[str, Any]:
+    """The arm's config with ``seed``, every step budget times ``scale``, ``feet_stumble`` at ``stumble`` on
+    every task (None: the arm's rewards) and, for tiny tries, shorter episodes (``env.max_episode_steps``)
+    and evaluation rounds."""
     with open(os.path.join(ROOT, "curricula", f"locomotion-{arm}-quick.yaml"), encoding="utf-8") as f:
         cfg = yaml.safe_load(f)
     cfg["seed"], cfg["name"] = seed, f"lc-{arm}-s{seed}"
+    if stumble is not None:
+        for task in cfg["tasks"]:
+            kwargs = task.setdefault("env_kwargs", {})
+            default = PARKOUR_REWARD_WEIGHTS if task.get("type") == "parkour" else WALK_REWARD_WEIGHTS
+            kwargs["reward_weights"] = {**(kwargs.get("reward_weights") or default), "feet_stumble": float(stumble)}
     cur = cfg["curriculum"]
     # a rotation shorter than one learner batch (batch_size trajectories x unroll_length) broke a scaled run
     # ("shape '[25, 256]' is invalid for input of size 1536" at 491 steps): keep at least one batch
@@ -98,8 +107,8 @@ def run_arm(arm: str, seed: int, args: argparse.Namespace) -> dict[str, Any]:
     cfg_path = os.path.join(args.out, "configs", f"{arm}-s{seed}.yaml")
     os.makedirs(os.path.dirname(cfg_path), exist_ok=True)
     with open(cfg_path, "w", encoding="utf-8") as f:
-        yaml.safe_dump(scaled_config(arm, seed, args.scale, args.episode_steps, args.eval_episodes), f,
-                       sort_keys=False)
+        yaml.safe_dump(scaled_config(arm, seed, args.scale, args.episode_steps, args.eval_episodes, args.stumble),
+                       f, sort_keys=False)
     dpnet = [sys.executable, "-m", "deploy.cli"]
     t0 = time.monotonic()
     how = train(cfg_path, run_dir)
@@ -115,7 +124,7 @@ def run_arm(arm: str, seed: int, args: argparse.Namespace) -> dict[str, Any]:
     t3 = time.monotonic()
     with open(tlr_json, encoding="utf-8") as f:
         tlr = json.load(f)
-    rec = {"arm": arm, "seed": seed, "scale": args.scale, "run_dir": run_dir,
+    rec = {"arm": arm, "seed": seed, "scale": args.scale, "stumble": args.stumble, "run_dir": run_dir,
            "tlr": {t: tlr["terrains"][t]["tlr"] for t in TERRAINS}, "avg_tlr": tlr["avg_tlr"],
            "curve": terrain_curve(run_dir),
            "stages": stage_summary(read_metrics(run_dir)),  # per stage: SPS, policy lag, lr median, levels
@@ -225,6 +234,8 @@ def main() -> int:
     p.add_argument("--analyze-envs", type=int, default=64, help="dpnet analyze --envs (DPNet arms)")
     p.add_argument("--analyze-steps", type=int, default=200, help="dpnet analyze --steps (DPNet arms)")
     p.add_argument("--no-analyze", action="store_true", help="skip dpnet analyze on the DPNet arms")
+    p.add_argument("--stumble", type=float, default=None,
+                   help="feet_stumble weight added to every task's reward (Extreme Parkour's -1; default: off)")
     p.add_argument("--out", default=os.path.join(ROOT, "benchmarks", "results", "locomotion_compare"))
     args = p.parse_args()
     os.makedirs(args.out, exist_ok=True)

@@ -78,3 +78,26 @@ def test_the_table_covers_every_record_in_the_folder(tmp_path: Path) -> None:
         {"agents": 250, "avg_tlr": 1.0, "terrains": {t: {"tlr": 7.0 if t == "flat" else 0.0} for t in terrains}}))
     md = table(records, str(tmp_path))
     assert "| parallel | 1 | 7.0 |" in md and "250 robots per terrain" in md
+
+
+def test_stumble_adds_feet_stumble_to_every_tasks_reward(tmp_path: Path) -> None:
+    """``--stumble W``: walking tasks get the walking defaults plus feet_stumble W, parkour tasks their listed
+    weights plus it; without it the arm's rewards are untouched. The config still parses."""
+    import yaml
+
+    from actors.envs.quadruped.rewards import WALK_REWARD_WEIGHTS
+    from benchmarks.locomotion_compare import scaled_config
+    from curricula.loader import load_config
+
+    plain = scaled_config("pretrain", 2, 1.0)
+    cfg = scaled_config("pretrain", 2, 1.0, stumble=-0.5)
+    for before, task in zip(plain["tasks"], cfg["tasks"]):
+        weights = task["env_kwargs"]["reward_weights"]
+        listed = (before.get("env_kwargs") or {}).get("reward_weights")
+        if task["type"] == "walking":
+            assert listed is None and weights == {**WALK_REWARD_WEIGHTS, "feet_stumble": -0.5}
+        else:
+            assert "feet_stumble" not in listed and weights == {**listed, "feet_stumble": -0.5}
+    path = tmp_path / "c.yaml"
+    path.write_text(yaml.safe_dump(cfg))
+    assert len(load_config(str(path)).tasks) == 7
