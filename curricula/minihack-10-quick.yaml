@@ -4,11 +4,14 @@
 # setting (below).
 #
 # Budget arithmetic: 10 tasks x 2 cycles x 5e4 steps = 1e6 training steps; at the ~1500-2000 env steps/s the
-# peers' glyph CNN reaches on 2 cores (2 actors x 16 envs) that is 8-11 minutes (the compact DPNet-CNN
-# may be somewhat slower). Evaluation: every 5e4 steps (each task boundary) plus step 0 = 21 rounds x
+# peers' glyph CNN reaches on 2 cores (2 actors x 16 envs) that is 8-11 minutes; measured with this file's
+# DPNet-CNN, evaluation included, 640-670 s (the plain twin network: 320-330 s). Evaluation: every 5e4 steps (each task boundary) plus step 0 = 21 rounds x
 # 10 tasks x 5 episodes on one actor while the other trains; with 16 envs per actor a task's 5 episodes
 # take at most one episode time limit of the 16 envs, so evaluation costs at most a few minutes more.
 # Well under an hour in total.
+#
+# Measured (BENCHMARKS.md section 4, "The shipped quick config at its own budget", 3 seeds): R_final 0.568 +- 0.023
+# against naive fine-tuning's 0.552 +- 0.007 on the same budget (paired +0.016 +- 0.014: a tie); random 0.403.
 #
 # Why no EWC (BENCHMARKS.md section 4, "What EWC costs", three seeds at 80,000 steps per visit, paired by
 # seed): the same DPNet and order with Table S1's EWC (lambda 100, the penalty from the second task on) ended
