@@ -18,7 +18,9 @@ levels (``benchmarks/locomotion_stages.py``).
 
 ``--stumble W`` adds Extreme Parkour's ``feet_stumble`` term at weight W to every task's reward (walking tasks:
 legged_gym's walking weights plus it; the parkour tasks: the arm's listed weights plus it); give such runs an
-``--out`` of their own. ``--scale`` multiplies every step budget (stages, rotation, evaluation) for a quick try of the driver, e.g.
+``--out`` of their own.
+
+``--scale`` multiplies every step budget (stages, rotation, evaluation) for a quick try of the driver, e.g.
 ``python benchmarks/locomotion_compare.py --scale 0.005 --seeds 1 2 --agents 30 --episode-steps 100
 --eval-episodes 1 --eval-max-steps 100 --out /tmp/lc``.
 """
