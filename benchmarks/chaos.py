@@ -55,11 +55,10 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 import yaml  # noqa: E402
 
-from benchmarks.common import (ROOT, RESULTS, Progress, bench_dir, interrupt_on_sigterm, paper_ewc,  # noqa: E402
+from benchmarks.common import (QUICK_MINIHACK, RESULTS, Progress, bench_dir, interrupt_on_sigterm, paper_ewc,  # noqa: E402
                                parent_pid, pid_alive, read_json, read_metrics, run_main, save_results,
                                scaled_config, start_group, stop_group)
 
-QUICK = os.path.join(ROOT, "curricula", "minihack-10-quick.yaml")
 FATES = ("batched", "discarded", "dropped_lag", "dropped_task", "rejected", "leftover")
 DPNET = [sys.executable, "-m", "deploy.cli"]
 
@@ -575,7 +574,7 @@ def main() -> int:
     interrupt_on_sigterm()
     overrides = {"learner.checkpoint_every_s": args.checkpoint_every} if args.checkpoint_every else {}
     if args.config is None:
-        args.config = QUICK
+        args.config = QUICK_MINIHACK
         overrides["curriculum.regularizer"] = paper_ewc()
     cfg = scaled_config(args.config, args.steps, overrides)
     key = f"chaos-baseline-{cfg.get('name', 'run')}-{args.steps or 'full'}"

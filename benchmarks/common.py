@@ -15,6 +15,7 @@ import yaml
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 RESULTS = os.path.join(ROOT, "benchmarks", "results")
 PAPER_MINIHACK = os.path.join(ROOT, "curricula", "minihack-10-paper.yaml")
+QUICK_MINIHACK = os.path.join(ROOT, "curricula", "minihack-10-quick.yaml")
 
 
 def paper_ewc() -> dict[str, Any]:

@@ -42,10 +42,10 @@ import yaml
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from benchmarks.common import RESULTS, ROOT, bench_dir, machine, paper_ewc, run_dpnet  # noqa: E402
+from benchmarks.common import QUICK_MINIHACK, RESULTS, ROOT, bench_dir, machine, paper_ewc, run_dpnet  # noqa: E402
 from protocol.assignment import EXPLORATION_STOPS  # noqa: E402
 
-QUICK = os.path.join(ROOT, "curricula", "minihack-10-quick.yaml")
+QUICK = QUICK_MINIHACK
 MODELS = os.path.join(ROOT, "curricula", "models")
 PLAIN_MODEL = os.path.join(MODELS, "ablations", "minihack-quick-glyph-map-lstm-plain.yaml")
 DPNET_MODEL = os.path.join(MODELS, "minihack-quick-glyph-map-lstm.yaml")

@@ -24,9 +24,9 @@ import yaml
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from benchmarks.common import ROOT, bench_dir, paper_ewc, run_dpnet, save_results  # noqa: E402
+from benchmarks.common import QUICK_MINIHACK, bench_dir, paper_ewc, run_dpnet, save_results  # noqa: E402
 
-QUICK = os.path.join(ROOT, "curricula", "minihack-10-quick.yaml")
+QUICK = QUICK_MINIHACK
 
 
 def random_policy_returns(cfg: dict, episodes: int, seed: int = 0) -> dict[str, float]:

@@ -33,7 +33,7 @@ import yaml
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from actors.envs.quadruped.rewards import WALK_REWARD_WEIGHTS  # noqa: E402
-from benchmarks.common import bench_dir  # noqa: E402
+from benchmarks.common import bench_dir, read_metrics  # noqa: E402
 from benchmarks.locomotion_compare import ROOT, train  # noqa: E402
 
 PRETRAIN = os.path.join(ROOT, "curricula", "locomotion-pretrain-quick.yaml")
@@ -83,8 +83,7 @@ def measure(name: str, run_dir: str, out: str, agents: int) -> dict[str, Any]:
         crossing = json.load(f)["terrains"]["stairs"]["success_rate"]
     with open(probe + ".json", encoding="utf-8") as f:
         rolled = {(r["terrain"], r["direction"]): r for r in json.load(f)["results"]}
-    with open(os.path.join(run_dir, "metrics.jsonl"), encoding="utf-8") as f:
-        last = [json.loads(line) for line in f if line.strip()][-1]
+    last = read_metrics(run_dir)[-1]
     rec = {
         "name": name, "step": last.get("step"), "tlr": {t: v["tlr"] for t, v in tlrs.items()},
         "stairs_crossed": {"1": crossing.get("1.0"), "2": crossing.get("2.0")},

@@ -3,9 +3,9 @@
 :class:`ObservationInput` turns a Box observation into float features: integer glyph ids ``[H, W]``
 (MiniHack, values 0..5976) are embedded to ``[E, H, W]``; uint8 pixels are divided by 255; float
 observations pass through. Image features come out in channels-last memory format (NCHW shape, NHWC
-strides), which the CPU convolutions of every trunk run fastest on. A CNN trunk names its architecture (``cnn_arch``): then the shape must be
-``[H, W]`` glyph ids or a ``[C, H, W]`` map, so a wrong environment fails at build time with a config
-error that names the arch.
+strides), which the CPU convolutions of every trunk run fastest on. A CNN trunk names its architecture
+(``cnn_arch``): then the shape must be ``[H, W]`` glyph ids or a ``[C, H, W]`` map, so a wrong environment
+fails at build time with a config error that names the arch.
 """
 from __future__ import annotations
 
