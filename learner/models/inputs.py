@@ -13,6 +13,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 from torch import nn
+from torch._C._functorch import is_functorch_wrapped_tensor
 
 from learner.models.errors import ModelConfigError
 from learner.models.settings import NUM_GLYPHS  # noqa: F401  (torch-free; re-exported, its old home)
@@ -67,8 +68,10 @@ def _in_image_format(x: torch.Tensor) -> torch.Tensor:
         return x
     try:
         return x.contiguous(memory_format=IMAGE_MEMORY_FORMAT)
-    except RuntimeError:  # under vmap
-        return x
+    except RuntimeError:
+        if is_functorch_wrapped_tensor(x):  # under vmap: the only place this is expected to fail
+            return x
+        raise
 
 
 def head_for(action_space: gym.Space) -> tuple[str, int]:
