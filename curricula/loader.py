@@ -62,8 +62,48 @@ def known_without_import(env_id: str) -> bool:
     return False
 
 
+def check_observation(cfg: RunConfig, source: str = "") -> None:
+    """Check that ``env.observation`` names a preset of the tasks' family (MiniHack or the Go1), without
+    importing either family's simulation; a task set of another family (``actors.envs.register_family``)
+    is left to that family's factory.
+
+    Raises:
+        ConfigError: at ``env.observation``, for an unknown preset (with the close match) or one of the
+            other family's.
+    """
+    import difflib
+
+    from actors.envs.observations import OBSERVATION_PRESETS as MINIHACK_PRESETS
+
+    name = cfg.env.observation
+    if all(t.id.startswith("MiniHack-") for t in cfg.tasks):
+        family = "MiniHack"
+        if name in MINIHACK_PRESETS:
+            return  # the common case imports nothing of the Go1 package
+    elif all(t.id.startswith("dpnet/Go1-") for t in cfg.tasks):
+        family = "quadruped (dpnet/Go1-*)"
+    else:  # a mixed set (refused by describe_task_set) or a registered family of the user's, with its own presets
+        return
+    from actors.envs.quadruped.registration import OBSERVATION_PRESETS as GO1_PRESETS
+
+    families = {"MiniHack": tuple(sorted(MINIHACK_PRESETS)), "quadruped (dpnet/Go1-*)": GO1_PRESETS}
+    valid = families[family]
+    if name in valid:
+        return
+    other = next((f for f, names in families.items() if f != family and name in names), None)
+    if other is not None:
+        hint = " (env.observation defaults to glyph-crop, so a Go1 config must set it)" if name == "glyph-crop" else ""
+        raise ConfigError(source, "env.observation", f"{name!r} is a {other} preset; {family} tasks take "
+                                                     f"{', '.join(valid)}{hint}")
+    near = difflib.get_close_matches(name, [*valid, *(n for f in families.values() for n in f if n not in valid)], n=1)
+    hint = f" (did you mean {near[0]!r}?)" if near else ""
+    raise ConfigError(source, "env.observation", f"unknown observation preset {name!r}{hint}; {family} tasks "
+                                                 f"take {', '.join(valid)}")
+
+
 def check_tasks(cfg: RunConfig, source: str = "") -> None:
-    """Check that every task id names a known environment.
+    """Check that every task id names a known environment, and that ``env.observation`` is a preset of
+    their family (:func:`check_observation`).
 
     A config whose ids are all :func:`known_without_import` passes without importing any environment family
     (so a MiniHack config's check imports neither MuJoCo nor the quadruped package, a Go1 config's not
@@ -72,6 +112,12 @@ def check_tasks(cfg: RunConfig, source: str = "") -> None:
     Raises:
         ConfigError: naming the task whose id is unknown (with the close matches among all known ids).
     """
+    _check_ids(cfg, source)
+    check_observation(cfg, source)
+
+
+def _check_ids(cfg: RunConfig, source: str) -> None:
+    """The id half of :func:`check_tasks`."""
     if all(known_without_import(t.id) for t in cfg.tasks):
         return
     from actors.envs.minihack_tasks import registered_minihack_ids

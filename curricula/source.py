@@ -10,7 +10,8 @@ a sane run could have written, or a :class:`ConfigError` naming the file:
 - the document nests at most :data:`MAX_DEPTH` levels and, with every alias expanded, holds at most
   :data:`MAX_NODES` nodes (an alias bomb cannot blow up the memory of whoever walks the data);
   an alias that refers to itself (a recursive document) is refused;
-- only the standard YAML scalars (no tags that build Python objects: ``yaml.SafeLoader``).
+- only the standard YAML scalars (no tags that build Python objects: ``yaml.SafeLoader``);
+- no key twice in one mapping ("duplicate key 'seed' (first on line 2)", with the line of the second).
 
 :func:`check_wire_safe` then checks the validated configuration's plain data: every value must be
 something msgpack carries to the actors (an integer within 64 bits, a finite or infinite float, a
@@ -53,6 +54,25 @@ class _BoundedLoader(yaml.SafeLoader):
             return super().compose_node(parent, index)
         finally:
             self._depth -= 1
+
+
+    def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> Any:  # noqa: D102  (PyYAML's hook)
+        # a key written twice in one mapping is a mistake (YAML 1.2 forbids it; PyYAML keeps the last one
+        # silently, so a second `model:` block pasted into a file would replace the first unseen)
+        if isinstance(node, yaml.MappingNode):
+            first: dict[Any, Any] = {}
+            for key_node, _ in node.value:
+                if key_node.tag == "tag:yaml.org,2002:merge":  # `<<:` merges may be overridden on purpose
+                    continue
+                key = self.construct_object(key_node, deep=True)
+                try:
+                    seen = first.setdefault(key, key_node.start_mark)
+                except TypeError:  # an unhashable key: SafeConstructor's own error says so
+                    continue
+                if seen is not key_node.start_mark:
+                    raise yaml.constructor.ConstructorError(
+                        None, None, f"duplicate key {key!r} (first on line {seen.line + 1})", key_node.start_mark)
+        return super().construct_mapping(node, deep=deep)
 
 
 class _LimitError(Exception):

@@ -24,11 +24,12 @@ def model_info_text(path: str, task: Optional[str] = None, extra_args: Optional[
                 raise ModelConfigError(f"{path}: {exc}") from None
         return model_info_main([path, *(extra_args or [])])
     from actors.envs.tasks import describe_task_set
-    from curricula.loader import load_config
+    from curricula.loader import check_tasks, load_config
     from learner.run.state import task_specs
 
     task = _task_after_config(path, task, extra_args or [])
     cfg = load_config(path)
+    check_tasks(cfg, path)  # an unknown id or preset is named by file and key, as `dpnet check` names it
     specs = task_specs(cfg)
     if task is not None:
         specs = [t for t in specs if task in (t.label, t.env_id)]

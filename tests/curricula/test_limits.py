@@ -248,3 +248,27 @@ def test_small_aliases_are_still_fine() -> None:
     cfg = parse_config("env:\n  env_kwargs: &kw {reward_win: 2}\n"
                        "tasks:\n  - {id: MiniHack-Room-Random-5x5-v0, env_kwargs: *kw}\n")
     assert cfg.tasks[0].env_kwargs == {"reward_win": 2}
+
+
+@pytest.mark.parametrize("text, where", [
+    (ONE_TASK + "seed: 1\nname: a\nseed: 7\n", "line 4, column 1: duplicate key 'seed' (first on line 2)"),
+    (ONE_TASK + "model:\n  core: {kind: lstm, kind: none, hidden: 64}\n",
+     "line 3, column 22: duplicate key 'kind' (first on line 3)"),
+    (ONE_TASK + "model: {arch: cnn}\nseed: 2\nmodel: {arch: dpnet-cnn}\n", "line 4, column 1: duplicate key 'model'"),
+])
+def test_a_key_written_twice_in_one_mapping_is_refused_with_its_line(text: str, where: str) -> None:
+    """PyYAML keeps the last of two equal keys silently: a second `model:` block pasted into a file replaced
+    the first unseen, and `{kind: lstm, kind: none, hidden: 64}` was reported as a misplaced hidden."""
+    with pytest.raises(ConfigError) as info:
+        parse_config(text, "d.yaml")
+    assert str(info.value).startswith("d.yaml: <top level>: not valid YAML at ") and where in str(info.value)
+
+
+def test_equal_keys_in_different_mappings_and_merge_overrides_are_kept() -> None:
+    cfg = parse_config("tasks: [{id: MiniHack-Room-Random-5x5-v0, name: a}, {id: MiniHack-Room-Dark-5x5-v0, name: b}]\n"
+                       "learner: &l {batch_size: 8, max_policy_lag: 4}\n"
+                       "actors: {count: 1}\n")
+    assert [t.label for t in cfg.tasks] == ["a", "b"] and cfg.learner.batch_size == 8
+    from curricula.source import load_yaml
+
+    assert load_yaml("base: &b {x: 1, y: 2}\nd:\n  <<: *b\n  x: 3\n", "m.yaml")["d"] == {"x": 3, "y": 2}

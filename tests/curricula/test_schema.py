@@ -268,6 +268,41 @@ def test_check_tasks_accepts_known_ids() -> None:
     check_tasks(parse_config(f"tasks:\n  - id: {TASK}\n  - id: MiniHack-Corridor-R2-v0\n"))
 
 
+@pytest.mark.parametrize("tasks, observation, message", [
+    (f"[{{id: {TASK}}}]", "glyph-mapp",
+     "env.observation: unknown observation preset 'glyph-mapp' (did you mean 'glyph-map'?); MiniHack tasks take "
+     "glyph-crop, glyph-map, pixel84"),
+    (f"[{{id: {TASK}}}]", "proprio-scandots",
+     "env.observation: 'proprio-scandots' is a quadruped (dpnet/Go1-*) preset; MiniHack tasks take glyph-crop, "
+     "glyph-map, pixel84"),
+    ("[{id: dpnet/Go1-Flat-v0}]", "glyph-crop",
+     "env.observation: 'glyph-crop' is a MiniHack preset; quadruped (dpnet/Go1-*) tasks take proprio-scandots "
+     "(env.observation defaults to glyph-crop, so a Go1 config must set it)"),
+    ("[{id: dpnet/Go1-Flat-v0}]", "scandots", "env.observation: unknown observation preset 'scandots' (did you "
+                                              "mean 'proprio-scandots'?); quadruped (dpnet/Go1-*) tasks take proprio-scandots"),
+])
+def test_check_tasks_names_an_observation_preset_outside_the_tasks_family(tasks: str, observation: str,
+                                                                          message: str) -> None:
+    """`dpnet run` and `submit` check only what check_tasks checks: a misspelt preset used to start the
+    learner and the actors and fail there, leaving an empty run directory (or a failed submitted run)."""
+    cfg = parse_config(f"tasks: {tasks}\nenv: {{observation: {observation}}}\n", "o.yaml")
+    with pytest.raises(ConfigError) as info:
+        check_tasks(cfg, "o.yaml")
+    assert str(info.value) == f"o.yaml: {message}"
+
+
+@pytest.mark.parametrize("tasks, observation", [(f"[{{id: {TASK}}}]", o) for o in ("glyph-crop", "glyph-map", "pixel84")]
+                         + [("[{id: dpnet/Go1-Stairs-v0}]", "proprio-scandots")])
+def test_check_tasks_accepts_each_familys_presets(tasks: str, observation: str) -> None:
+    check_tasks(parse_config(f"tasks: {tasks}\nenv: {{observation: {observation}}}\n"))
+
+
+def test_the_loaders_preset_names_are_the_envs() -> None:
+    from actors.envs.quadruped import env as go1_env
+
+    assert go1_env.OBSERVATION_PRESETS == ("proprio-scandots",)
+
+
 # -- round trip and shipped files -----------------------------------------------------------------
 
 RICH = f"""

@@ -27,6 +27,20 @@ def test_a_bad_block_file_names_the_file_and_key(tmp_path: Path) -> None:
     assert str(info.value).startswith(f"{path}: model.spn: unknown key (did you mean 'span'?)")
 
 
+def test_a_bad_run_config_names_the_file_and_key(tmp_path: Path) -> None:
+    """`dpnet model-info RUN.yaml` went to the task set's spaces without the loader's checks: an unknown id or
+    observation preset came out without the file or the key."""
+    from curricula.validate import ConfigError
+
+    path = tmp_path / "run.yaml"
+    path.write_text("tasks: [{id: MiniHack-Room-Random-5x5-v0}]\nenv: {observation: glyph-mapp}\n", encoding="utf-8")
+    with pytest.raises(ConfigError, match=r"run.yaml: env.observation: unknown observation preset 'glyph-mapp'"):
+        model_info_text(str(path))
+    path.write_text("tasks: [{id: MiniHack-Room-Randm-5x5-v0}]\n", encoding="utf-8")
+    with pytest.raises(ConfigError, match=r"run.yaml: tasks\[0\].id: unknown task 'MiniHack-Room-Randm-5x5-v0'"):
+        model_info_text(str(path))
+
+
 def test_task_after_a_run_configs_path_is_read_and_model_block_flags_refused() -> None:
     """`dpnet model-info RUN.yaml --task T`: argparse leaves the flag among the model-block flags; it was
     ignored (every task described, an unknown one accepted)."""

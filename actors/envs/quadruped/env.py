@@ -20,10 +20,9 @@ import numpy as np
 
 from .batch import QuadrupedBatch
 from .config import QuadrupedConfig
-from .registration import ENV_IDS, ENV_PREFIX  # noqa: F401  (ENV_PREFIX: importable from here too)
+from .registration import ENV_IDS, ENV_PREFIX, OBSERVATION_PRESETS  # noqa: F401  (ENV_PREFIX: importable here too)
 from .robot import NUM_JOINTS
 
-OBSERVATION_PRESETS: tuple[str, ...] = ("proprio-scandots",)
 _CURRICULUM_KEYS = ("terrain_curriculum", "curriculum_levels", "max_init_level", "curriculum_top",
                     "command_curriculum")  # see curriculum.py
 _ENV_KEYS = ("difficulty", "gaps", "tiles", "tile_options", *_CURRICULUM_KEYS)

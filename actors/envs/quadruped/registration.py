@@ -21,6 +21,9 @@ ENV_IDS: dict[str, str] = {
     "dpnet/Go1-Gap-v0": "gap", "dpnet/Go1-Climb-v0": "climb", "dpnet/Go1-Hurdle-v0": "hurdle",
     "dpnet/Go1-TiltedRamp-v0": "tilted_ramp",
 }
+#: the observation presets a Go1 task takes (``make_quadruped``; the config loader checks ``env.observation``
+#: against them without importing the simulation)
+OBSERVATION_PRESETS: tuple[str, ...] = ("proprio-scandots",)
 #: the gymnasium entry point of every id (imported by ``gymnasium.make``, not here)
 GYM_ENTRY_POINT: str = "actors.envs.quadruped.env:QuadrupedGymEnv"
 #: factory string for ``actors.envs.register_family`` (the same string in the static table is a no-op)
