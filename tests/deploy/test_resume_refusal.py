@@ -1,8 +1,11 @@
 """`dpnet run --resume` refuses, before it starts anything, a config.yaml edited so that the checkpoint no
 longer fits it: another curriculum schedule, or another model block. A resumed run trains the schedule it
-started with, with the checkpoint's network; both were ignored or refused only after the processes started."""
+started with, with the checkpoint's network; both were ignored or refused only after the processes started.
+Also refused: an edited observation preset (the network would not take its observations) and a run that has
+already finished."""
 from __future__ import annotations
 
+import json
 import shutil
 import subprocess
 import sys
@@ -60,11 +63,45 @@ def test_an_edited_model_block_is_refused_naming_the_key(real_run_dir: Path, tmp
     assert out.stderr.count("\n") == 1
 
 
-def test_the_unedited_config_is_not_refused(real_run_dir: Path, tmp_path: Path) -> None:
-    """The finished run resumes (and ends at once: its budget is spent)."""
-    out = _resume(_copy_with(real_run_dir, tmp_path, lambda doc: None))
+def _as_killed(run: Path) -> Path:
+    """The run as a killed learner leaves it: summary.json not finished."""
+    summary = json.loads((run / "summary.json").read_text())
+    summary["state"] = "running"
+    (run / "summary.json").write_text(json.dumps(summary))
+    return run
+
+
+def test_the_unedited_config_of_an_unfinished_run_is_not_refused(real_run_dir: Path, tmp_path: Path) -> None:
+    """A run killed at its last checkpoint resumes (and ends at once: its budget is spent)."""
+    out = _resume(_as_killed(_copy_with(real_run_dir, tmp_path, lambda doc: None)))
     assert out.returncode == 0, out.stdout + out.stderr
     assert "done:" in out.stderr
+
+
+def test_a_finished_run_is_refused_and_keeps_its_files(real_run_dir: Path, tmp_path: Path) -> None:
+    """Resuming a finished run started every process and rewrote summary.json with no episode statistics."""
+    run = _copy_with(real_run_dir, tmp_path, lambda doc: None)
+    before = _files(run)
+    out = _resume(run)
+    assert out.returncode == 2, out.stdout + out.stderr
+    assert f"{run} is already finished (summary.json: state finished at " in out.stderr
+    assert "there is nothing to resume" in out.stderr and out.stderr.count("\n") == 1
+    assert _files(run) == before
+
+
+def test_an_edited_observation_preset_is_refused_naming_the_key(real_run_dir: Path, tmp_path: Path) -> None:
+    """glyph-crop -> glyph-map passed the schedule and model checks; the learner then failed, after the
+    processes started, with a raw load_state_dict error."""
+    def mapped(doc: dict) -> None:
+        doc["env"]["observation"] = "glyph-map"
+
+    run = _copy_with(real_run_dir, tmp_path, mapped)
+    before = _files(run)
+    out = _resume(run)
+    assert out.returncode == 2, out.stdout + out.stderr
+    assert ("config.yaml: env.observation 'glyph-map' gives observations of shape [1767] int16, but the network in "
+            "the checkpoint takes [9, 9] int16") in out.stderr
+    assert _files(run) == before
 
 
 def test_schedule_mismatch_names_what_differs() -> None:
@@ -90,7 +127,7 @@ def test_a_checkpoint_the_learner_refuses_ends_the_run_as_failed(real_run_dir: P
     supervisor's last line says the run failed (it said 'done') and where the cause is."""
     import torch
 
-    run = _copy_with(real_run_dir, tmp_path, lambda doc: None)
+    run = _as_killed(_copy_with(real_run_dir, tmp_path, lambda doc: None))
     path = run / "checkpoints" / "latest.pt"
     state = torch.load(path, weights_only=True)
     name = next(k for k, v in state["model"].items() if v.dim() == 2)
