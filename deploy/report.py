@@ -118,6 +118,10 @@ def write_report(run_dirs: Sequence[str], out_dir: Optional[str] = None) -> list
     written: list[str] = []
     md = [f"# Report: {', '.join(sorted({r.name for r in runs}))}", "", _runs_markdown(runs), ""]
 
+    names = sorted({r.config_name for r in runs if r.config_name})
+    if len(names) > 1:  # seeds of one experiment share a config name; these do not
+        md += [f"**Note:** these runs come from configs of different names ({', '.join(names)}); the mean ± std "
+               "below pools them as if they were seeds of one experiment.", ""]
     table = final_table(runs, order)
     with open(path("final_rewards.json"), "w", encoding="utf-8") as f:
         json.dump(table, f, indent=1)

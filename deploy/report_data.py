@@ -184,8 +184,10 @@ def load_run(run_dir: str) -> RunData:
         final: dict[str, float] = {}
         for ev in run.evaluations:  # each task's latest evaluated return
             final.update({t: v["return"] for t, v in ev.tasks.items()})
-        run.results = {"final": final, "R_final": sum(final.values()) / len(final)}
-        run.results_source = f"the last evaluation of each task ({run.eval_source})"
+        latest = max(ev.step for ev in run.evaluations)
+        run.results = {"final": final, "R_final": sum(final.values()) / len(final), "provisional": True}
+        run.results_source = (f"not final (no results.json: the run has not finished): the last evaluation of each "
+                              f"task, latest round at step {latest:,} ({run.eval_source})")
     run.edd, run.edd_source = _load_edd(run_dir)
     run.spectra = _load_spectra(run_dir)
     run.config_name = _config_name(run_dir)

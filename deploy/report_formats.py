@@ -124,7 +124,9 @@ def evaluations_from_file(data: Any) -> list[Evaluation]:
 def results_from_file(data: Any) -> Optional[dict[str, Any]]:
     """Normalise ``results.json`` to ``{"final": {task: r}, "R_final", "forgetting": {...}, "forgetting_after":
     {...} (empty in results written before it existed), "forward_transfer": {...},
-    "final_se": {task: se}, "R_final_se"}`` (the standard errors: empty / None when not recorded).
+    "final_se": {task: se}, "R_final_se", "mode", "other_mode", "final_other": {task: r}, "final_other_se",
+    "R_final_other", "R_final_other_se"}`` (the standard errors, modes and the other mode's figures: empty /
+    None when not recorded).
 
     Reads both the row form of :func:`curricula.results.write_results` (``"tasks": [{"task", "final",
     "forgetting", "forward_transfer"}]``) and the mapping form (``"final": {task: r}``); None if neither.
@@ -146,6 +148,15 @@ def results_from_file(data: Any) -> Optional[dict[str, Any]]:
         out[key] = {k: float(v) for k, v in (out.get(key) or {}).items() if _finite(v) is not None}
     out["R_final"] = _finite(out.get("R_final"))
     out["R_final_se"] = _finite(data.get("R_final_se"))
+    # the evaluation mode of "final" (greedy / sampled) and the other mode's figures, when logged
+    out["mode"] = data.get("mode") if isinstance(data.get("mode"), str) else None
+    out["other_mode"] = data.get("other_mode") if isinstance(data.get("other_mode"), str) else None
+    rows = [r for r in data.get("tasks") or [] if isinstance(r, dict) and "task" in r]
+    for key in ("final_other", "final_other_se"):
+        per = data.get(key) if isinstance(data.get(key), dict) else {str(r["task"]): r.get(key) for r in rows}
+        out[key] = {k: float(v) for k, v in per.items() if _finite(v) is not None}
+    out["R_final_other"] = _finite(data.get("R_final_other"))
+    out["R_final_other_se"] = _finite(data.get("R_final_other_se"))
     if out["R_final"] is None and out["final"]:  # eq. 7 over the tasks that have a final reward
         out["R_final"] = sum(out["final"].values()) / len(out["final"])
     return out

@@ -36,39 +36,74 @@ def mean_std(values: Sequence[Optional[float]]) -> tuple[Optional[float], Option
     return float(np.mean(xs)), float(np.std(xs, ddof=STD_DDOF)), len(xs)
 
 
+def common_mode(runs: Sequence[RunData]) -> Optional[str]:
+    """The evaluation mode (greedy / sampled) of the first run whose results name one: every run's figures
+    are read in it (:func:`_in_mode`)."""
+    return next((r.results.get("mode") for r in runs if r.results and r.results.get("mode")), None)
+
+
+def _in_mode(run: RunData, mode: Optional[str], several: bool) -> tuple[dict[str, Any], str, bool]:
+    """``run``'s results as the table uses them, the source text, and whether they enter the mean over runs.
+
+    Over several runs every run is read in ``mode``: a run whose primary mode is the other one gives its
+    other mode's figures when it logged them (then without forgetting and transfer, which were measured in
+    its primary mode), and is left out otherwise. A run without a final round (no results.json: its
+    figures are its last evaluations) is shown but left out of the mean: pooled with finished seeds, its
+    early rounds read as final rewards.
+    """
+    res, source = run.results or {}, run.results_source or NOT_RECORDED
+    if not several or not res:
+        return res, source, bool(res)
+    if res.get("provisional"):
+        return res, f"{source}; left out of the mean", False
+    own = res.get("mode")
+    if mode is None or own is None or own == mode:
+        return res, source, True
+    if res.get("other_mode") == mode and res.get("final_other"):
+        swapped = {"final": res["final_other"], "final_se": res.get("final_other_se") or {},
+                   "R_final": res.get("R_final_other"), "R_final_se": res.get("R_final_other_se")}
+        return swapped, f"{source}, its {mode} returns (its primary mode is {own})", True
+    return {}, f"{source}; left out: evaluated {own}, the table is {mode}", False
+
+
 def final_table(runs: Sequence[RunData], order: Sequence[str]) -> dict[str, Any]:
-    """The final-reward table as plain data.
+    """The final-reward table as plain data, every run read in one evaluation mode (:func:`_in_mode`).
 
     Returns:
         ``{"runs": [label...], "sources": [...], "std_ddof", "std_convention", "rows": [{"task", "type",
         "values": [per run or None], "se": [per run: the final reward's standard error or None], "mean",
         "std", "n", "forgetting": {...}, "forgetting_after": {...}, "forward_transfer": {...}}], "R_final": {"values", "se", "mean",
-        "std", "n"}}``; runs without results contribute None.
+        "std", "n"}, "mode", "pooled": [per run: whether it enters the mean]}``; runs without results
+        contribute None.
     """
+    mode = common_mode(runs)
+    views = [_in_mode(run, mode, len(runs) > 1) for run in runs]
+    pooled = [p for _r, _s, p in views]
+    only = lambda xs: [x if p else None for x, p in zip(xs, pooled)]  # noqa: E731  the values the mean takes
     rows = []
     for task in order:
         vals, extra = [], {}
-        for run in runs:
-            final = (run.results or {}).get("final", {})
+        for res, _src, _p in views:
+            final = res.get("final") or {}
             vals.append(float(final[task]) if task in final and final[task] is not None else None)
-        m, s, n = mean_std(vals)
-        ses = [((run.results or {}).get("final_se") or {}).get(task) for run in runs]
+        m, s, n = mean_std(only(vals))
+        ses = [(res.get("final_se") or {}).get(task) for res, _s, _p in views]
         for key in ("forgetting", "forgetting_after", "forward_transfer"):
-            per = [((run.results or {}).get(key) or {}).get(task) for run in runs]
-            em, es, en = mean_std(per)
+            per = [(res.get(key) or {}).get(task) for res, _s, _p in views]
+            em, es, en = mean_std(only(per))
             if en:
                 extra[key] = {"values": per, "mean": em, "std": es, "n": en}
         types = {run.task_type(task) for run in runs} - {"default"}
         rows.append({"task": task, "type": ", ".join(sorted(types)) or "default", "values": vals, "se": ses,
                      "mean": m, "std": s, "n": n, **extra})
     r_vals = []
-    for run in runs:
-        r = (run.results or {}).get("R_final")
+    for res, _s, _p in views:
+        r = res.get("R_final")
         r_vals.append(float(r) if r is not None else None)
-    m, s, n = mean_std(r_vals)
-    r_se = [(run.results or {}).get("R_final_se") for run in runs]
-    return {"runs": [run_label(r) for r in runs], "sources": [r.results_source or NOT_RECORDED for r in runs],
-            "std_ddof": STD_DDOF, "std_convention": STD_CONVENTION,
+    m, s, n = mean_std(only(r_vals))
+    r_se = [res.get("R_final_se") for res, _s, _p in views]
+    return {"runs": [run_label(r) for r in runs], "sources": [src for _r, src, _p in views], "mode": mode,
+            "pooled": pooled, "std_ddof": STD_DDOF, "std_convention": STD_CONVENTION,
             "rows": rows, "R_final": {"values": r_vals, "se": r_se, "mean": m, "std": s, "n": n}}
 
 
@@ -117,6 +152,11 @@ def final_table_markdown(table: Mapping[str, Any]) -> str:
     lines.append("| " + " | ".join(cells) + " |")
     if several:
         lines += ["", f"Cells over seeds: {table.get('std_convention') or STD_CONVENTION}."]
+        if table.get("mode"):
+            lines += ["", f"Every run is read in the {table['mode']} evaluation mode (see Source)."]
+        out = [run for run, p in zip(runs, table.get("pooled") or [True] * len(runs)) if not p]
+        if out:
+            lines += ["", f"Not in the mean ± std: {', '.join(out)} (see Source)."]
     elif any(item.get("se") and item["se"][0] is not None for item in (*table["rows"], r)):
         lines += ["", "± s.e.: the standard error of the final evaluation's mean return (sample std, ddof 1, / "
                       "sqrt(episodes))."]

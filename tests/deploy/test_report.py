@@ -110,13 +110,20 @@ def test_results_and_evaluations_are_read_in_every_shape_the_learner_writes() ->
                        "forward_transfer": None},
                       {"task": "B", "final": None, "forgetting": None, "forward_transfer": 0.2}], "R_final": 0.5,
             "R_final_se": 0.02}
+    no_other = {"mode": None, "other_mode": None, "final_other": {}, "final_other_se": {}, "R_final_other": None,
+                "R_final_other_se": None}
     assert results_from_file(rows) == {"final": {"A": 0.5}, "R_final": 0.5, "forgetting": {"A": 0.1},
                                        "forgetting_after": {"A": -0.05}, "forward_transfer": {"B": 0.2},
-                                       "final_se": {"A": 0.02}, "R_final_se": 0.02}
+                                       "final_se": {"A": 0.02}, "R_final_se": 0.02, **no_other}
     mapping = {"final": {"A": 0.25, "B": 0.75}, "forgetting": {"A": 0.0}}
     assert results_from_file(mapping) == {"final": {"A": 0.25, "B": 0.75}, "R_final": 0.5, "forgetting": {"A": 0.0},
                                           "forgetting_after": {}, "forward_transfer": {}, "final_se": {},
-                                          "R_final_se": None}
+                                          "R_final_se": None, **no_other}
+    rows["tasks"][0].update(final_other=0.75, final_other_se=0.03)
+    rows.update(mode="greedy", other_mode="sampled", R_final_other=0.75, R_final_other_se=0.03)
+    got = results_from_file(rows)
+    assert (got["mode"], got["other_mode"], got["final_other"], got["final_other_se"], got["R_final_other"],
+            got["R_final_other_se"]) == ("greedy", "sampled", {"A": 0.75}, {"A": 0.03}, 0.75, 0.03)
     assert results_from_file({"unrelated": 1}) is None and results_from_file([1]) is None
     learner = [{"step": 10, "round": 0, "tasks": {"A": {"return": 0.5, "success": 1.0, "episodes": 4},
                                                   "B": {"return": None, "success": None, "episodes": 0}},

@@ -40,3 +40,52 @@ def test_seeds_give_mean_std_and_n_per_task_and_r_final() -> None:
     runs[2].results["final"].pop("B")  # a seed without B: B's row counts two
     row_b = final_table(runs, ["A", "B"])["rows"][1]
     assert row_b["n"] == 2 and row_b["std"] == pytest.approx(np.std([0.25, 0.0]))
+
+
+def _moded(name: str, mode: str, final: tuple[float, float], other: "tuple[float, float] | None") -> RunData:
+    rows = [{"task": t, "final": f, "final_se": 0.1, "forgetting": 0.2} for t, f in zip("AB", final)]
+    doc = {"tasks": rows, "mode": mode, "R_final": sum(final) / 2}
+    if other is not None:
+        doc["other_mode"] = "sampled" if mode == "greedy" else "greedy"
+        doc["R_final_other"] = sum(other) / 2
+        for row, o in zip(rows, other):
+            row.update(final_other=o, final_other_se=0.05)
+    return RunData(run_dir=f"/runs/{name}", name=name, results=results_from_file(doc), results_source="results.json")
+
+
+def test_seeds_are_read_in_one_evaluation_mode() -> None:
+    """A greedy-primary run was averaged with sampled-primary seeds as if its greedy returns were sampled ones."""
+    runs = [_moded("s1", "sampled", (0.6, 0.2), (0.9, -0.1)), _moded("s2", "greedy", (1.0, 0.0), (0.4, 0.4))]
+    table = final_table(runs, ["A", "B"])
+    assert table["mode"] == "sampled" and table["pooled"] == [True, True]
+    assert table["rows"][0]["values"] == [0.6, 0.4] and table["rows"][0]["mean"] == pytest.approx(0.5)
+    assert table["rows"][0]["se"] == [0.1, 0.05]
+    assert table["R_final"]["values"] == [pytest.approx(0.4), pytest.approx(0.4)]
+    assert table["rows"][0]["forgetting"]["values"] == [0.2, None]  # measured in s2's greedy rounds: not pooled
+    assert table["sources"][1] == "results.json, its sampled returns (its primary mode is greedy)"
+    assert "read in the sampled evaluation mode" in final_table_markdown(table)
+    lone = [runs[0], _moded("s3", "greedy", (1.0, 0.0), None)]  # no sampled returns logged: left out
+    table = final_table(lone, ["A", "B"])
+    assert table["pooled"] == [True, False] and table["rows"][0]["n"] == 1 and table["rows"][0]["values"][1] is None
+    assert "left out: evaluated greedy, the table is sampled" in table["sources"][1]
+    assert "Not in the mean ± std: s3" in final_table_markdown(table)
+
+
+def test_an_unfinished_run_is_shown_but_not_pooled(tmp_path) -> None:
+    """Without results.json a run's figures are its last evaluations (step 0, for one just started): they were
+    printed as its final rewards and pooled with finished seeds."""
+    import json
+
+    from deploy.report_data import load_run
+
+    run = tmp_path / "half"
+    run.mkdir()
+    (run / "metrics.jsonl").write_text(json.dumps({"step": 0, "eval/A/return": 0.9}) + "\n")
+    half = load_run(str(run))
+    assert half.results["final"] == {"A": 0.9} and half.results["provisional"]
+    assert half.results_source.startswith("not final (no results.json: the run has not finished): the last "
+                                          "evaluation of each task, latest round at step 0")
+    table = final_table([_run("s0", 0.5, 0.25, 0.04), half], ["A", "B"])
+    assert table["pooled"] == [True, False] and table["rows"][0]["values"] == [0.5, 0.9]
+    assert table["rows"][0]["mean"] == 0.5 and table["rows"][0]["n"] == 1
+    assert table["sources"][1].endswith("; left out of the mean")
