@@ -87,7 +87,8 @@ DEFINITIONS = {
                 "episode returns / sqrt(n); R_final's: sqrt(sum of the tasks' se^2) / K",
     "R_final": "eq. 7: mean of the final rewards over the K tasks",
     "forgetting": "max over evaluations from the end of the task's first training on, minus the final "
-                  "reward (Chaudhry et al. 2018); >= 0",
+                  "reward (Chaudhry et al. 2018); >= 0; not measured (none) when no evaluation lies between the end of "
+                  "the task's first training and the final one while other training came between",
     "forgetting_after": "return at the first evaluation from the end of the task's first training on, minus the "
                         "final reward (Continual World's p_i(t_i) - p_i(T)); not biased upwards by noisy "
                         "evaluations as the maximum is; negative when the task improved",
@@ -168,19 +169,30 @@ def final_average_reward(final: Mapping[str, Optional[float]]) -> Optional[float
     return sum(vals) / len(vals) if vals else None
 
 
-def _since_first_training(history: History, task: str, ranges: Sequence[Sequence[int]]) -> list[float]:
-    """``task``'s returns from the end of its first training range on, in step order (none if untrained)."""
+def _since_first_training(history: History, task: str, schedule: Schedule) -> list[float]:
+    """``task``'s returns from the end of its first training range on, in step order; none if untrained.
+
+    Also none when the only such return is the final one and some training (of any task, this one in a
+    later cycle included) came between that end and it: no evaluation lay between (e.g. with
+    ``evaluation.every_steps: null``), so forgetting is not measured, where 0 would read as "nothing
+    forgotten". A task trained last keeps its one return (nothing came after it: 0)."""
+    ranges = schedule.get(task, ())
     if not ranges:
         return []
     t_end = int(ranges[0][1])
-    return [v for s, v in _values(history, task) if s >= t_end]
+    since = [(s, v) for s, v in _values(history, task) if s >= t_end]
+    if len(since) == 1:
+        last = since[0][0]
+        if any(t_end <= int(r[0]) < last for rs in schedule.values() for r in rs):
+            return []
+    return [v for _s, v in since]
 
 
 def forgetting(history: History, schedule: Schedule) -> dict[str, Optional[float]]:
     """Task label -> F_i (module docstring): best return from the end of its first training on, minus final."""
     out: dict[str, Optional[float]] = {}
     for task, ranges in schedule.items():
-        vals = _since_first_training(history, task, ranges)
+        vals = _since_first_training(history, task, schedule)
         out[task] = max(vals) - vals[-1] if vals else None
     return out
 
@@ -190,7 +202,7 @@ def forgetting_after_training(history: History, schedule: Schedule) -> dict[str,
     training on, minus final; None where F_i is None."""
     out: dict[str, Optional[float]] = {}
     for task, ranges in schedule.items():
-        vals = _since_first_training(history, task, ranges)
+        vals = _since_first_training(history, task, schedule)
         out[task] = vals[0] - vals[-1] if vals else None
     return out
 

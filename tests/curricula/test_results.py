@@ -61,6 +61,23 @@ def test_forgetting_counts_evaluations_before_the_first_training_end_out() -> No
     assert forgetting(history, {"A": [(0, 100)]}) == {"A": pytest.approx(0.5)}
 
 
+def test_forgetting_is_not_measured_without_an_evaluation_between_training_and_the_end() -> None:
+    """With evaluation.every_steps: null only step 0 and the final round exist: the tasks trained before the
+    last read 0 forgetting ("nothing forgotten") although nothing was measured."""
+    history = [{"step": 0, "tasks": {"A": 0.1, "B": 0.2, "C": 0.3}}, {"step": 620, "tasks": {"A": 0.4, "B": 0.5, "C": 0.9}}]
+    once = {"A": [(0, 100)], "B": [(100, 600)], "C": [(600, 620)]}
+    # A and B: other training came after them and before the final round; C was trained last (nothing after it)
+    assert forgetting(history, once) == {"A": None, "B": None, "C": 0.0}
+    assert forgetting_after_training(history, once) == {"A": None, "B": None, "C": 0.0}
+    # trained twice: the one return after its first training is the final one, with its second training between
+    assert forgetting(history, {"A": [(0, 100), (200, 300)]}) == {"A": None}
+    # an evaluation at the end of A's training: measured
+    history.insert(1, {"step": 100, "tasks": {"A": 0.8}})
+    assert forgetting(history, once)["A"] == pytest.approx(0.4)
+    res = compute_results(history, once)
+    assert res["mean_forgetting"] == pytest.approx((0.4 + 0.0) / 2)
+
+
 def test_forward_transfer_is_before_first_training_minus_step_zero() -> None:
     ft = forward_transfer(HISTORY, SCHEDULE)
     # A trained from step 0: 0;  B: eval at 100 (-0.2) - eval at 0 (-0.5);  C: eval at 200 (0.3) - 0.1
@@ -106,7 +123,8 @@ def test_markdown_with_the_paper_columns() -> None:
     lines = md.splitlines()
     assert lines[0] == ("| Task | Final reward | Forgetting (max) | Forgetting (after training) | Forward transfer "
                         "| Paper: Ours | Paper: EWC |")
-    assert "| Room-Random-5x5 | 0.900 | 0.000 | 0.000 | 0.000 | 1.000 ± 0.000 | 0.897 ± 0.000 |" in lines
+    # no evaluation between its training (0-5) and the final one at 10: its forgetting is not measured
+    assert "| Room-Random-5x5 | 0.900 | – | – | 0.000 | 1.000 ± 0.000 | 0.897 ± 0.000 |" in lines
     assert "| Mine | 0.200 | 0.000 | 0.000 | 0.000 | – | – |" in lines
     assert "Paper columns: paper Table S3 (Appendix H): final rewards of the individual MiniHack tasks" in md
     assert ("| **Final average reward (R_final, eq. 7)** | **0.550** | 0.000 | 0.000 | 0.000 | 0.578 ± 0.001 | "
