@@ -119,6 +119,15 @@ def log_end(run_dir: str, code: int) -> None:
     """The supervisor's last line: ``done`` for a run that ended well, else the exit code and where to look."""
     if code == 0:
         log.info("done: %s", run_dir)
+    elif code < 0:  # the learner was killed by a signal: its log cannot say why
+        import signal
+
+        try:
+            name = signal.Signals(-code).name
+        except ValueError:
+            name = f"signal {-code}"
+        log.error("failed (exit %d): %s; the learner was killed by %s (from outside: its log ends without a "
+                  "cause); continue the run with `dpnet run --resume %s`", code, run_dir, name, run_dir)
     else:
         log.error("failed (exit %d): %s; the cause is in %s", code, run_dir, os.path.join(run_dir, "logs", "learner.log"))
 

@@ -116,3 +116,20 @@ def test_a_negative_status_interval_is_a_usage_error(capsys: pytest.CaptureFixtu
     with pytest.raises(SystemExit):
         build_parser().parse_args(["watch", "RUN", "--status-every", "-1"])
     assert "argument --status-every: expected a finite number >= 0, got -1" in capsys.readouterr().err
+
+
+def test_the_last_line_names_a_killing_signal_and_the_resume(caplog) -> None:
+    """A learner killed with SIGKILL made the supervisor send the user to learner.log, which has no cause."""
+    import logging
+
+    from deploy.cli import log_end
+
+    with caplog.at_level(logging.INFO, logger="dpnet"):
+        log_end("/runs/r", -9)
+        log_end("/runs/r", 1)
+        log_end("/runs/r", 0)
+    killed, failed, done = (r.getMessage() for r in caplog.records)
+    assert killed == ("failed (exit -9): /runs/r; the learner was killed by SIGKILL (from outside: its log ends "
+                      "without a cause); continue the run with `dpnet run --resume /runs/r`")
+    assert failed == "failed (exit 1): /runs/r; the cause is in /runs/r/logs/learner.log"
+    assert done == "done: /runs/r"
