@@ -17,7 +17,6 @@ import argparse
 import os
 import statistics
 import sys
-import time
 from typing import Any
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
@@ -31,22 +30,14 @@ def actor_forward_us(preset: str, seconds: float, batch: int = 16) -> float:
     """Thread-CPU microseconds of one forward of ``batch`` observations, inference mode."""
     import torch
 
-    from benchmarks.throughput import MODELS, _spaces
+    from benchmarks.throughput import MODELS, _spaces, forward_cpu_us
     from learner.models import build_model
 
     info = _spaces(preset)
     model = build_model(MODELS[preset], info.obs_space, info.action_space)
     pixels = info.obs_space.dtype == "uint8"
     obs = torch.randint(0, 255 if pixels else 5976, (batch, *info.obs_space.shape))
-    obs = obs.to(torch.uint8 if pixels else torch.int16)
-    with torch.inference_mode():
-        for _ in range(5):
-            model(obs)
-        n, t0 = 0, time.thread_time()
-        while time.thread_time() - t0 < seconds:
-            model(obs)
-            n += 1
-    return (time.thread_time() - t0) / n * 1e6
+    return forward_cpu_us(model, obs.to(torch.uint8 if pixels else torch.int16), seconds)
 
 
 def forward_in_fresh_process(preset: str, fmt: str, seconds: float) -> float:

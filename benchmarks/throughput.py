@@ -17,6 +17,8 @@ import sys
 import tempfile
 import time
 
+from typing import Any
+
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
@@ -70,36 +72,68 @@ def actor_steps(preset: str, seconds: float, num_envs: int) -> float:
         return steps / (time.perf_counter() - t0)
 
 
-def learner_samples(preset: str, seconds: float, batch: int = 32, unroll: int = 20) -> float:
-    """Samples/s of the learner's update (forward, V-trace, backward, RMSProp) on synthetic batches."""
+def random_batch(obs_space: Any, actions: int, unroll: int = 20, batch: int = 32) -> Any:
+    """A learner :class:`~learner.transport.batching.Batch` of random observations of ``obs_space`` (glyph ids
+    or pixels), random actions of ``actions`` and rewards, episode ends at 10% of the steps; seeded."""
     import torch
 
     from learner.transport.batching import Batch
-    from learner.algo.losses import LossConfig
+
+    shape, dtype = obs_space.shape, obs_space.dtype
+    high = 5976 if np.issubdtype(dtype, np.integer) and dtype != np.uint8 else 255
+    tdtype = getattr(torch, np.dtype(dtype).name)
+    g = torch.Generator().manual_seed(0)
+    T, B, A = unroll, batch, int(actions)
+    return Batch(obs=torch.randint(0, high, (T + 1, B, *shape), generator=g).to(tdtype),
+                 actions=torch.randint(0, A, (T, B), generator=g), behaviour_logp=torch.full((T, B), -float(np.log(A))),
+                 rewards=torch.rand(T, B, generator=g), terminated=torch.rand(T, B, generator=g) < 0.1,
+                 truncated=torch.zeros(T, B, dtype=torch.bool), trunc_obs=torch.zeros((0, *shape)).to(tdtype),
+                 trunc_index=torch.zeros((0, 2), dtype=torch.int64), mask=torch.ones(B, A, dtype=torch.bool),
+                 tasks=["room"] * B, versions=torch.zeros(B, dtype=torch.int64))
+
+
+def learner_samples(preset: str, seconds: float, batch: int = 32, unroll: int = 20) -> float:
+    """Samples/s of the learner's update (forward, V-trace, backward, RMSProp) on synthetic batches."""
     from learner.models import build_model
-    from learner.algo.update import apply_update, make_optimizer
+    from learner.algo.update import make_optimizer
 
     info = _spaces(preset)
     model = build_model(MODELS[preset], info.obs_space, info.action_space)
     opt = make_optimizer(model, "rmsprop", 6e-4, 0.01, 0.99, 0.0, (0.9, 0.999), 0.0)
-    shape, dtype = info.obs_space.shape, info.obs_space.dtype
-    high = 5976 if np.issubdtype(dtype, np.integer) and dtype != np.uint8 else 255
-    g = torch.Generator().manual_seed(0)
-    T, B, A = unroll, batch, info.action_space.n
-    b = Batch(obs=torch.randint(0, high, (T + 1, B, *shape), generator=g).to(getattr(torch, np.dtype(dtype).name)),
-              actions=torch.randint(0, A, (T, B), generator=g), behaviour_logp=torch.full((T, B), -float(np.log(A))),
-              rewards=torch.rand(T, B, generator=g), terminated=torch.rand(T, B, generator=g) < 0.1,
-              truncated=torch.zeros(T, B, dtype=torch.bool), trunc_obs=torch.zeros((0, *shape)).to(
-                  getattr(torch, np.dtype(dtype).name)), trunc_index=torch.zeros((0, 2), dtype=torch.int64),
-              mask=torch.ones(B, A, dtype=torch.bool), tasks=["room"] * B, versions=torch.zeros(B, dtype=torch.int64))
+    T, B = unroll, batch
+    b = random_batch(info.obs_space, info.action_space.n, T, B)
+    return update_rate(model, opt, b, seconds, warmup=2)
+
+
+def update_rate(model: Any, opt: Any, batch: Any, seconds: float, warmup: int = 2,
+                clock: Any = time.perf_counter) -> float:
+    """Samples/s of ``apply_update`` (default loss, reward clip 1, gradient clip 40) on ``batch``, timed by
+    ``clock`` (wall by default; ``time.thread_time`` for CPU) after ``warmup`` updates."""
+    from learner.algo.losses import LossConfig
+    from learner.algo.update import apply_update
+
     cfg = LossConfig()
-    for _ in range(2):
-        apply_update(model, opt, b, cfg, 1.0, 40.0)
-    n, t0 = 0, time.perf_counter()
-    while time.perf_counter() - t0 < seconds:
-        apply_update(model, opt, b, cfg, 1.0, 40.0)
-        n += T * B
-    return n / (time.perf_counter() - t0)
+    for _ in range(warmup):
+        apply_update(model, opt, batch, cfg, 1.0, 40.0)
+    n, t0 = 0, clock()
+    while clock() - t0 < seconds:
+        apply_update(model, opt, batch, cfg, 1.0, 40.0)
+        n += batch.rewards.numel()
+    return n / (clock() - t0)
+
+
+def forward_cpu_us(model: Any, obs: Any, seconds: float, warmup: int = 5) -> float:
+    """Thread-CPU microseconds of one ``model(obs)`` under ``torch.inference_mode`` (an actor's step)."""
+    import torch
+
+    with torch.inference_mode():
+        for _ in range(warmup):
+            model(obs)
+        n, t0 = 0, time.thread_time()
+        while time.thread_time() - t0 < seconds:
+            model(obs)
+            n += 1
+    return (time.thread_time() - t0) / n * 1e6
 
 
 def end_to_end(preset: str, seconds: float, actors: int, envs: int) -> dict:

@@ -10,8 +10,8 @@
 # take at most one episode time limit of the 16 envs, so evaluation costs at most a few minutes more.
 # Well under an hour in total.
 #
-# Measured (BENCHMARKS.md section 4, "The shipped quick config at its own budget", 3 seeds): R_final 0.568 +- 0.023
-# against naive fine-tuning's 0.552 +- 0.007 on the same budget (paired +0.016 +- 0.014: a tie); random 0.403.
+# Measured (BENCHMARKS.md section 4, "The shipped quick config at its own budget", 5 seeds): R_final 0.562 +- 0.019
+# against naive fine-tuning's 0.562 +- 0.015 on the same budget (paired -0.000 +- 0.013: a tie); random 0.403.
 #
 # Why no EWC (BENCHMARKS.md section 4, "What EWC costs", three seeds at 80,000 steps per visit, paired by
 # seed): the same DPNet and order with Table S1's EWC (lambda 100, the penalty from the second task on) ended
