@@ -49,6 +49,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     from learner.run.rundir import make_run_dir  # not learner.service: the supervisor needs no torch
     from protocol.endpoints import free_tcp_base
 
+    if args.resume and not os.path.isdir(args.resume):
+        return _fail(f"--resume {args.resume}: no such directory")
     if args.resume and not os.path.isfile(os.path.join(args.resume, "config.yaml")):
         return _fail(f"--resume {args.resume}: not a run directory (no config.yaml)")
     # one supervisor per run directory, taken before anything in it is written (a second one is refused)

@@ -133,3 +133,15 @@ def test_the_last_line_names_a_killing_signal_and_the_resume(caplog) -> None:
                       "without a cause); continue the run with `dpnet run --resume /runs/r`")
     assert failed == "failed (exit 1): /runs/r; the cause is in /runs/r/logs/learner.log"
     assert done == "done: /runs/r"
+
+
+def test_resume_of_a_missing_directory_says_so(tmp_path) -> None:
+    import subprocess
+    import sys
+
+    missing, empty = tmp_path / "nope", tmp_path / "empty"
+    empty.mkdir()
+    for path, text in ((missing, "no such directory"), (empty, "not a run directory (no config.yaml)")):
+        out = subprocess.run([sys.executable, "-m", "deploy.cli", "run", "--resume", str(path)], capture_output=True,
+                             text=True, timeout=120)
+        assert out.returncode == 2 and out.stderr.strip() == f"dpnet: error: --resume {path}: {text}"
