@@ -1,5 +1,6 @@
 """Where DPNet's extra time goes on the quick MiniHack model: the learner's update and the actor's forward of
-the shipped compact DPNet-CNN against its parameter-matched plain twin, on one thread.
+the shipped compact DPNet-CNN, its one-convolution-per-branch variant (``proc_layers: 1``) and its
+parameter-matched plain twin, on one thread.
 
 Per network (11 actions, the ten tasks' union; the quick curriculum's RMSProp):
 
@@ -27,6 +28,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from benchmarks.common import ROOT, save_results  # noqa: E402
 
 NETWORKS = {"dpnet": "curricula/models/minihack-quick-glyph.yaml",
+            "dpnet proc1": "curricula/models/ablations/minihack-quick-glyph-proc1.yaml",
             "plain twin": "curricula/models/ablations/minihack-quick-glyph-plain-twin.yaml"}
 ACTIONS = 11
 

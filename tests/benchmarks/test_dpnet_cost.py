@@ -9,7 +9,8 @@ from benchmarks.dpnet_cost import NETWORKS, measure
 pytestmark = pytest.mark.timeout(300)
 
 
-@pytest.mark.parametrize("name, params, convs", [("dpnet", 274_508, 10), ("plain twin", 272_132, 2)])
+@pytest.mark.parametrize("name, params, convs", [("dpnet", 274_508, 10), ("dpnet proc1", 274_525, 6),
+                                                   ("plain twin", 272_132, 2)])
 def test_measure_reports_the_networks_own_figures(name: str, params: int, convs: int) -> None:
     r = measure(name, NETWORKS[name], 0.2, 1, False)
     assert (r["parameters"], r["convolutions"]) == (params, convs)  # the counts the model files' headers give
