@@ -37,13 +37,12 @@ def build(path: str) -> tuple[Any, Any, Any]:
     """The network of model file ``path`` for the 9x9 glyph crop and 11 actions, with the quick optimiser."""
     import gymnasium as gym
     import numpy as np
-    import yaml
 
+    from benchmarks.compare import load_model_block
     from learner.algo.update import make_optimizer
     from learner.models import build_model
 
-    with open(os.path.join(ROOT, path), encoding="utf-8") as f:
-        block = yaml.safe_load(f)["model"]
+    block = load_model_block(os.path.join(ROOT, path))
     obs_space = gym.spaces.Box(0, 5976, (9, 9), dtype=np.int16)
     model = build_model(block, obs_space, gym.spaces.Discrete(ACTIONS))
     return model, make_optimizer(model, "rmsprop", 3e-4, 0.01, 0.99, 0.0, (0.9, 0.999), 0.0), obs_space

@@ -95,7 +95,7 @@ def check_observation(cfg: RunConfig, source: str = "") -> None:
         hint = " (env.observation defaults to glyph-crop, so a Go1 config must set it)" if name == "glyph-crop" else ""
         raise ConfigError(source, "env.observation", f"{name!r} is a {other} preset; {family} tasks take "
                                                      f"{', '.join(valid)}{hint}")
-    near = difflib.get_close_matches(name, [*valid, *(n for f in families.values() for n in f if n not in valid)], n=1)
+    near = difflib.get_close_matches(name, [n for names in families.values() for n in names], n=1)
     hint = f" (did you mean {near[0]!r}?)" if near else ""
     raise ConfigError(source, "env.observation", f"unknown observation preset {name!r}{hint}; {family} tasks "
                                                  f"take {', '.join(valid)}")

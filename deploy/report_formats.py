@@ -133,28 +133,25 @@ def results_from_file(data: Any) -> Optional[dict[str, Any]]:
     """
     if not isinstance(data, dict):
         return None
+    per_task = ("final", "forgetting", "forgetting_after", "forward_transfer", "final_se", "final_other",
+                "final_other_se")
     if isinstance(data.get("final"), dict):
-        out = {k: data.get(k) for k in ("final", "R_final", "forgetting", "forgetting_after", "forward_transfer",
-                                        "final_se")}
+        out = {k: data.get(k) for k in per_task}
+        out["R_final"] = data.get("R_final")
     elif isinstance(data.get("tasks"), list):
         rows = [r for r in data["tasks"] if isinstance(r, dict) and "task" in r]
-        out = {key: {str(r["task"]): r.get(key) for r in rows}
-               for key in ("final", "forgetting", "forgetting_after", "forward_transfer", "final_se")}
+        out = {key: {str(r["task"]): r.get(key) for r in rows} for key in per_task}
         out["R_final"] = data.get("R_final")
     else:
         return None
-    out["final"] = {k: float(v) for k, v in (out["final"] or {}).items() if _finite(v) is not None}
-    for key in ("forgetting", "forgetting_after", "forward_transfer", "final_se"):
-        out[key] = {k: float(v) for k, v in (out.get(key) or {}).items() if _finite(v) is not None}
+    for key in per_task:
+        got = out.get(key)
+        out[key] = {k: float(v) for k, v in (got if isinstance(got, dict) else {}).items() if _finite(v) is not None}
     out["R_final"] = _finite(out.get("R_final"))
     out["R_final_se"] = _finite(data.get("R_final_se"))
     # the evaluation mode of "final" (greedy / sampled) and the other mode's figures, when logged
     out["mode"] = data.get("mode") if isinstance(data.get("mode"), str) else None
     out["other_mode"] = data.get("other_mode") if isinstance(data.get("other_mode"), str) else None
-    rows = [r for r in data.get("tasks") or [] if isinstance(r, dict) and "task" in r]
-    for key in ("final_other", "final_other_se"):
-        per = data.get(key) if isinstance(data.get(key), dict) else {str(r["task"]): r.get(key) for r in rows}
-        out[key] = {k: float(v) for k, v in per.items() if _finite(v) is not None}
     out["R_final_other"] = _finite(data.get("R_final_other"))
     out["R_final_other_se"] = _finite(data.get("R_final_other_se"))
     if out["R_final"] is None and out["final"]:  # eq. 7 over the tasks that have a final reward
