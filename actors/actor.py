@@ -22,12 +22,13 @@ import signal
 import socket
 import threading
 import time
-from typing import Any, Optional
+from typing import Any, Optional, Union
 
 import numpy as np
 import zmq
 
 from actors.actor_task import ActorTask
+from actors.eval_group import EvalGroup, make_task
 from actors.envs.smoothness import SmoothnessTracker
 from actors.param_wait import (counts_as_republish, is_needed, may_lead, may_unroll, outstanding, read_need,
                                read_standing)
@@ -86,7 +87,7 @@ class Actor:
         self.stop_event = threading.Event()
         self.actor_id, self.incarnation = -1, -1
         self.assignment: Optional[TaskAssignment] = None
-        self.task: Optional[ActorTask] = None
+        self.task: Optional[Union[ActorTask, EvalGroup]] = None
         self.parked = ParkedTasks(self._fold_and_close)  # training tasks kept alive (actors.park_tasks)
         self.pending_params: Optional[Message] = None
         self.last_params: Optional[Message] = None  # the newest weights, for a task resumed from parking
@@ -218,7 +219,7 @@ class Actor:
                 self.pending_params = self.last_params  # its weights are older than the newest ones
             else:
                 log.info("running %s (%s, run %s)", asg.task, asg.env_id, asg.run)
-                self.task = ActorTask(asg, self.actor_id, self.incarnation, self.envs_override)
+                self.task = make_task(asg, self.actor_id, self.incarnation, self.envs_override)
         elif asg is not None and self.task is not None:
             self.task.asg = asg  # same task: pick up e.g. a new smoothness weight
             self.task.set_smoothness(asg.smoothness_weight)
@@ -247,7 +248,7 @@ class Actor:
                 if self.task is None or self.task.policy.version < 0 or not self.control.connected.is_set():
                     self.sub.poll(20)  # wakes as soon as parameters arrive (control events: within 20 ms)
                     continue
-                if self.task.mode == "eval":
+                if isinstance(self.task, EvalGroup):
                     if self.task.eval_done:
                         self.stop_event.wait(0.05)
                     else:
@@ -264,36 +265,17 @@ class Actor:
         log.info("actor %s stopped after %d unrolls (%d steps)", self.name, self.sent, self.steps)
         return 0
 
-    def _evaluate(self, task: ActorTask) -> None:
-        """Run T steps of evaluation episodes (nothing is sent for training) and report the episodes that
-        finished, as they finish, each tagged with its mode; stop when every environment has played its
-        slots (:mod:`actors.evaluation`: M episodes per mode; the learner reassigns this actor then)."""
-        assert task.eval is not None and task.plan is not None  # an eval assignment carries its job
-        plan = task.plan
-        obs = task.obs[0]
-        done_now: list[EpisodeStat] = []
-        for _ in range(task.T):
-            c = clock()
-            a, _lp, _out = task.policy.act(obs, greedy=plan.greedy)  # per environment: greedy or sampled
-            local = task.union.to_local(task.asg.env_id, a) if task.union is not None else a
-            self.cpu.lap("inference", c)
-            res = task.envs.step(local)
-            task.policy.episodes_ended(res.terminated | res.truncated)  # a recurrent core restarts there
-            obs = res.obs
-            for ep in res.episodes:
-                mode = plan.finished(ep.env_index)
-                if mode is not None:
-                    done_now.append(task.episode(ep, mode))
-            self.steps += task.E
-            if plan.done:
-                break
-        task.obs[0] = obs
-        if done_now:
-            task.eval_episodes += done_now
-            report = EvalReport(task.asg.run, task.eval.round, task.asg.task, tuple(done_now))
+    def _evaluate(self, group: EvalGroup) -> None:
+        """Run T steps of the job's evaluation episodes (nothing is sent for training) and report, per task,
+        the episodes that finished, as they finish, each tagged with its mode; the job is done when every
+        task has played its plan (:mod:`actors.evaluation`: M episodes per mode; the learner reassigns this
+        actor then). A job of several tasks steps them in one batched forward (:mod:`actors.eval_group`)."""
+        taken, finished = group.play(group.T, self.cpu)
+        self.steps += taken
+        for task, episodes in finished.items():
+            report = EvalReport(group.asg.run, group.eval.round, task, tuple(episodes))
             self.control.post(Message(Kind.METRICS, sender=self.name, incarnation=self.incarnation,
-                                      policy_version=task.policy.version, meta={"eval": report.to_wire()}))
-        task.eval_done = plan.done
+                                      policy_version=group.policy.version, meta={"eval": report.to_wire()}))
 
     def _await_new_params(self, task: ActorTask) -> bool:
         """``param_wait_s > 0`` (``actors.wait_for_new_params``): before an unroll, wait until the rule of

@@ -22,7 +22,10 @@ from protocol.episodes import EpisodeStat
 class ActorTask:
     """Everything built from one assignment: environments, policy, buffers."""
 
-    def __init__(self, asg: TaskAssignment, actor_id: int, incarnation: int, envs_override: Optional[int]) -> None:
+    def __init__(self, asg: TaskAssignment, actor_id: int, incarnation: int, envs_override: Optional[int],
+                 policy: Optional[ActorPolicy] = None) -> None:
+        """``policy``: act through this one (shared with other tasks: :mod:`actors.eval_group`, which sets
+        its masks) instead of building a network of the task's own."""
         self.asg = asg
         self.key = asg.key
         self.mode = asg.mode
@@ -40,7 +43,7 @@ class ActorTask:
         self.seed = seed
         self.union = ActionUnion.from_dict(asg.union) if asg.union else None
         self.mask = self.union.mask(asg.env_id) if self.union is not None else None
-        self.policy = self._make_policy(asg)
+        self.policy = policy if policy is not None else self._make_policy(asg)
         self.envs = make_vector_envs(asg.env_id, asg.observation, self.E, dict(asg.env_kwargs),
                                      seed=seed, max_episode_steps=asg.max_episode_steps,
                                      exploration_bonus=asg.exploration_bonus if self.mode == "train" else 0.0,

@@ -44,7 +44,8 @@ class ActorPolicy:
         self.state: Optional[dict[str, torch.Tensor]] = None  # the core's state per environment (recurrent only)
 
     def set_mask(self, mask: Optional[np.ndarray]) -> None:
-        """Use the task's legal-action mask ``[A]`` (``None``: every action legal).
+        """Use the task's legal-action mask ``[A]``, or one per environment ``[E, A]`` (environments of
+        several tasks in one batch: :mod:`actors.eval_group`); ``None``: every action legal.
 
         Raises:
             ValueError: if the mask is not one flag per action of the model's head.
@@ -53,9 +54,19 @@ class ActorPolicy:
             self.mask = self._illegal = None
             return
         m = torch.as_tensor(np.asarray(mask, dtype=bool))
-        if self.model.head == "categorical" and tuple(m.shape) != (self.model.num_actions,):
-            raise ValueError(f"mask: expected {self.model.num_actions} legal-action flags, got shape {tuple(m.shape)}")
+        if self.model.head == "categorical" and (m.dim() not in (1, 2) or m.shape[-1] != self.model.num_actions):
+            raise ValueError(f"mask: expected {self.model.num_actions} legal-action flags (per environment or "
+                             f"for all), got shape {tuple(m.shape)}")
         self.mask, self._illegal = m, ~m
+
+    def keep_rows(self, rows: np.ndarray) -> None:
+        """Keep only these environments (indices into the current batch, in order): the core state's rows
+        and a per-environment mask's; the next ``act`` gets their observations alone."""
+        idx = torch.as_tensor(np.asarray(rows, dtype=np.int64))
+        if self.state is not None:
+            self.state = {k: v.index_select(0, idx) for k, v in self.state.items()}
+        if self.mask is not None and self.mask.dim() == 2:
+            self.set_mask(self.mask.index_select(0, idx).numpy())
 
     def load(self, arrays: Mapping[str, np.ndarray], version: int) -> None:
         """Copy published weights into the model (the names and shapes must match exactly)."""

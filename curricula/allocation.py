@@ -20,12 +20,19 @@ from curricula.schema import EvaluationConfig
 
 @dataclass(frozen=True)
 class ActorJob:
-    """What one actor should run now."""
+    """What one actor should run now. An evaluation job may hold several tasks: ``task`` and ``also``,
+    evaluated together (their environments stepped in one batched forward)."""
 
     task: str
     mode: str  # "train" or "eval"
     smoothness_weight: float = 0.0
     greedy: bool = False
+    also: tuple[str, ...] = ()
+
+    @property
+    def tasks(self) -> tuple[str, ...]:
+        """Every task of the job, ``task`` first."""
+        return (self.task, *self.also)
 
 
 Assignment = ActorJob  # the name before the wire's task assignment had its own type
@@ -95,7 +102,13 @@ def rotation_window(shares: Sequence[tuple[str, float]], n: int, rotation: int) 
 
 def _evaluators(names: list[str], prev: Mapping[str, ActorJob], pending: list[str], evaluation: EvaluationConfig,
                 done: bool, barred: Collection[str] = ()) -> dict[str, ActorJob]:
-    """The evaluation jobs while a round is open (see :func:`allocate`)."""
+    """The evaluation jobs while a round is open (see :func:`allocate`).
+
+    An evaluator whose previous job still has a pending task keeps that job unchanged (the tasks of it
+    that completed included: the actor is part way through the others). The pending tasks no kept job
+    holds are dealt round-robin, in round order, to the other evaluators, at most
+    ``evaluation.tasks_per_actor`` each (null: no limit); an evaluator left without one takes the pending
+    task fewest evaluators hold, alone (more evaluators than tasks: a second evaluator of a task)."""
     n = len(names)
     n_eval = n if done else (min(evaluation.actors, n - 1) if n > 1 else 1)
     able = [a for a in names if a not in barred]
@@ -104,20 +117,27 @@ def _evaluators(names: list[str], prev: Mapping[str, ActorJob], pending: list[st
     if not evaluators:
         return {}
     load = {x: 0 for x in pending}
-    cap = math.ceil(n_eval / len(pending))
     out: dict[str, ActorJob] = {}
     free = []
     for a in evaluators:
         p = prev.get(a)
-        if p is not None and p.mode == "eval" and p.task in load and load[p.task] < cap:
-            load[p.task] += 1
-            out[a] = ActorJob(p.task, "eval", 0.0, evaluation.greedy)
+        if p is not None and p.mode == "eval" and any(x in load for x in p.tasks) and \
+                all(load.get(x, 0) == 0 for x in p.tasks):
+            for x in p.tasks:
+                if x in load:
+                    load[x] += 1
+            out[a] = p if p.greedy == evaluation.greedy else ActorJob(p.task, "eval", 0.0, evaluation.greedy, p.also)
         else:
             free.append(a)
-    for a in free:
-        task = min(pending, key=lambda x: (load[x], pending.index(x)))
-        load[task] += 1
-        out[a] = ActorJob(task, "eval", 0.0, evaluation.greedy)
+    uncovered = [x for x in pending if load[x] == 0]
+    limit = evaluation.tasks_per_actor or len(uncovered)
+    batches = [uncovered[i::len(free)][:limit] for i in range(len(free))] if free else []
+    for a, batch in zip(free, batches):
+        if not batch:  # every pending task is held: this evaluator doubles the least-held one
+            batch = [min(pending, key=lambda x: (load[x], pending.index(x)))]
+        for x in batch:
+            load[x] += 1
+        out[a] = ActorJob(batch[0], "eval", 0.0, evaluation.greedy, tuple(batch[1:]))
     return out
 
 

@@ -154,6 +154,10 @@ class EvaluationConfig:
                                  "(the final rewards; other rounds run `episodes`)", min=1, max=MAX_COUNT)
     both_modes: bool = _f(True, "also run as many episodes in the other mode (greedy when `greedy` is false, "
                                 "else sampled), logged beside the primary mode's")
+    tasks_per_actor: Optional[int] = _f(None, "tasks an evaluating actor runs at once, their environments stepped "
+                                              "together in one batched policy forward (null: its whole share of "
+                                              "the round's tasks; 1: one task after another)", min=1,
+                                        max=MAX_COUNT)
     actor_timeout_s: float = _f(60.0, "an evaluator silent this long loses its job to another actor for the "
                                       "round; one no actor can run closes incomplete [s]", min=0.1, max=86400.0)
     overdue: str = _f("wait", "when the next evaluation is due before the open round has its episodes: "

@@ -18,16 +18,30 @@ EXPLORATION_STOPS = ("never", "goal_seen")  # env.exploration_stop; actors.envs.
 
 
 @dataclass(frozen=True)
+class EvalTask:
+    """A further task of an evaluation job: what the actor needs to build its environments (the model,
+    observation, spaces and action union are the assignment's)."""
+
+    task: str
+    env_id: str
+    env_kwargs: Mapping[str, Any]
+    max_episode_steps: Optional[int]
+
+
+@dataclass(frozen=True)
 class EvalSpec:
     """An evaluation job: which round, how many episodes, greedy actions or sampled.
 
     ``both``: run ``episodes`` in the other mode as well (the actor tags each episode's mode:
-    :data:`protocol.episodes.EVAL_GREEDY` or ``"eval"`` for sampled)."""
+    :data:`protocol.episodes.EVAL_GREEDY` or ``"eval"`` for sampled). ``also``: the job's other tasks,
+    evaluated beside the assignment's own, each with the same plan of episodes, their environments stepped
+    together in one batched forward (``curriculum.evaluation.tasks_per_actor``)."""
 
     round: int
     episodes: int
     greedy: bool = False
     both: bool = False
+    also: tuple[EvalTask, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -66,13 +80,16 @@ class TaskAssignment:
     @property
     def key(self) -> tuple:
         """What identifies the environments and model this assignment needs (a change means a rebuild)."""
-        return self.run, self.task, self.mode, self.eval.round if self.eval else None, self.model_rev
+        also = tuple(t.task for t in self.eval.also) if self.eval else ()
+        return self.run, self.task, self.mode, self.eval.round if self.eval else None, also, self.model_rev
 
     def to_wire(self) -> dict[str, Any]:
         """Plain msgpack-able data."""
         out = asdict(self)
         out["env_kwargs"], out["model"], out["spaces"] = dict(self.env_kwargs), dict(self.model), dict(self.spaces)
         out["union"] = dict(self.union) if self.union is not None else None
+        if out["eval"] is not None:  # asdict leaves a tuple of maps; the wire has lists (msgpack's arrays)
+            out["eval"]["also"] = [dict(t, env_kwargs=dict(t["env_kwargs"])) for t in out["eval"]["also"]]
         return out
 
     @classmethod
@@ -103,6 +120,9 @@ class TaskAssignment:
             raise ProtocolError("assignment: 'eval' is required when mode is 'eval'")
         if values["eval"] is not None:
             values["eval"] = _eval_from_wire(values["eval"])
+            labels = [values["task"], *(t.task for t in values["eval"].also)]
+            if len(set(labels)) != len(labels):
+                raise ProtocolError(f"assignment: an evaluation job names a task twice: {labels}")
         values["smoothness_weight"] = float(values["smoothness_weight"])
         values["param_wait_s"] = float(values["param_wait_s"])
         values["exploration_bonus"] = float(values["exploration_bonus"])
@@ -158,7 +178,7 @@ _OPTIONAL: dict[str, Any] = {f.name: f.default for f in fields(TaskAssignment) i
 
 
 def _eval_from_wire(data: Mapping[str, Any]) -> EvalSpec:
-    unknown = sorted(str(k) for k in data if k not in ("round", "episodes", "greedy", "both"))
+    unknown = sorted(str(k) for k in data if k not in ("round", "episodes", "greedy", "both", "also"))
     if unknown:
         raise ProtocolError(f"assignment: eval has unknown keys {unknown}")
     for key, check, want in (("round", _is_int, "an integer"), ("episodes", _pos_int, "a positive integer")):
@@ -170,4 +190,27 @@ def _eval_from_wire(data: Mapping[str, Any]) -> EvalSpec:
     for k, v in flags.items():
         if not isinstance(v, bool):
             raise ProtocolError(f"assignment: eval {k!r} must be a boolean, got {v!r}")
-    return EvalSpec(data["round"], data["episodes"], flags["greedy"], flags["both"])
+    also = data.get("also", [])
+    if not isinstance(also, (list, tuple)):
+        raise ProtocolError(f"assignment: eval 'also' must be a list of tasks, got {also!r}")
+    return EvalSpec(data["round"], data["episodes"], flags["greedy"], flags["both"],
+                    tuple(_eval_task_from_wire(i, t) for i, t in enumerate(also)))
+
+
+_EVAL_TASK_KEYS = ("task", "env_id", "env_kwargs", "max_episode_steps")
+
+
+def _eval_task_from_wire(index: int, data: Any) -> EvalTask:
+    where = f"assignment: eval 'also' [{index}]"
+    if not isinstance(data, dict):
+        raise ProtocolError(f"{where}: expected a map, got {type(data).__name__}")
+    unknown = sorted(str(k) for k in data if k not in _EVAL_TASK_KEYS)
+    if unknown:
+        raise ProtocolError(f"{where}: unknown keys {unknown}")
+    for key in _EVAL_TASK_KEYS:
+        if key not in data:
+            raise ProtocolError(f"{where}: missing key {key!r}")
+        check, want = _CHECKS[key]
+        if not check(data[key]):
+            raise ProtocolError(f"{where}: {key!r} must be {want}, got {data[key]!r}")
+    return EvalTask(data["task"], data["env_id"], dict(data["env_kwargs"]), data["max_episode_steps"])

@@ -34,25 +34,28 @@ class EvaluatorWatch:
     def __init__(self, timeout_s: float) -> None:
         self.timeout_s = float(timeout_s)
         self.round: Optional[int] = None
-        self.since: dict[str, tuple[str, float]] = {}  # actor -> (its evaluation task, last progress)
+        # actor -> (the tasks of its evaluation job, last progress)
+        self.since: dict[str, tuple[tuple[str, ...], float]] = {}
         self.barred: set[str] = set()
         self.owner: dict[str, str] = {}  # task -> the evaluator whose episodes count this round
         self.timed_out = 0  # evaluation jobs taken away, over the run
 
     def jobs(self, round_step: Optional[int], jobs: Mapping[str, Any], now: float) -> None:
-        """Follow the new assignment ``jobs`` (actor -> ActorJob) of the round at ``round_step``."""
+        """Follow the new assignment ``jobs`` (actor -> ActorJob) of the round at ``round_step``. An
+        evaluation job may hold several tasks (``ActorJob.tasks``); its actor owns each of them that has no
+        owner yet (the first such evaluator by name)."""
         if round_step != self.round:
             self.round, self.barred = round_step, set()
             self.since.clear()
             self.owner.clear()
-        evaluating = {n: j.task for n, j in jobs.items() if j.mode == "eval"}
+        evaluating = {n: tuple(j.tasks) for n, j in jobs.items() if j.mode == "eval"}
         for n in [n for n in self.since if self.since[n][0] != evaluating.get(n)]:
-            del self.since[n]  # no longer evaluating, or on another task: its clock restarts
-        for n, task in evaluating.items():
-            self.since.setdefault(n, (task, now))
-        for task in set(evaluating.values()):
-            if evaluating.get(self.owner.get(task, "")) != task:  # no owner yet, or it left the task
-                self.owner[task] = min(n for n, t in evaluating.items() if t == task)
+            del self.since[n]  # no longer evaluating, or on other tasks: its clock restarts
+        for n, tasks in evaluating.items():
+            self.since.setdefault(n, (tasks, now))
+        for task in {t for tasks in evaluating.values() for t in tasks}:
+            if task not in evaluating.get(self.owner.get(task, ""), ()):  # no owner yet, or it left the task
+                self.owner[task] = min(n for n, tasks in evaluating.items() if task in tasks)
 
     def counts(self, actor: str, task: str) -> bool:
         """Whether ``actor``'s evaluation episodes of ``task`` count in this round (it owns the task, or

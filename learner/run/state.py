@@ -28,7 +28,7 @@ from learner.analysis.depth_stats import DepthStats
 from learner.models import ModelConfig, ModelConfigError, build_model, parse_model_config
 from learner.algo.algorithm import Algorithm
 from learner.algo.update import UpdateResult
-from protocol.assignment import EvalSpec, TaskAssignment
+from protocol.assignment import EvalSpec, EvalTask, TaskAssignment
 from protocol.episodes import EVAL_GREEDY, EpisodeStat, EvalReport
 from protocol.messages import Kind, Message
 from protocol.trajectory import TrajectorySpec
@@ -206,8 +206,10 @@ class Run:
         acfg, env, ev = self.cfg.actors, self.cfg.env, None
         if a.mode == "eval":
             # the open round's count: the final round's final_episodes, else episodes (per mode)
+            also = tuple(EvalTask(x.label, x.env_id, dict(x.env_kwargs), x.max_episode_steps)
+                         for x in (self.by_label[label] for label in a.also))
             ev = EvalSpec(int(self.controller.eval_round_step), int(self.controller.eval_round_episodes),
-                          bool(a.greedy), bool(self.cfg.curriculum.evaluation.both_modes))
+                          bool(a.greedy), bool(self.cfg.curriculum.evaluation.both_modes), also)
         return TaskAssignment(
             run=self.run_id, task=t.label, env_id=t.env_id, env_kwargs=dict(t.env_kwargs),
             max_episode_steps=t.max_episode_steps, observation=env.observation,

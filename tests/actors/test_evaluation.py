@@ -9,6 +9,7 @@ import torch
 
 from actors.actor import Actor
 from actors.actor_task import ActorTask as _Task
+from actors.eval_group import EvalGroup
 from actors.evaluation import EvalPlan, eval_envs
 from curricula.allocation import ActorJob
 from curricula.loader import parse_config
@@ -110,7 +111,7 @@ def test_the_evaluator_reports_each_modes_episodes_tagged(run: Run) -> None:
     actor = Actor("tcp://127.0.0.1:1", name="ev")  # never started: no sockets are used
     posted = []
     actor.control.post = posted.append  # type: ignore[method-assign]
-    task = _Task(_job(run), 0, 0, envs_override=4)
+    task = EvalGroup(_job(run), 0, 0, envs_override=4)
     try:
         task.policy.load({k: v.numpy() for k, v in run.model.state_dict().items()}, 1)
         for _ in range(200):
@@ -163,7 +164,7 @@ def test_an_evaluation_job_keeps_the_weights_it_started_with(run: Run) -> None:
     weights = {k: v.numpy() for k, v in run.model.state_dict().items()}
     newer = Message(Kind.PARAMETERS, policy_version=2, meta={"run": "r1"},
                     arrays={k: np.full_like(v, 0.5) for k, v in weights.items()})
-    task = _Task(_job(run), 0, 0, envs_override=4)
+    task = EvalGroup(_job(run), 0, 0, envs_override=4)
     train = _Task(run.payload(ActorJob("room", "train", 0.0, False)), 0, 0, envs_override=4)
     try:
         actor.task, actor.pending_params = task, Message(Kind.PARAMETERS, policy_version=1, meta={"run": "r1"},

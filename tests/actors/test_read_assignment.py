@@ -14,7 +14,7 @@ WIRE = {"run": "r1", "task": "Room", "env_id": "MiniHack-Room-5x5-v0", "env_kwar
 
 def test_a_good_assignment_replaces_the_current_one() -> None:
     asg = read_assignment(WIRE, None)
-    assert isinstance(asg, TaskAssignment) and task_key(asg) == ("r1", "Room", "train", None, 0)
+    assert isinstance(asg, TaskAssignment) and task_key(asg) == ("r1", "Room", "train", None, (), 0)
     assert read_assignment(None, asg) is None  # the learner says: no task now
 
 

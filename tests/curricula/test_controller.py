@@ -285,7 +285,7 @@ def test_evaluation_start_end_flags_and_a_final_evaluation_off_the_grid() -> Non
 
 
 def test_evaluation_round_assignment_and_history() -> None:
-    ctl = Controller(eval_cfg(episodes=2, actors=2, both_modes=False))
+    ctl = Controller(eval_cfg(episodes=2, actors=2, both_modes=False, tasks_per_actor=1))  # one task a job
     names = ["n0", "n1", "n2", "n3"]
     assert ctl.advance(-1, 0)[-1] == EvalDue(0) and ctl.eval_pending()
     asg = ctl.assign(0, names)
@@ -322,8 +322,34 @@ def test_overdue_close_a_new_evaluation_closes_an_unfinished_one_and_jumps_recor
     assert ctl.history[-1]["tasks"] == {} and ctl.pending_eval_tasks() == ["A", "B", "C"]
 
 
+def test_an_evaluator_takes_its_share_of_the_round_and_keeps_it_until_all_of_it_is_done() -> None:
+    """Jobs of several tasks (tasks_per_actor null): the round's tasks dealt round-robin to the evaluators;
+    a job stays as it is while any of its tasks is pending (the actor is part way through the others);
+    an evaluator whose tasks are all done doubles a pending one; a limit caps the tasks of a job."""
+    ctl = Controller(eval_cfg(episodes=1, actors=1, both_modes=False, final_episodes=1))
+    ctl.advance(-1, 0)
+    asg = ctl.assign(0, ["n0", "n1"])
+    assert asg["n0"] == Assignment("A", "eval", 0.0, True, ("B", "C")) and asg["n1"].mode == "train"
+    assert asg["n0"].tasks == ("A", "B", "C")
+    ctl.record_eval("A", 1.0)
+    ctl.record_eval("C", 1.0)
+    assert ctl.assign(1, ["n0", "n1"], current=asg) == asg  # B is pending: the job is unchanged
+    ctl.record_eval("B", 1.0)
+    assert all(a.mode == "train" for a in ctl.assign(2, ["n0", "n1"], current=asg).values())
+    clock(ctl, 100)  # the budget is spent: everyone evaluates the final round, each a share
+    final = ctl.assign(600, ["p", "q"])
+    assert final == {"p": Assignment("A", "eval", 0.0, True, ("C",)), "q": Assignment("B", "eval", 0.0, True)}
+    ctl.record_eval("B", 0.5)
+    again = ctl.assign(600, ["p", "q"], current=final)
+    assert again["p"] == final["p"] and again["q"] == Assignment("A", "eval", 0.0, True)  # q doubles A
+    ctl = Controller(eval_cfg(episodes=1, actors=1, both_modes=False, tasks_per_actor=2))
+    ctl.advance(-1, 0)
+    assert ctl.assign(0, ["n0", "n1"])["n0"] == Assignment("A", "eval", 0.0, True, ("B",))
+
+
 def test_single_actor_evaluates_and_after_the_budget_everyone_does() -> None:
-    ctl = Controller(eval_cfg(episodes=1, actors=1, both_modes=False, final_episodes=1, overdue="close"))
+    ctl = Controller(eval_cfg(episodes=1, actors=1, both_modes=False, final_episodes=1, overdue="close",
+                              tasks_per_actor=1))
     ctl.advance(-1, 0)
     assert ctl.assign(0, ["solo"])["solo"].mode == "eval"  # training waits for the round
     clock(ctl, 100)

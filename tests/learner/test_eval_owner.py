@@ -44,9 +44,10 @@ def test_only_the_owners_episodes_count() -> None:
 
 
 def test_ownership_is_kept_while_the_owner_evaluates_and_moves_when_it_leaves() -> None:
-    class Job:
-        def __init__(self, task: str, mode: str = "eval") -> None:
-            self.task, self.mode = task, mode
+    from curricula.allocation import ActorJob
+
+    def Job(task: str, mode: str = "eval", *also: str) -> ActorJob:
+        return ActorJob(task, mode, also=tuple(also))
 
     w = EvaluatorWatch(60.0)
     w.jobs(100, {"b": Job("T"), "c": Job("U")}, 0.0)
@@ -58,3 +59,10 @@ def test_ownership_is_kept_while_the_owner_evaluates_and_moves_when_it_leaves() 
     assert w.counts("anyone", "V")  # a task nobody was assigned: no owner, everything counts
     w.jobs(200, {"c": Job("T")}, 3.0)  # a new round: owners start afresh
     assert w.owner == {"T": "c"}
+    # a job of several tasks owns each of them that nobody owns yet
+    w.jobs(300, {"b": Job("U", "eval", "V"), "c": Job("T")}, 4.0)
+    assert w.owner == {"T": "c", "U": "b", "V": "b"}
+    w.jobs(300, {"a": Job("V"), "b": Job("U", "eval", "V"), "c": Job("T", "eval", "W")}, 5.0)
+    assert w.owner == {"T": "c", "U": "b", "V": "b", "W": "c"} and not w.counts("a", "V")
+    w.jobs(300, {"a": Job("V"), "b": Job("U", "train"), "c": Job("T", "eval", "W")}, 6.0)  # "b" leaves
+    assert w.owner["V"] == "a" and w.counts("a", "V")

@@ -4,7 +4,7 @@ from __future__ import annotations
 import msgpack
 import pytest
 
-from protocol.assignment import EvalSpec, TaskAssignment
+from protocol.assignment import EvalSpec, EvalTask, TaskAssignment
 from protocol.errors import ProtocolError
 
 TRAIN = TaskAssignment(
@@ -15,9 +15,13 @@ TRAIN = TaskAssignment(
     union={"actions": [0, 1], "tasks": [["MiniHack-Room-5x5-v0", [0, 1]]]}, mode="train", seed=3,
     smoothness_weight=0.0, param_wait_s=0.0)
 EVAL = TaskAssignment(**{**TRAIN.__dict__, "mode": "eval", "eval": EvalSpec(round=5000, episodes=10, greedy=True)})
+# an evaluation job of three tasks (curriculum.evaluation.tasks_per_actor)
+GROUP = TaskAssignment(**{**EVAL.__dict__, "eval": EvalSpec(5000, 10, True, True, (
+    EvalTask("Corridor", "MiniHack-Corridor-R2-v0", {"reward_win": 1.0}, None),
+    EvalTask("Dark", "MiniHack-Room-Dark-5x5-v0", {}, 50)))})
 
 
-@pytest.mark.parametrize("asg", [TRAIN, EVAL, TaskAssignment(**{**TRAIN.__dict__, "param_wait_s": 10.0,
+@pytest.mark.parametrize("asg", [TRAIN, EVAL, GROUP, TaskAssignment(**{**TRAIN.__dict__, "param_wait_s": 10.0,
                                                                "lead_unrolls": 1}),
                                  TaskAssignment(**{**TRAIN.__dict__, "exploration_bonus": 0.01}),
                                  TaskAssignment(**{**TRAIN.__dict__, "exploration_bonus": 0.05,
@@ -33,6 +37,7 @@ def test_key_changes_with_what_needs_a_rebuild() -> None:
     assert TRAIN.key != EVAL.key
     again = TaskAssignment(**{**EVAL.__dict__, "eval": EvalSpec(round=6000, episodes=10)})
     assert again.key != EVAL.key  # a new round is a new job
+    assert GROUP.key != EVAL.key  # other tasks in the job: other environments
     smoother = TaskAssignment(**{**TRAIN.__dict__, "smoothness_weight": 0.5})
     assert smoother.key == TRAIN.key  # a stage setting: applied in place
 
@@ -60,6 +65,19 @@ def test_key_changes_with_what_needs_a_rebuild() -> None:
     ({"eval": {"round": 1, "episodes": 0}}, "eval 'episodes' must be a positive integer"),
     ({"eval": {"round": 1, "episodes": 2, "greedy": "yes"}}, "eval 'greedy' must be a boolean"),
     ({"eval": {"round": 1, "episodes": 2, "n": 1}}, "eval has unknown keys"),
+    ({"eval": {"round": 1, "episodes": 2, "also": "Dark"}}, "eval 'also' must be a list of tasks"),
+    ({"eval": {"round": 1, "episodes": 2, "also": [5]}}, "eval 'also' \\[0\\]: expected a map"),
+    ({"eval": {"round": 1, "episodes": 2, "also": [{"task": "D", "env_id": "E", "env_kwargs": {}}]}},
+     "eval 'also' \\[0\\]: missing key 'max_episode_steps'"),
+    ({"eval": {"round": 1, "episodes": 2, "also": [{"task": "D", "env_id": "", "env_kwargs": {},
+                                                    "max_episode_steps": None}]}},
+     "eval 'also' \\[0\\]: 'env_id' must be a non-empty string"),
+    ({"eval": {"round": 1, "episodes": 2, "also": [{"task": "D", "env_id": "E", "env_kwargs": {},
+                                                    "max_episode_steps": None, "seed": 1}]}},
+     "eval 'also' \\[0\\]: unknown keys \\['seed'\\]"),
+    ({"eval": {"round": 1, "episodes": 2, "also": [{"task": "Room-5x5", "env_id": "E", "env_kwargs": {},
+                                                    "max_episode_steps": None}]}},
+     "an evaluation job names a task twice"),
 ])
 def test_bad_assignment_names_the_key(change, text) -> None:
     wire = {**TRAIN.to_wire(), **change}
