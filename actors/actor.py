@@ -38,7 +38,7 @@ from protocol.auth import Security, load_client_keys
 from protocol.cputime import ACTOR_COMPONENTS, CpuLedger, clock
 from protocol.control import ControlClient
 from protocol.endpoints import derive_endpoints
-from protocol.episodes import EpisodeStat, EvalReport
+from protocol.episodes import EvalReport
 from protocol.errors import ProtocolError
 from protocol.limits import PARAMETER_FRAME_BYTES
 from protocol.messages import Kind, Message
@@ -218,7 +218,11 @@ class Actor:
                 self.task = resumed
                 self.pending_params = self.last_params  # its weights are older than the newest ones
             else:
-                log.info("running %s (%s, run %s)", asg.task, asg.env_id, asg.run)
+                if asg.mode == "eval" and asg.eval is not None:
+                    log.info("evaluating %s (run %s, round of step %s)", ", ".join(
+                        [asg.task, *(t.task for t in asg.eval.also)]), asg.run, f"{asg.eval.round:,}")
+                else:
+                    log.info("running %s (%s, run %s)", asg.task, asg.env_id, asg.run)
                 self.task = make_task(asg, self.actor_id, self.incarnation, self.envs_override)
         elif asg is not None and self.task is not None:
             self.task.asg = asg  # same task: pick up e.g. a new smoothness weight

@@ -101,14 +101,17 @@ def rotation_window(shares: Sequence[tuple[str, float]], n: int, rotation: int) 
 
 
 def _evaluators(names: list[str], prev: Mapping[str, ActorJob], pending: list[str], evaluation: EvaluationConfig,
-                done: bool, barred: Collection[str] = ()) -> dict[str, ActorJob]:
+                done: bool, barred: Collection[str] = (), costs: Mapping[str, float] = {}) -> dict[str, ActorJob]:
     """The evaluation jobs while a round is open (see :func:`allocate`).
 
-    An evaluator whose previous job still has a pending task keeps that job unchanged (the tasks of it
-    that completed included: the actor is part way through the others). The pending tasks no kept job
-    holds are dealt round-robin, in round order, to the other evaluators, at most
-    ``evaluation.tasks_per_actor`` each (null: no limit); an evaluator left without one takes the pending
-    task fewest evaluators hold, alone (more evaluators than tasks: a second evaluator of a task)."""
+    An evaluator keeps its previous job, unchanged, while the job holds a pending task that no job kept
+    before it holds (jobs of more tasks are considered first, then by name): the actor is part way through
+    it, and a job that completed some of its tasks still plays the others. The pending tasks no kept job
+    holds are dealt to the other evaluators, the costliest first (``costs``: a task's longest evaluation
+    episode in the latest round; unknown: 0), each to the evaluator with the least cost so far (then the
+    fewest tasks, then the first name), at most ``evaluation.tasks_per_actor`` each (null: no limit). An
+    evaluator left without a task doubles the pending task fewest evaluators hold (its previous one on a
+    tie), alone: more evaluators than tasks, or a backup of a task whose evaluator may be slow."""
     n = len(names)
     n_eval = n if done else (min(evaluation.actors, n - 1) if n > 1 else 1)
     able = [a for a in names if a not in barred]
@@ -118,23 +121,31 @@ def _evaluators(names: list[str], prev: Mapping[str, ActorJob], pending: list[st
         return {}
     load = {x: 0 for x in pending}
     out: dict[str, ActorJob] = {}
-    free = []
-    for a in evaluators:
-        p = prev.get(a)
-        if p is not None and p.mode == "eval" and any(x in load for x in p.tasks) and \
-                all(load.get(x, 0) == 0 for x in p.tasks):
+    for a in sorted((a for a in evaluators if prev.get(a) is not None and prev[a].mode == "eval"),
+                    key=lambda a: (-len(prev[a].tasks), a)):
+        p = prev[a]
+        if any(load.get(x) == 0 for x in p.tasks):
             for x in p.tasks:
                 if x in load:
                     load[x] += 1
             out[a] = p if p.greedy == evaluation.greedy else ActorJob(p.task, "eval", 0.0, evaluation.greedy, p.also)
-        else:
-            free.append(a)
-    uncovered = [x for x in pending if load[x] == 0]
+    free = [a for a in evaluators if a not in out]
+    uncovered = sorted((x for x in pending if load[x] == 0), key=lambda x: -float(costs.get(x, 0.0)))
     limit = evaluation.tasks_per_actor or len(uncovered)
-    batches = [uncovered[i::len(free)][:limit] for i in range(len(free))] if free else []
-    for a, batch in zip(free, batches):
-        if not batch:  # every pending task is held: this evaluator doubles the least-held one
-            batch = [min(pending, key=lambda x: (load[x], pending.index(x)))]
+    batches: dict[str, list[str]] = {a: [] for a in free}
+    spent = {a: 0.0 for a in free}
+    for x in uncovered:
+        open_ = [a for a in free if len(batches[a]) < limit]
+        if not open_:
+            break
+        a = min(open_, key=lambda a: (spent[a], len(batches[a]), a))
+        batches[a].append(x)
+        spent[a] += float(costs.get(x, 0.0))
+    for a in free:
+        batch = sorted(batches[a], key=pending.index)  # in round order
+        if not batch:
+            was = prev[a].task if a in prev and prev[a].mode == "eval" else None
+            batch = [min(pending, key=lambda x: (load[x], x != was, pending.index(x)))]
         for x in batch:
             load[x] += 1
         out[a] = ActorJob(batch[0], "eval", 0.0, evaluation.greedy, tuple(batch[1:]))
@@ -144,7 +155,7 @@ def _evaluators(names: list[str], prev: Mapping[str, ActorJob], pending: list[st
 def allocate(actor_names: Sequence[str], segment: Segment, smoothness_weight: float, pending: Sequence[str],
              evaluation: Optional[EvaluationConfig], done: bool,
              current: Optional[Mapping[str, ActorJob]] = None, barred: Collection[str] = (),
-             at_step: int = 0) -> dict[str, ActorJob]:
+             at_step: int = 0, eval_costs: Optional[Mapping[str, float]] = None) -> dict[str, ActorJob]:
     """What every actor should run (the rule of ``Controller.assign``).
 
     Args:
@@ -158,6 +169,8 @@ def allocate(actor_names: Sequence[str], segment: Segment, smoothness_weight: fl
         barred: actors that may not evaluate in this round (they timed out on an evaluation job); they
             train, and the evaluators are chosen from the others (none: the round gets no evaluator).
         at_step: the step count (selects the window of tasks of a rotating segment).
+        eval_costs: per task, what evaluating it costs (the longest episode of its latest round): the
+            pending tasks are dealt to several evaluators by it.
     """
     names = sorted(set(actor_names))
     if not names:
@@ -165,7 +178,7 @@ def allocate(actor_names: Sequence[str], segment: Segment, smoothness_weight: fl
     prev = dict(current or {})
     out: dict[str, ActorJob] = {}
     if pending and evaluation is not None:
-        out = _evaluators(names, prev, list(pending), evaluation, done, barred)
+        out = _evaluators(names, prev, list(pending), evaluation, done, barred, eval_costs or {})
     train = [a for a in names if a not in out]
     labels = list(segment.labels)
     if segment.rotate_every and 0 < len(train) < len(labels):

@@ -170,14 +170,16 @@ class Controller:
         self.rounds.abandon(reason)
 
     def record_eval(self, task: str, episode_return: float, success: Optional[bool] = None,
-                    greedy: Optional[bool] = None, version: Optional[int] = None) -> bool:
+                    greedy: Optional[bool] = None, version: Optional[int] = None,
+                    length: Optional[int] = None) -> bool:
         """Count one finished evaluation episode (``greedy``: its mode; None: the primary one; ``version``: the
-        policy version that played it); True when the set of pending tasks changed.
+        policy version that played it; ``length``: its env steps, what the next rounds deal tasks by);
+        True when the set of pending tasks changed.
 
         Episodes beyond the round's count per task and mode, of unknown tasks, or with no round open are
         ignored. The round closes (into ``history``) when every task has its episodes in both modes.
         """
-        return self.rounds.record(task, episode_return, success, greedy, version)
+        return self.rounds.record(task, episode_return, success, greedy, version, length)
 
     def finished(self, env_steps: int) -> bool:
         """The budget is spent and the final evaluation (if configured) is done."""
@@ -201,7 +203,7 @@ class Controller:
         return allocate(actor_names, self.segment_at(env_steps), self.stage_settings(env_steps).smoothness_weight,
                         self.pending_eval_tasks(), self.evaluation,
                         env_steps >= self.total_steps or self.rounds.overdue, current, barred,
-                        at_step=env_steps)
+                        at_step=env_steps, eval_costs=self.rounds.longest)
 
     # -- status and persistence --------------------------------------------------------------------
     def describe(self, env_steps: int) -> dict[str, Any]:

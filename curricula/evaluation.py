@@ -67,6 +67,10 @@ class EvaluationRounds:
         self._queued: Optional[tuple[int, bool]] = None  # (step, final) of the round due next (overdue: wait)
         self._skipped: list[dict[str, Any]] = []  # entries of queued rounds replaced before they opened
         self.last_step: Optional[int] = None
+        # per task, the longest evaluation episode (env steps) of the latest round that played one: what an
+        # evaluation job of the task costs, for dealing a round's tasks to several evaluators
+        self.longest: dict[str, int] = {}
+        self._longest_round: dict[str, Optional[int]] = {}  # task -> the round step its `longest` is from
 
     @property
     def both(self) -> bool:
@@ -133,17 +137,22 @@ class EvaluationRounds:
         return [x for x in self._round["returns"] if self._task_pending(x)]
 
     def record(self, task: str, episode_return: float, success: Optional[bool] = None,
-               greedy: Optional[bool] = None, version: Optional[int] = None) -> bool:
+               greedy: Optional[bool] = None, version: Optional[int] = None, length: Optional[int] = None) -> bool:
         """Count one finished evaluation episode; True when the set of pending tasks changed.
 
         ``greedy``: the mode the episode was played in (None: the primary mode); ``version``: the policy
-        version that played it (the round reports each task's lowest and highest). Episodes beyond the
-        round's count per task and mode, of the other mode without ``both_modes``, of unknown tasks, or
-        with no round open are ignored. The round closes (into ``history``) when every task has its episodes.
+        version that played it (the round reports each task's lowest and highest); ``length``: its env
+        steps (:attr:`longest`). Episodes beyond the round's count per task and mode, of the other mode
+        without ``both_modes``, of unknown tasks, or with no round open are ignored. The round closes (into
+        ``history``) when every task has its episodes.
         """
         rnd, ev = self._round, self.evaluation
         if rnd is None or ev is None or task not in rnd["returns"]:
             return False
+        if length is not None:
+            same = self._longest_round.get(task) == rnd["step"]
+            self.longest[task] = max(int(length), self.longest.get(task, 0)) if same else int(length)
+            self._longest_round[task] = rnd["step"]
         side = rnd if greedy is None or bool(greedy) == bool(ev.greedy) else rnd["other"]
         if side is None or len(side["returns"][task]) >= rnd["episodes"]:
             return False

@@ -238,7 +238,8 @@ class Run:
         for ep in rep.episodes:  # mode "eval" (sampled) or EVAL_GREEDY (checked by EvalReport.from_wire)
             self.episodes.add(EpisodeStat(rep.task, ep.episode_return, ep.length, ep.success, ep.mode, ep.extras))
             changed |= self.controller.record_eval(rep.task, ep.episode_return, ep.success,
-                                                   greedy=ep.mode == EVAL_GREEDY, version=version)
+                                                   greedy=ep.mode == EVAL_GREEDY, version=version,
+                                                   length=ep.length)
         return changed, len(self.controller.history) > closed_before
 
     def watch_evaluators(self, alive: Sequence[str]) -> bool:

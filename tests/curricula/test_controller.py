@@ -342,9 +342,25 @@ def test_an_evaluator_takes_its_share_of_the_round_and_keeps_it_until_all_of_it_
     ctl.record_eval("B", 0.5)
     again = ctl.assign(600, ["p", "q"], current=final)
     assert again["p"] == final["p"] and again["q"] == Assignment("A", "eval", 0.0, True)  # q doubles A
+    assert ctl.assign(600, ["p", "q"], current=again) == again  # the double does not displace p's job
     ctl = Controller(eval_cfg(episodes=1, actors=1, both_modes=False, tasks_per_actor=2))
     ctl.advance(-1, 0)
     assert ctl.assign(0, ["n0", "n1"])["n0"] == Assignment("A", "eval", 0.0, True, ("B",))
+
+
+def test_several_evaluators_get_the_round_dealt_by_the_longest_episodes_of_the_last_one() -> None:
+    """The costliest task first, each to the evaluator with the least cost so far: the two long tasks go
+    to different evaluators, and the cheap ones fill in beside the shorter of them."""
+    ctl = Controller(eval_cfg(episodes=1, actors=2, both_modes=False, extra=""))
+    ctl.advance(-1, 0)
+    for task, length in (("A", 10), ("B", 900), ("C", 1000)):
+        ctl.record_eval(task, 0.0, length=length)
+    assert ctl.rounds.longest == {"A": 10, "B": 900, "C": 1000}
+    clock(ctl, 100)
+    jobs = ctl.assign(600, ["p", "q"])  # the final round: both evaluate
+    assert jobs == {"p": Assignment("C", "eval", 0.0, True), "q": Assignment("A", "eval", 0.0, True, ("B",))}
+    ctl.record_eval("A", 0.0, length=30)  # a new round: its own longest episode replaces the old one
+    assert ctl.rounds.longest["A"] == 30
 
 
 def test_single_actor_evaluates_and_after_the_budget_everyone_does() -> None:
