@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from collections import Counter
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from fractions import Fraction
 from typing import Collection, Mapping, Optional, Sequence
 
@@ -28,6 +28,8 @@ class ActorJob:
     smoothness_weight: float = 0.0
     greedy: bool = False
     also: tuple[str, ...] = ()
+    # an evaluation job's round (its step): a job of an earlier round is dealt afresh, not kept
+    round: Optional[int] = field(default=None, compare=False)
 
     @property
     def tasks(self) -> tuple[str, ...]:
@@ -101,10 +103,12 @@ def rotation_window(shares: Sequence[tuple[str, float]], n: int, rotation: int) 
 
 
 def _evaluators(names: list[str], prev: Mapping[str, ActorJob], pending: list[str], evaluation: EvaluationConfig,
-                done: bool, barred: Collection[str] = (), costs: Mapping[str, float] = {}) -> dict[str, ActorJob]:
+                done: bool, barred: Collection[str] = (), costs: Mapping[str, float] = {},
+                round_step: Optional[int] = None) -> dict[str, ActorJob]:
     """The evaluation jobs while a round is open (see :func:`allocate`).
 
-    An evaluator keeps its previous job, unchanged, while the job holds a pending task that no job kept
+    An evaluator keeps its previous job of this round (``round_step``), unchanged, while the job holds a
+    pending task that no job kept
     before it holds (jobs of more tasks are considered first, then by name): the actor is part way through
     it, and a job that completed some of its tasks still plays the others. The pending tasks no kept job
     holds are dealt to the other evaluators, the costliest first (``costs``: a task's longest evaluation
@@ -121,14 +125,14 @@ def _evaluators(names: list[str], prev: Mapping[str, ActorJob], pending: list[st
         return {}
     load = {x: 0 for x in pending}
     out: dict[str, ActorJob] = {}
-    for a in sorted((a for a in evaluators if prev.get(a) is not None and prev[a].mode == "eval"),
-                    key=lambda a: (-len(prev[a].tasks), a)):
+    for a in sorted((a for a in evaluators if prev.get(a) is not None and prev[a].mode == "eval"
+                     and prev[a].round == round_step), key=lambda a: (-len(prev[a].tasks), a)):
         p = prev[a]
         if any(load.get(x) == 0 for x in p.tasks):
             for x in p.tasks:
                 if x in load:
                     load[x] += 1
-            out[a] = p if p.greedy == evaluation.greedy else ActorJob(p.task, "eval", 0.0, evaluation.greedy, p.also)
+            out[a] = ActorJob(p.task, "eval", 0.0, evaluation.greedy, p.also, round_step)
     free = [a for a in evaluators if a not in out]
     uncovered = sorted((x for x in pending if load[x] == 0), key=lambda x: -float(costs.get(x, 0.0)))
     limit = evaluation.tasks_per_actor or len(uncovered)
@@ -148,14 +152,15 @@ def _evaluators(names: list[str], prev: Mapping[str, ActorJob], pending: list[st
             batch = [min(pending, key=lambda x: (load[x], x != was, pending.index(x)))]
         for x in batch:
             load[x] += 1
-        out[a] = ActorJob(batch[0], "eval", 0.0, evaluation.greedy, tuple(batch[1:]))
+        out[a] = ActorJob(batch[0], "eval", 0.0, evaluation.greedy, tuple(batch[1:]), round_step)
     return out
 
 
 def allocate(actor_names: Sequence[str], segment: Segment, smoothness_weight: float, pending: Sequence[str],
              evaluation: Optional[EvaluationConfig], done: bool,
              current: Optional[Mapping[str, ActorJob]] = None, barred: Collection[str] = (),
-             at_step: int = 0, eval_costs: Optional[Mapping[str, float]] = None) -> dict[str, ActorJob]:
+             at_step: int = 0, eval_costs: Optional[Mapping[str, float]] = None,
+             eval_round: Optional[int] = None) -> dict[str, ActorJob]:
     """What every actor should run (the rule of ``Controller.assign``).
 
     Args:
@@ -171,6 +176,7 @@ def allocate(actor_names: Sequence[str], segment: Segment, smoothness_weight: fl
         at_step: the step count (selects the window of tasks of a rotating segment).
         eval_costs: per task, what evaluating it costs (the longest episode of its latest round): the
             pending tasks are dealt to several evaluators by it.
+        eval_round: the open round's step (evaluation jobs of another round are not kept).
     """
     names = sorted(set(actor_names))
     if not names:
@@ -178,7 +184,7 @@ def allocate(actor_names: Sequence[str], segment: Segment, smoothness_weight: fl
     prev = dict(current or {})
     out: dict[str, ActorJob] = {}
     if pending and evaluation is not None:
-        out = _evaluators(names, prev, list(pending), evaluation, done, barred, eval_costs or {})
+        out = _evaluators(names, prev, list(pending), evaluation, done, barred, eval_costs or {}, eval_round)
     train = [a for a in names if a not in out]
     labels = list(segment.labels)
     if segment.rotate_every and 0 < len(train) < len(labels):

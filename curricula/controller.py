@@ -203,7 +203,7 @@ class Controller:
         return allocate(actor_names, self.segment_at(env_steps), self.stage_settings(env_steps).smoothness_weight,
                         self.pending_eval_tasks(), self.evaluation,
                         env_steps >= self.total_steps or self.rounds.overdue, current, barred,
-                        at_step=env_steps, eval_costs=self.rounds.longest)
+                        at_step=env_steps, eval_costs=self.rounds.longest, eval_round=self.eval_round_step)
 
     # -- status and persistence --------------------------------------------------------------------
     def describe(self, env_steps: int) -> dict[str, Any]:

@@ -348,6 +348,19 @@ def test_an_evaluator_takes_its_share_of_the_round_and_keeps_it_until_all_of_it_
     assert ctl.assign(0, ["n0", "n1"])["n0"] == Assignment("A", "eval", 0.0, True, ("B",))
 
 
+def test_a_job_of_an_earlier_round_is_dealt_afresh() -> None:
+    """A new round (here the final one, every actor evaluating) deals its tasks over all evaluators, though
+    one of them still holds the whole of the previous round's job."""
+    ctl = Controller(eval_cfg(episodes=1, actors=1, both_modes=False, overdue="close"))
+    ctl.advance(-1, 0)
+    first = ctl.assign(0, ["p", "q"])
+    assert first["p"].tasks == ("A", "B", "C") and first["p"].round == 0
+    clock(ctl, 100)  # rounds at 100 .. 500 close the earlier ones incomplete; the final round opens at 600
+    final = ctl.assign(600, ["p", "q"], current=first)
+    assert final == {"p": Assignment("A", "eval", 0.0, True, ("C",)), "q": Assignment("B", "eval", 0.0, True)}
+    assert final["p"].round == final["q"].round == 600
+
+
 def test_several_evaluators_get_the_round_dealt_by_the_longest_episodes_of_the_last_one() -> None:
     """The costliest task first, each to the evaluator with the least cost so far: the two long tasks go
     to different evaluators, and the cheap ones fill in beside the shorter of them."""
