@@ -89,6 +89,8 @@ class Actor:
         self.assignment: Optional[TaskAssignment] = None
         self.task: Optional[Union[ActorTask, EvalGroup]] = None
         self.parked = ParkedTasks(self._fold_and_close)  # training tasks kept alive (actors.park_tasks)
+        # the last evaluation job's tasks, by signature: the next job plays on their environments
+        self.eval_spares: dict[tuple, ActorTask] = {}
         self.pending_params: Optional[Message] = None
         self.last_params: Optional[Message] = None  # the newest weights, for a task resumed from parking
         self.republished = 0  # how often the current weights were re-published unchanged
@@ -112,7 +114,7 @@ class Actor:
     def _status(self) -> dict[str, Any]:
         task = self.task  # read once: the main thread may replace it
         env_cpu: dict[str, float] = {}
-        for t in [task, *self.parked]:
+        for t in [task, *self.parked, *list(self.eval_spares.values())]:
             if t is not None:
                 for k, v in t.env_cpu_seconds().items():
                     env_cpu[k] = env_cpu.get(k, 0.0) + v
@@ -121,16 +123,30 @@ class Actor:
                 "sps": self.steps / max(1e-9, time.monotonic() - self.t0), **self.cpu.status(env_cpu)}
 
     def _close_task(self) -> None:
-        """Close the current task's environments, folding their CPU seconds into the ledger."""
+        """Close the current task's environments and the evaluation spares, folding their CPU seconds into
+        the ledger."""
         task, self.task = self.task, None
         if task is not None:
             self._fold_and_close(task)
+        self._close_spares()
+
+    def _close_spares(self) -> None:
+        spares, self.eval_spares = self.eval_spares, {}
+        for t in spares.values():
+            self._fold_and_close(t)
 
     def _leave_task(self) -> None:
-        """Move off the current task: park it (a training task, ``park_tasks`` > 0) or close it."""
+        """Move off the current task: park it (a training task, ``park_tasks`` > 0), keep an evaluation
+        job's environments for the next job (:class:`EvalGroup`'s spares), or close it."""
         task, self.task = self.task, None
         if task is not None and task.mode == "train" and task.asg.park_tasks > 0:
             self.parked.park(task, task.asg.park_tasks)
+        elif isinstance(task, EvalGroup):
+            self._close_spares()
+            self.eval_spares = task.spares()
+            for m in task.members:
+                if not m.reusable:
+                    self._fold_and_close(m)
         elif task is not None:
             self._fold_and_close(task)
 
@@ -223,7 +239,11 @@ class Actor:
                         [asg.task, *(t.task for t in asg.eval.also)]), asg.run, f"{asg.eval.round:,}")
                 else:
                     log.info("running %s (%s, run %s)", asg.task, asg.env_id, asg.run)
-                self.task = make_task(asg, self.actor_id, self.incarnation, self.envs_override)
+                if asg.mode == "eval":
+                    self.task = make_task(asg, self.actor_id, self.incarnation, self.envs_override, self.eval_spares)
+                    self._close_spares()  # what this job did not play on
+                else:
+                    self.task = make_task(asg, self.actor_id, self.incarnation, self.envs_override)
         elif asg is not None and self.task is not None:
             self.task.asg = asg  # same task: pick up e.g. a new smoothness weight
             self.task.set_smoothness(asg.smoothness_weight)

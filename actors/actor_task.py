@@ -12,11 +12,30 @@ import numpy as np
 from actors.envs.minihack import ActionUnion
 from actors.envs.smoothness import SmoothnessTracker
 from actors.evaluation import EvalPlan, eval_envs
+from actors.parking import env_signature
 from actors.policy import ActorPolicy
 from actors.quadruped_vector import make_vector_envs
 from actors.vector import EpisodeRecord
 from protocol.assignment import TaskAssignment
 from protocol.episodes import EpisodeStat
+
+
+def task_seed(asg: TaskAssignment, actor_id: int, incarnation: int) -> int:
+    """The seed of an assignment's environments (environment i: seed + i) and of its policy's draws: the
+    run's seed, the actor and its incarnation; an evaluation job's also its round, so each round plays
+    fresh levels (and action noise) and a round repeats exactly."""
+    seed = (asg.seed * 1_000_003 + actor_id * 10_007 + incarnation * 101) % (2**31 - 1)
+    if asg.eval is not None:
+        seed = (seed + (asg.eval.round + 1) * 7_919) % (2**31 - 1)
+    return seed
+
+
+def eval_signature(asg: TaskAssignment, envs_override: Optional[int]) -> Optional[tuple]:
+    """What an evaluation task's environments are built from: another job with the same signature can play
+    on them (:meth:`ActorTask.reuse_for_eval`); None for a training task."""
+    if asg.eval is None or asg.mode != "eval":
+        return None
+    return asg.run, asg.task, env_signature(asg, eval_envs(asg.eval, int(envs_override or asg.envs)))
 
 
 class ActorTask:
@@ -37,10 +56,7 @@ class ActorTask:
             self.E = eval_envs(self.eval, self.E)
         self.plan = EvalPlan(self.eval, self.E) if self.eval is not None else None
         self.T = asg.unroll_length
-        seed = (asg.seed * 1_000_003 + actor_id * 10_007 + incarnation * 101) % (2**31 - 1)
-        if self.eval is not None:  # each round plays fresh levels (and action noise); a round repeats exactly
-            seed = (seed + (self.eval.round + 1) * 7_919) % (2**31 - 1)
-        self.seed = seed
+        self.seed = seed = task_seed(asg, actor_id, incarnation)
         self.union = ActionUnion.from_dict(asg.union) if asg.union else None
         self.mask = self.union.mask(asg.env_id) if self.union is not None else None
         self.policy = policy if policy is not None else self._make_policy(asg)
@@ -53,6 +69,27 @@ class ActorTask:
         self.envs.reset(seeds=[seed + i for i in range(self.E)], out=self.obs[0])
         self.smoother: Optional[SmoothnessTracker] = None
         self.set_smoothness(asg.smoothness_weight)
+
+    def reuse_for_eval(self, asg: TaskAssignment, actor_id: int, incarnation: int, policy: ActorPolicy) -> None:
+        """Play the evaluation job ``asg`` (of the same task and environments: :func:`eval_signature`) on
+        these environments: its round's seeds, reset now, a fresh plan, acting through ``policy``. Lockstep
+        MiniHack environments restart their seed streams at a seeded reset, so the episodes are those of
+        environments built afresh for the job (``tests/actors/test_eval_group.py``)."""
+        assert asg.eval is not None and self.eval is not None
+        self.asg, self.key, self.eval = asg, asg.key, asg.eval
+        self.eval_episodes, self.eval_done = [], False
+        self.plan = EvalPlan(self.eval, self.E)
+        self.seed = task_seed(asg, actor_id, incarnation)
+        self.policy = policy
+        self.envs.reset(seeds=[self.seed + i for i in range(self.E)], out=self.obs[0])
+
+    @property
+    def reusable(self) -> bool:
+        """Whether another evaluation job may play on these environments: lockstep environments, whose
+        seeded reset restarts each one's seed stream (the Go1's batch draws its terrain when it is built)."""
+        from actors.vector import LockstepEnvs
+
+        return self.mode == "eval" and isinstance(self.envs, LockstepEnvs)
 
     def _make_policy(self, asg: TaskAssignment) -> ActorPolicy:
         policy = ActorPolicy(dict(asg.model), dict(asg.spaces), self.seed)

@@ -6,8 +6,10 @@ fixed plan of episodes (:class:`~actors.actor_task.ActorTask`, :mod:`actors.eval
 is evaluated alone; what they share is one :class:`~actors.policy.ActorPolicy`, so a step is one forward
 over the concatenated observations (each row with its task's legal-action mask and, for a recurrent core,
 its own state) instead of one small forward per task, one task after another. A task whose plan is done
-leaves the batch: its environments stop stepping and its rows leave the forward. On the 2-core host the
-ten MiniHack tasks' round costs about the time of its longest task instead of the sum of all of them.
+leaves the batch: its environments stop stepping and its rows leave the forward. Greedy episodes are the
+ones each task plays alone (``tests/actors/test_eval_group.py``); sampled ones draw from the one shared
+generator, so they are other draws of the same policy. What it saves is measured by
+``benchmarks/eval_round.py`` (BENCHMARKS.md, section 1).
 """
 from __future__ import annotations
 
@@ -16,7 +18,7 @@ from typing import Any, Optional
 
 import numpy as np
 
-from actors.actor_task import ActorTask
+from actors.actor_task import ActorTask, eval_signature, task_seed
 from actors.policy import ActorPolicy
 from protocol.assignment import TaskAssignment
 from protocol.cputime import CpuLedger, clock
@@ -37,20 +39,30 @@ class EvalGroup:
     mode = "eval"
     smooth_w = 0.0
 
-    def __init__(self, asg: TaskAssignment, actor_id: int, incarnation: int, envs_override: Optional[int]) -> None:
+    def __init__(self, asg: TaskAssignment, actor_id: int, incarnation: int, envs_override: Optional[int],
+                 spares: Optional[dict[tuple, ActorTask]] = None) -> None:
+        """``spares``: the tasks of an earlier job of this actor by :func:`~actors.actor_task.eval_signature`;
+        a task of this job with the same signature plays on that one's environments (taken out of
+        ``spares``) instead of building its own."""
         assert asg.mode == "eval" and asg.eval is not None
         self.asg, self.key, self.eval = asg, asg.key, asg.eval
         self.members: list[ActorTask] = []
+        subs = member_assignments(asg)
+        self.policy = ActorPolicy(dict(asg.model), dict(asg.spaces), task_seed(subs[0], actor_id, incarnation))
+        self.reused = 0
         try:
-            first = ActorTask(member_assignments(asg)[0], actor_id, incarnation, envs_override)
-            self.members.append(first)
-            self.policy: ActorPolicy = first.policy
-            for sub in member_assignments(asg)[1:]:
-                self.members.append(ActorTask(sub, actor_id, incarnation, envs_override, policy=self.policy))
+            for sub in subs:
+                spare = (spares or {}).pop(eval_signature(sub, envs_override), None)
+                if spare is not None:
+                    spare.reuse_for_eval(sub, actor_id, incarnation, self.policy)
+                    self.members.append(spare)
+                    self.reused += 1
+                else:
+                    self.members.append(ActorTask(sub, actor_id, incarnation, envs_override, policy=self.policy))
         except BaseException:
             self.close()
             raise
-        self.T = first.T
+        self.T = self.members[0].T
         self.active = list(self.members)  # the tasks still playing their plan, in batch order
         self._set_masks()
 
@@ -121,6 +133,11 @@ class EvalGroup:
         if self.active:
             self._set_masks()
 
+    def spares(self) -> dict[tuple, ActorTask]:
+        """The job's tasks whose environments a later job may play on (``ActorTask.reusable``), by
+        signature; the caller closes the others."""
+        return {eval_signature(m.asg, m.E): m for m in self.members if m.reusable}
+
     def set_smoothness(self, weight: float) -> None:
         """Nothing: evaluation episodes earn no smoothness reward (the job's weight is 0)."""
 
@@ -141,9 +158,10 @@ class EvalGroup:
         return f"EvalGroup({', '.join(m.asg.task for m in self.members)}; round {self.eval.round})"
 
 
-def make_task(asg: TaskAssignment, actor_id: int, incarnation: int, envs_override: Optional[int]) -> Any:
-    """What an actor runs for ``asg``: an :class:`EvalGroup` for an evaluation job (one task or several),
-    else an :class:`~actors.actor_task.ActorTask`."""
+def make_task(asg: TaskAssignment, actor_id: int, incarnation: int, envs_override: Optional[int],
+              spares: Optional[dict[tuple, ActorTask]] = None) -> Any:
+    """What an actor runs for ``asg``: an :class:`EvalGroup` for an evaluation job (one task or several;
+    ``spares``: :class:`EvalGroup`'s), else an :class:`~actors.actor_task.ActorTask`."""
     if asg.mode == "eval" and asg.eval is not None:
-        return EvalGroup(asg, actor_id, incarnation, envs_override)
+        return EvalGroup(asg, actor_id, incarnation, envs_override, spares)
     return ActorTask(asg, actor_id, incarnation, envs_override)

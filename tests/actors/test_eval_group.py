@@ -45,10 +45,19 @@ def _run(core: str) -> Run:
     return run
 
 
-def _play(run: Run, job: ActorJob) -> dict[str, list[tuple[float, int, bool]]]:
-    """Every counted episode of the job, per task: (return, length, success), in the order they ended."""
+def _open(run: Run, step: int) -> None:
+    while run.controller.eval_pending():
+        run.controller.abandon_eval("the test opens another round")
+    run.controller.begin_eval(step)
+
+
+def _play(run: Run, job: ActorJob, spares: dict | None = None, keep: bool = False
+          ) -> dict[str, list[tuple[float, int, bool]]]:
+    """Every counted episode of the job, per task: (return, length, success), in the order they ended
+    (``spares``: play on these tasks' environments where they fit; ``keep``: leave the job's own in
+    ``spares`` instead of closing them)."""
     asg = TaskAssignment.from_wire(run.payload(job).to_wire())  # what the actor reads off the wire
-    group = make_task(asg, 0, 0, envs_override=None)
+    group = make_task(asg, 0, 0, envs_override=None, spares=spares)
     assert isinstance(group, EvalGroup)
     out: dict[str, list[tuple[float, int, bool]]] = {}
     try:
@@ -61,7 +70,11 @@ def _play(run: Run, job: ActorJob) -> dict[str, list[tuple[float, int, bool]]]:
                 out.setdefault(task, []).extend((e.episode_return, e.length, e.success) for e in eps)
         assert group.eval_done
     finally:
-        group.close()
+        if keep and spares is not None:
+            spares.update(group.spares())
+        else:
+            group.close()
+    out["reused"] = [(float(group.reused), 0, False)]
     return out
 
 
@@ -71,10 +84,34 @@ def test_a_job_of_three_tasks_plays_what_each_task_plays_alone(core: str) -> Non
     assert run.info.union is not None  # the tasks' action sets differ: the batch mixes masks
     together = _play(run, ActorJob("room", "eval", 0.0, True, ("corridor", "dark")))
     alone = {t: _play(run, ActorJob(t, "eval", 0.0, True))[t] for t in ("room", "corridor", "dark")}
+    assert set(together) == {"room", "corridor", "dark", "reused"}
+    assert together.pop("reused") == [(0.0, 0, False)]
     assert together == alone
     assert all(len(v) == 3 for v in together.values())
     lengths = {t: max(n for _r, n, _s in eps) for t, eps in alone.items()}
     assert len(set(lengths.values())) > 1, lengths  # the tasks left the batch at different steps
+
+
+def test_the_next_round_plays_on_the_last_rounds_environments_and_plays_what_fresh_ones_play() -> None:
+    """An evaluator keeps a job's environments for its next job: reseeded for the new round, they play the
+    new round's episodes exactly (fresh levels, not the last round's), and only tasks whose environments fit
+    are reused."""
+    run = _run(", core: {kind: lstm, hidden: 16}")
+    job = ActorJob("room", "eval", 0.0, True, ("corridor", "dark"))
+    spares: dict = {}
+    first = _play(run, job, spares, keep=True)
+    assert len(spares) == 3
+    _open(run, 1000)
+    fresh = _play(run, job)
+    _open(run, 1000)
+    reused = _play(run, ActorJob("room", "eval", 0.0, True, ("corridor",)), spares, keep=True)
+    assert reused.pop("reused") == [(2.0, 0, False)] and fresh.pop("reused") == [(0.0, 0, False)]
+    assert reused == {t: fresh[t] for t in ("room", "corridor")}
+    assert first["corridor"] != fresh["corridor"] or first["room"] != fresh["room"]  # another round's levels
+    # the job's two tasks are kept for the next one; the one it did not play is left (the actor closes it)
+    assert {t.asg.task: t.asg.eval.round for t in spares.values()} == {"room": 1000, "corridor": 1000, "dark": 500}
+    for t in spares.values():
+        t.close()
 
 
 def test_the_actor_reports_each_tasks_episodes_and_the_learner_closes_the_round() -> None:
@@ -121,3 +158,28 @@ def test_masks_per_environment_and_rows_that_leave() -> None:
     assert policy.act(obs[:2])[0].tolist() == [0, A - 1]
     with pytest.raises(ValueError, match="legal-action flags"):
         policy.set_mask(np.ones((2, 3, A), bool))
+
+
+def test_an_actor_keeps_its_last_jobs_environments_for_the_next_job_and_closes_the_rest() -> None:
+    run = _run("")
+    actor = Actor("tcp://127.0.0.1:1", name="ev")  # never started: no sockets are used
+
+    def assign(job: ActorJob) -> None:
+        actor.assignment = TaskAssignment.from_wire(run.payload(job).to_wire())
+        actor._sync_task()
+
+    try:
+        assign(ActorJob("room", "eval", 0.0, True, ("corridor",)))
+        assert isinstance(actor.task, EvalGroup) and actor.task.reused == 0
+        assign(ActorJob("room", "train", 0.0))  # back to training: the job's environments are kept
+        kept = dict(actor.eval_spares)
+        assert {t.asg.task for t in kept.values()} == {"room", "corridor"}
+        _open(run, 1000)
+        assign(ActorJob("room", "eval", 0.0, True))
+        assert isinstance(actor.task, EvalGroup) and actor.task.reused == 1 and actor.eval_spares == {}
+        corridor = next(t for t in kept.values() if t.asg.task == "corridor")
+        assert corridor.envs._closed  # the task the new job did not play on is closed
+    finally:
+        actor._close_task()
+        actor.parked.close_all()
+        actor.ctx.destroy(linger=0)
