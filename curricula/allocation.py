@@ -103,14 +103,14 @@ def rotation_window(shares: Sequence[tuple[str, float]], n: int, rotation: int) 
 
 
 def _evaluators(names: list[str], prev: Mapping[str, ActorJob], pending: list[str], evaluation: EvaluationConfig,
-                done: bool, barred: Collection[str] = (), costs: Mapping[str, float] = {},
+                done: bool, barred: Collection[str] = (), costs: Optional[Mapping[str, float]] = None,
                 round_step: Optional[int] = None) -> dict[str, ActorJob]:
     """The evaluation jobs while a round is open (see :func:`allocate`).
 
     An evaluator keeps its previous job of this round (``round_step``), unchanged, while the job holds a
-    pending task that no job kept
-    before it holds (jobs of more tasks are considered first, then by name): the actor is part way through
-    it, and a job that completed some of its tasks still plays the others. The pending tasks no kept job
+    pending task that no job kept before it holds (jobs of more tasks are considered first, then by
+    name): the actor is part way through it, and a job that completed some of its tasks still plays the
+    others. The pending tasks no kept job
     holds are dealt to the other evaluators, the costliest first (``costs``: a task's longest evaluation
     episode in the latest round; unknown: 0), each to the evaluator with the least cost so far (then the
     fewest tasks, then the first name), at most ``evaluation.tasks_per_actor`` each (null: no limit). An
@@ -124,6 +124,7 @@ def _evaluators(names: list[str], prev: Mapping[str, ActorJob], pending: list[st
     if not evaluators:
         return {}
     load = {x: 0 for x in pending}
+    costs = costs or {}
     out: dict[str, ActorJob] = {}
     for a in sorted((a for a in evaluators if prev.get(a) is not None and prev[a].mode == "eval"
                      and prev[a].round == round_step), key=lambda a: (-len(prev[a].tasks), a)):
@@ -184,7 +185,7 @@ def allocate(actor_names: Sequence[str], segment: Segment, smoothness_weight: fl
     prev = dict(current or {})
     out: dict[str, ActorJob] = {}
     if pending and evaluation is not None:
-        out = _evaluators(names, prev, list(pending), evaluation, done, barred, eval_costs or {}, eval_round)
+        out = _evaluators(names, prev, list(pending), evaluation, done, barred, eval_costs, eval_round)
     train = [a for a in names if a not in out]
     labels = list(segment.labels)
     if segment.rotate_every and 0 < len(train) < len(labels):

@@ -20,4 +20,10 @@ def test_a_round_of_two_rooms_alone_and_in_one_job() -> None:
         # 10 environments a task (5 episodes in each of two modes), each playing one episode of at most 100
         assert 2 * 10 <= r["env_steps"] <= 2 * 10 * 100
         assert r["build_s"] > 0 and r["play_s"] > 0 and r["wall_s"] == r["build_s"] + r["play_s"]
+    spares: dict = {}
+    round_cost(run, True, rooms, spares)
+    again = round_cost(run, True, rooms, spares)  # the next round, on the environments the last one left
+    assert again["reused"] == 2 and 2 * 10 <= again["env_steps"] <= 2 * 10 * 100
+    for t in spares.values():
+        t.close()
     assert make_run(None, final=True).controller.eval_round_episodes == 20  # the final round's count
