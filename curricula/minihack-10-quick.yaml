@@ -5,10 +5,11 @@
 #
 # Budget arithmetic: 10 tasks x 2 cycles x 5e4 steps = 1e6 training steps; at the ~1500-2000 env steps/s the
 # peers' glyph CNN reaches on 2 cores (2 actors x 16 envs) that is 8-11 minutes; measured with this file's
-# DPNet-CNN, evaluation included, 640-670 s (the plain twin network: 320-330 s). Evaluation: every 5e4 steps (each task boundary) plus step 0 = 21 rounds x
-# 10 tasks x 5 episodes on one actor while the other trains; with 16 envs per actor a task's 5 episodes
-# take at most one episode time limit of the 16 envs, so evaluation costs at most a few minutes more.
-# Well under an hour in total.
+# DPNet-CNN, evaluation included, 640-670 s (the plain twin network: 320-330 s) before evaluation rounds ran
+# as one job; 661-697 s after against 705-777 s before on one day of a drifting host (BENCHMARKS.md section
+# 1, "Evaluation rounds in one job per evaluator"). Evaluation: every 5e4 steps (each task boundary) plus
+# step 0 = 21 rounds x 10 tasks x 5 episodes per mode on one actor while the other trains, all ten tasks
+# stepped together (8-10 s a round for this DPNet with fresh weights). Well under an hour in total.
 #
 # Measured (BENCHMARKS.md section 4, "The shipped quick config at its own budget", 5 seeds): R_final 0.562 +- 0.019
 # against naive fine-tuning's 0.562 +- 0.015 on the same budget (paired -0.000 +- 0.013: a tie); random 0.403.

@@ -10,7 +10,7 @@ from __future__ import annotations
 import logging
 import os
 import time
-from collections import defaultdict, deque
+from collections import deque
 from typing import Any, Callable, Mapping, Optional, Sequence
 
 import numpy as np
@@ -21,6 +21,7 @@ from curricula.controller import Assignment, Controller, StageStart, TaskBoundar
 from curricula.schema import RunConfig
 from learner.transport.batching import Batch
 from learner.run.checkpoints import CheckpointError, save_atomic
+from learner.run.episode_stats import EpisodeStats
 from learner.run.evaluators import EvaluatorWatch
 from learner.algo.continual import ContinualLearning
 from learner.algo.grad_share import PullSampler
@@ -49,48 +50,6 @@ def task_specs(cfg: RunConfig) -> list[TaskSpecLite]:
         kwargs = {**cfg.env.env_kwargs, **t.env_kwargs}
         out.append(TaskSpecLite(t.label, t.id, kwargs, t.max_episode_steps or cfg.env.max_episode_steps))
     return out
-
-
-class EpisodeStats:
-    """Running per-task episode statistics over the last ``window`` episodes, kept apart per mode."""
-
-    def __init__(self, window: int) -> None:
-        self.window = window
-        self.returns: dict[tuple[str, str], deque] = defaultdict(lambda: deque(maxlen=window))
-        self.success: dict[tuple[str, str], deque] = defaultdict(lambda: deque(maxlen=window))
-        self.lengths: dict[tuple[str, str], deque] = defaultdict(lambda: deque(maxlen=window))
-        self.count: dict[tuple[str, str], int] = defaultdict(int)
-        self.extras: dict[tuple[str, str, str], deque] = defaultdict(lambda: deque(maxlen=window))
-
-    def add(self, ep: EpisodeStat) -> None:
-        """Record one finished episode (checked on the way in: :meth:`EpisodeStat.from_wire`)."""
-        key = (ep.mode, ep.task)
-        self.returns[key].append(float(ep.episode_return))
-        self.lengths[key].append(int(ep.length))
-        self.success[key].append(bool(ep.success))
-        self.count[key] += 1
-        for name, value in ep.extras.items():  # reward components and progress the environment reported
-            self.extras[(key[0], key[1], name)].append(float(value))
-
-    def metrics(self, modes: Sequence[str] = ("train",)) -> dict[str, float]:
-        """``<mode>/<task>/{return,success,length,episodes}`` for every task seen in ``modes``."""
-        out: dict[str, float] = {}
-        for (mode, task), rets in self.returns.items():
-            if not rets or mode not in modes:
-                continue
-            out[f"{mode}/{task}/return"] = float(np.mean(rets))
-            out[f"{mode}/{task}/success"] = float(np.mean(self.success[(mode, task)]))
-            out[f"{mode}/{task}/length"] = float(np.mean(self.lengths[(mode, task)]))
-            out[f"{mode}/{task}/episodes"] = self.count[(mode, task)]
-        for (mode, task, name), vals in self.extras.items():
-            if vals and mode in modes:
-                # a training curriculum's state (e.g. terrain level) is logged as curriculum/<name>/<task>
-                if name.startswith("curriculum/"):
-                    if mode == "train":
-                        out[f"{name}/{task}"] = float(np.mean(vals))
-                    continue
-                out[f"{mode}/{task}/{name}"] = float(np.mean(vals))
-        return out
 
 
 class Run:

@@ -100,7 +100,7 @@ def test_batch_reports_levels_and_moves_robots() -> None:
 
 
 def test_terrain_level_reaches_the_learner_metrics() -> None:
-    from learner.run.state import EpisodeStats
+    from learner.run.episode_stats import EpisodeStats
     from protocol.episodes import EpisodeStat
 
     stat = EpisodeStat.from_wire({"task": "Flat", "return": 1.0, "length": 5, "success": False, "mode": "train",
