@@ -237,12 +237,10 @@ class Actor:
                 if asg.mode == "eval" and asg.eval is not None:
                     log.info("evaluating %s (run %s, round of step %s)", ", ".join(
                         [asg.task, *(t.task for t in asg.eval.also)]), asg.run, f"{asg.eval.round:,}")
-                else:
-                    log.info("running %s (%s, run %s)", asg.task, asg.env_id, asg.run)
-                if asg.mode == "eval":
                     self.task = make_task(asg, self.actor_id, self.incarnation, self.envs_override, self.eval_spares)
                     self._close_spares()  # what this job did not play on
                 else:
+                    log.info("running %s (%s, run %s)", asg.task, asg.env_id, asg.run)
                     self.task = make_task(asg, self.actor_id, self.incarnation, self.envs_override)
         elif asg is not None and self.task is not None:
             self.task.asg = asg  # same task: pick up e.g. a new smoothness weight

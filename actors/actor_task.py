@@ -49,8 +49,6 @@ class ActorTask:
         self.key = asg.key
         self.mode = asg.mode
         self.eval = asg.eval
-        self.eval_episodes: list[EpisodeStat] = []
-        self.eval_done = False
         self.E = int(envs_override or asg.envs)
         if self.eval is not None:  # no more environments than episodes to run
             self.E = eval_envs(self.eval, self.E)
@@ -77,7 +75,6 @@ class ActorTask:
         environments built afresh for the job (``tests/actors/test_eval_group.py``)."""
         assert asg.eval is not None and self.eval is not None
         self.asg, self.key, self.eval = asg, asg.key, asg.eval
-        self.eval_episodes, self.eval_done = [], False
         self.plan = EvalPlan(self.eval, self.E)
         self.seed = task_seed(asg, actor_id, incarnation)
         self.policy = policy

@@ -37,7 +37,6 @@ class EvalGroup:
     """The tasks of one evaluation job, stepped in lockstep through one shared policy."""
 
     mode = "eval"
-    smooth_w = 0.0
 
     def __init__(self, asg: TaskAssignment, actor_id: int, incarnation: int, envs_override: Optional[int],
                  spares: Optional[dict[tuple, ActorTask]] = None) -> None:
@@ -70,11 +69,6 @@ class EvalGroup:
     def eval_done(self) -> bool:
         """Every task has played its plan."""
         return not self.active
-
-    @property
-    def E(self) -> int:
-        """Environments in the batch now."""
-        return sum(m.E for m in self.active)
 
     def _set_masks(self) -> None:
         masks = [m.mask for m in self.active]
@@ -109,9 +103,7 @@ class EvalGroup:
                 for ep in res.episodes:
                     mode = m.plan.finished(ep.env_index)
                     if mode is not None:
-                        stat = m.episode(ep, mode)
-                        m.eval_episodes.append(stat)
-                        finished.setdefault(m.asg.task, []).append(stat)
+                        finished.setdefault(m.asg.task, []).append(m.episode(ep, mode))
                 taken += m.E
                 if m.plan.done:
                     leaving.append(i)
@@ -122,7 +114,8 @@ class EvalGroup:
         return taken, finished
 
     def _leave(self, leaving: list[int]) -> None:
-        """Take the tasks at these batch positions out of the batch (their plans are done)."""
+        """Take the tasks at these batch positions out of the batch (their plans are done): the policy keeps
+        the other rows' core state and masks."""
         rows, start = [], 0
         for i, m in enumerate(self.active):
             if i not in leaving:
@@ -130,8 +123,6 @@ class EvalGroup:
             start += m.E
         self.policy.keep_rows(np.asarray(rows, dtype=np.int64))
         self.active = [m for i, m in enumerate(self.active) if i not in leaving]
-        if self.active:
-            self._set_masks()
 
     def spares(self) -> dict[tuple, ActorTask]:
         """The job's tasks whose environments a later job may play on (``ActorTask.reusable``), by
